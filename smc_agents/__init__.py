@@ -1,0 +1,3 @@
+"""Learning agents for the smc-gym tasks."""
+
+from smc_agents import gp

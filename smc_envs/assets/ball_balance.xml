@@ -1,0 +1,55 @@
+<!-- BallBalance: a 1 m plank carried by a robot (left end, x = 0) and a human partner
+     (right end, x = 1). Both ends are held at 1 m height at rest.
+     - robot_lift: the robot end's vertical slide, driven by an integrated-velocity servo
+       (ctrl = vertical velocity in m/s, the servo target integrates it);
+     - plank_pitch: the plank's free hinge at the robot's gripper; a positive angle lowers
+       the human end; the force sensor at the "wrist" site reads what the gripper carries;
+     - ball_slide: the ball rolling in the plank's groove, 0 at the plank centre. Rolling
+       without slipping is modelled by the joint's armature: a solid ball's rotational
+       inertia over r^2 (2/5 m), so that it accelerates at 5/7 g sin(angle);
+     - human_lift / human_slack: the partner's vertical servo and horizontal compliance,
+       tied to the plank's end by a connect constraint. -->
+<mujoco model="ball_balance">
+  <include file="common_visual.xml"/>
+  <compiler angle="radian" autolimits="true"/>
+  <option timestep="0.01" integrator="implicitfast" gravity="0 0 -9.81"/>
+  <default>
+    <geom contype="0" conaffinity="0"/>
+  </default>
+  <worldbody>
+    <camera name="observer" pos="0.5 -1.6 1.25" xyaxes="1 0 0 0 0.2 1" fovy="45"/>
+    <geom name="robot_base" type="box" pos="-0.15 0 0.45" size="0.08 0.08 0.45" material="robot"/>
+    <geom name="human_body" type="capsule" fromto="1.2 0 0.1 1.2 0 1.5" size="0.1" material="human"/>
+    <body name="robot_hand" pos="0 0 1.0">
+      <joint name="robot_lift" type="slide" axis="0 0 1" range="-0.3 0.3" damping="5"/>
+      <geom name="robot_arm" type="capsule" fromto="-0.15 0 -0.02 0 0 0" size="0.03" mass="2.0" material="robot"/>
+      <geom name="gripper" type="box" pos="0 0 0" size="0.03 0.06 0.03" mass="0.2" material="joint"/>
+      <body name="plank" pos="0 0 0">
+        <joint name="plank_pitch" type="hinge" axis="0 1 0" damping="0.05"/>
+        <site name="wrist" pos="0 0 0" size="0.02"/>
+        <geom name="plank" type="box" pos="0.5 0 0" size="0.5 0.05 0.01" mass="1.0" material="wood"/>
+        <geom name="groove_left" type="box" pos="0.5 0.035 0.02" size="0.5 0.006 0.01" mass="0" material="wood"/>
+        <geom name="groove_right" type="box" pos="0.5 -0.035 0.02" size="0.5 0.006 0.01" mass="0" material="wood"/>
+        <body name="ball" pos="0.5 0 0.035">
+          <joint name="ball_slide" type="slide" axis="1 0 0" damping="0.002" armature="0.04"/>
+          <geom name="ball" type="sphere" size="0.025" mass="0.1" material="ball"/>
+        </body>
+      </body>
+    </body>
+    <body name="human_hand" pos="1.0 0 1.0">
+      <joint name="human_slack" type="slide" axis="1 0 0" damping="20"/>
+      <joint name="human_lift" type="slide" axis="0 0 1" range="-0.3 0.3" damping="5"/>
+      <geom name="human_hand" type="sphere" size="0.04" mass="0.5" material="human"/>
+    </body>
+  </worldbody>
+  <equality>
+    <connect name="human_grip" body1="plank" body2="human_hand" anchor="1.0 0 0"/>
+  </equality>
+  <actuator>
+    <intvelocity name="robot_lift" joint="robot_lift" kp="3000" actrange="-0.3 0.3" ctrlrange="-1 1"/>
+    <position name="human_lift" joint="human_lift" kp="3000" ctrlrange="-0.3 0.3"/>
+  </actuator>
+  <sensor>
+    <force name="wrist_force" site="wrist"/>
+  </sensor>
+</mujoco>

@@ -1,0 +1,416 @@
+"""BallBalance: a robot and a simulated human carry a plank with a ball on it (thesis paper D, IROS 2016)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium.utils import EzPickle
+
+from smc_envs.base import SMCMujocoEnv
+
+DEFAULT_CAMERA_CONFIG = {"distance": 2.4, "azimuth": 90.0, "elevation": -12.0, "lookat": np.array([0.5, 0.0, 0.95])}
+HUMAN_MODELS = ("passive", "cooperative", "noisy")
+PLANK_LENGTH = 1.0
+# Human partner parameters (documented in the class docstring).
+HUMAN_MAX_SPEED = 0.05  # m/s
+HUMAN_RANGE = 0.08  # m, around the rest height
+COOPERATIVE_GAINS = (0.15, 0.15)  # m per m of ball error, m per m/s of ball velocity
+
+
+class BallBalanceEnv(SMCMujocoEnv):
+    """
+    ## Description
+    A robot and a human partner carry a 1 m plank between them; a ball rolls in a groove
+    along it. The robot holds the left end in its gripper and moves it up and down; the human
+    holds the right end. The human's intention is a set-point on the plank where the ball
+    should rest; it changes during the episode and is observed. The task reproduces the
+    human-robot collaboration experiment of the thesis's paper D (IROS 2016): the robot
+    learns, from its own data, how its motion and its partner's move the ball.
+
+    The ball rolls without slipping (modelled by its slide joint's armature, 2/5 of its mass,
+    so it accelerates at 5/7 g sin(angle)); the plank's far end is tied to the human's hand
+    by a connect constraint, the hand yielding horizontally; a force sensor at the robot's
+    wrist reads the load the gripper carries.
+
+    Human partner models (`human=`):
+    - `"passive"`: holds its end at rest height with tremor, an AR(1) process
+      `e <- 0.9 e + tremor_std * N(0, 1)` (`tremor_std` 2 mm).
+    - `"cooperative"`: moves its end to bring the ball to the set-point, from what it saw
+      `reaction_delay` steps ago (3, i.e. 0.3 s): desired height offset
+      `0.15 * (ball - setpoint) + 0.15 * ball_velocity`, plus tremor.
+    - `"noisy"`: random intent: every 20 steps on average it picks a new random height offset
+      in +-8 cm, and it changes the set-point twice as often; plus tremor.
+    Every human moves its end at most 0.05 m/s and at most 8 cm from rest height.
+
+    ## Action Space
+    `Box(-1, 1, (1,), float32)`: the robot end's requested vertical velocity, in units of
+    `max_speed` (0.25 m/s). Actions outside [-1, 1] are clipped. A safety layer then limits
+    the executed velocity command: acceleration at most `max_accel` (1 m/s^2), speed at most
+    `max_speed`, height within +-0.3 m of rest, and the plank's angle within `max_angle`
+    (0.2 rad) with room to brake. Each step on which the layer changed the request is
+    counted in `info` (`safety_accel`, `safety_angle`, `safety_height`, total
+    `safety_interventions` for the episode); the executed commands never exceed the limits.
+
+    | Num | Action | Min | Max | Name (in XML) | Joint | Type (Unit) |
+    |-----|--------|-----|-----|---------------|-------|-------------|
+    | 0 | vertical velocity of the robot's end | -1 | 1 | robot_lift | slide | velocity (m/s) / 0.25 |
+
+    ## Observation Space
+    `obs_mode="state"` (default): `Box(-inf, inf, (9,), float64)`.
+    `obs_mode="pixels"`: the `observer` camera image, `Box(0, 255, (height, width, 3), uint8)`.
+    `obs_mode="dict"`: both, under `"state"` and `"pixels"`.
+
+    | Num | Observation | Unit |
+    |-----|-------------|------|
+    | 0 | ball position along the plank (0 = centre, + toward the human) | m |
+    | 1 | ball velocity along the plank | m/s |
+    | 2 | plank angle (+ = human end lower) | rad |
+    | 3 | plank angular velocity | rad/s |
+    | 4 | robot end height, relative to rest | m |
+    | 5 | human end height, relative to rest | m |
+    | 6 | vertical force the robot's wrist carries | N |
+    | 7 | set-point of the ball | m |
+    | 8 | executed velocity command of the robot end | m/s |
+
+    ## Rewards
+    With `reward_mode="dense"` (default), on the state after the step and the clipped action:
+
+    `reward = w_alive * [ball on plank] - w_dist * |ball - setpoint| - w_ctrl * a^2`
+
+    with `w_alive = reward_alive_weight` (1.0), `w_dist = reward_dist_weight` (2.0),
+    `w_ctrl = reward_ctrl_weight` (0.01); `info` has them as `reward_alive`, `reward_dist`,
+    `reward_ctrl`. `reward_mode="terminal"` gives `-task_error` on the last step,
+    `"qualitative"` the category.
+
+    `task_error` is `|ball - setpoint|` in metres. `qualitative_reward` is 3 (excellent) at most
+    0.05 m, 2 (good) at most 0.1 m, 1 (fair) at most 0.2 m, else 0. `is_success` is true
+    once the ball has stayed within 0.05 m of the set-point for 10 steps (1 s).
+
+    ## Starting State
+    Both ends at rest height (1 m), the plank level, the ball at rest uniform in +-0.2 m of
+    the centre, the set-point uniform in +-0.3 m; a new set-point every `setpoint_interval`
+    steps (100; 50 for the noisy human). `reset_noise_scale` (0.0) adds uniform noise to the
+    ball velocity. `dt = frame_skip * timestep = 10 * 0.01 s`.
+
+    Perturbations (`reset(options={...})`; a number from the start, or
+    `{"value": v, "start_step": k}` from the k-th step on):
+
+    | Option | Effect |
+    |--------|--------|
+    | `ball_mass` | the ball's mass in kg (nominal 0.1), rolling inertia scaled with it |
+    | `rolling_damping` | the ball's rolling damping in N s/m (nominal 0.002) |
+    | `human_offset` | the human's end jumps to this height offset (m, within +-0.08) and holds it |
+
+    `options={"setpoint": s, "ball_position": x}` fix the first set-point and the ball's start.
+
+    ## Episode End
+    ### Termination
+    When the ball leaves the plank (`|ball| > 0.5` m), or the simulation becomes unstable.
+    ### Truncation
+    After 300 steps (30 s), by the `TimeLimit` wrapper that `gymnasium.make` adds.
+
+    ## Arguments
+    ## Version History
+    - v0: first version.
+    """
+
+    obs_modes = ("state", "pixels", "dict")
+    perturbations = {
+        "ball_mass": "ball mass (kg)",
+        "rolling_damping": "ball rolling damping (N s/m)",
+        "human_offset": "human end height offset it jumps to and holds (m)",
+    }
+    extra_reset_options = {"setpoint": "first set-point (m)", "ball_position": "initial ball position (m)"}
+    qualitative_thresholds = (0.05, 0.1, 0.2)
+    success_hold_steps = 10
+    perturbed_model_fields = ("body_mass", "dof_armature", "dof_damping")
+    task_error_unit = "m"
+    action_dim = 1
+    state_dim = 9
+
+    def __init__(
+        self,
+        xml_file: str = "ball_balance.xml",
+        frame_skip: int = 10,
+        obs_mode: str = "state",
+        reward_mode: str = "dense",
+        episode_steps: int = 300,
+        human: str = "passive",
+        reward_alive_weight: float = 1.0,
+        reward_dist_weight: float = 2.0,
+        reward_ctrl_weight: float = 0.01,
+        max_speed: float = 0.25,
+        max_accel: float = 1.0,
+        max_angle: float = 0.2,
+        setpoint_range: float = 0.3,
+        setpoint_interval: int | None = None,
+        reaction_delay: int = 3,
+        tremor_std: float = 0.002,
+        reset_noise_scale: float = 0.0,
+        render_mode: str | None = None,
+        width: int | None = None,
+        height: int | None = None,
+        default_camera_config: dict[str, Any] | None = DEFAULT_CAMERA_CONFIG,
+        **kwargs: Any,
+    ) -> None:
+        """Create the task.
+
+        Args:
+            xml_file: MJCF model; a bare name is looked up in `smc_envs/assets/`.
+            frame_skip: MuJoCo steps (0.01 s each) per control step.
+            obs_mode: `"state"`, `"pixels"` or `"dict"`.
+            reward_mode: `"dense"`, `"terminal"` or `"qualitative"`.
+            episode_steps: control steps per episode, for the terminal reward (match `max_episode_steps`).
+            human: partner model, `"passive"`, `"cooperative"` or `"noisy"`.
+            reward_alive_weight: reward per step while the ball is on the plank.
+            reward_dist_weight: weight of the ball's distance to the set-point.
+            reward_ctrl_weight: weight of the squared normalised action.
+            max_speed: largest vertical speed of the robot end (m/s); the action's scale.
+            max_accel: largest vertical acceleration of the robot end's command (m/s^2).
+            max_angle: largest plank angle the robot may cause (rad).
+            setpoint_range: set-points are uniform in +-setpoint_range (m).
+            setpoint_interval: steps between set-point changes (None: 100, 50 for the noisy human).
+            reaction_delay: steps of delay of the cooperative human's perception.
+            tremor_std: standard deviation of the human's tremor innovation (m).
+            reset_noise_scale: half-width of uniform noise on the ball's initial velocity (m/s).
+            render_mode: `"human"`, `"rgb_array"`, `"depth_array"`, `"rgbd_tuple"` or None.
+            width: image width (default 64 for pixel observations, else 480).
+            height: image height (default 64 for pixel observations, else 480).
+            default_camera_config: free-camera settings for `render()`.
+        """
+        if human not in HUMAN_MODELS:
+            raise ValueError(f"human={human!r} is not accepted; accepted values: {HUMAN_MODELS}")
+        for name, value in (("max_speed", max_speed), ("max_accel", max_accel), ("max_angle", max_angle), ("setpoint_range", setpoint_range)):
+            if not value > 0:
+                raise ValueError(f"{name} must be > 0, got {value!r}")
+        if not 0 < max_angle < 0.5:
+            raise ValueError(f"max_angle must be in (0, 0.5) rad, got {max_angle!r}")
+        if setpoint_range >= PLANK_LENGTH / 2:
+            raise ValueError(f"setpoint_range must be < {PLANK_LENGTH / 2} m (half the plank), got {setpoint_range!r}")
+        if setpoint_interval is not None and not (isinstance(setpoint_interval, (int, np.integer)) and setpoint_interval >= 1):
+            raise ValueError(f"setpoint_interval must be an integer >= 1 or None, got {setpoint_interval!r}")
+        if not (isinstance(reaction_delay, (int, np.integer)) and reaction_delay >= 0):
+            raise ValueError(f"reaction_delay must be an integer >= 0, got {reaction_delay!r}")
+        if not tremor_std >= 0:
+            raise ValueError(f"tremor_std must be >= 0, got {tremor_std!r}")
+        self.human = human
+        self.reward_alive_weight = float(reward_alive_weight)
+        self.reward_dist_weight = float(reward_dist_weight)
+        self.reward_ctrl_weight = float(reward_ctrl_weight)
+        self.max_speed = float(max_speed)
+        self.max_accel = float(max_accel)
+        self.max_angle = float(max_angle)
+        self.setpoint_range = float(setpoint_range)
+        self.setpoint_interval = int(setpoint_interval) if setpoint_interval is not None else (50 if human == "noisy" else 100)
+        self.reaction_delay = int(reaction_delay)
+        self.tremor_std = float(tremor_std)
+        self.observation_structure = {
+            "ball_position": 0, "ball_velocity": 1, "plank_angle": 2, "plank_angular_velocity": 3,
+            "robot_height": 4, "human_height": 5, "wrist_force": 6, "setpoint": 7, "robot_velocity_command": 8,
+        }
+        SMCMujocoEnv.__init__(
+            self,
+            xml_file=xml_file,
+            frame_skip=frame_skip,
+            obs_mode=obs_mode,
+            reward_mode=reward_mode,
+            episode_steps=episode_steps,
+            reset_noise_scale=reset_noise_scale,
+            render_mode=render_mode,
+            width=width,
+            height=height,
+            render_kwargs={"default_camera_config": default_camera_config, **kwargs},
+        )
+        EzPickle.__init__(
+            self,
+            xml_file=xml_file, frame_skip=frame_skip, obs_mode=obs_mode, reward_mode=reward_mode,
+            episode_steps=episode_steps, human=human, reward_alive_weight=reward_alive_weight,
+            reward_dist_weight=reward_dist_weight, reward_ctrl_weight=reward_ctrl_weight,
+            max_speed=max_speed, max_accel=max_accel, max_angle=max_angle, setpoint_range=setpoint_range,
+            setpoint_interval=setpoint_interval, reaction_delay=reaction_delay, tremor_std=tremor_std,
+            reset_noise_scale=reset_noise_scale, render_mode=render_mode, width=width, height=height,
+            default_camera_config=default_camera_config, **kwargs,
+        )
+
+    # ---- task hooks -----------------------------------------------------------------------
+    def _setup_task(self) -> None:
+        model = self.model
+        self._ball_q = model.joint("ball_slide").qposadr[0]
+        self._ball_v = model.joint("ball_slide").dofadr[0]
+        self._pitch_q = model.joint("plank_pitch").qposadr[0]
+        self._pitch_v = model.joint("plank_pitch").dofadr[0]
+        self._robot_q = model.joint("robot_lift").qposadr[0]
+        self._human_q = model.joint("human_lift").qposadr[0]
+        self._robot_act = model.actuator("robot_lift").id
+        self._robot_actadr = model.actuator_actadr[self._robot_act]
+        self._human_act = model.actuator("human_lift").id
+        self._ball_body = model.body("ball").id
+        self._wrist_site = model.site("wrist").id
+        sensor = model.sensor("wrist_force")
+        self._force_adr = slice(sensor.adr[0], sensor.adr[0] + 3)
+        self._height_limit = float(model.actuator_actrange[self._robot_act, 1])
+        # The height difference the angle limit allows, less a margin for the human's motion.
+        self._max_height_gap = PLANK_LENGTH * np.sin(self.max_angle)
+        self._setpoint = 0.0
+        self._velocity_command = 0.0
+        self._human_target = 0.0
+        self._human_intent = 0.0
+        self._tremor = 0.0
+        self._human_hold: float | None = None
+        self._seen: list[tuple[float, float]] = []
+        self._safety = {"safety_accel": 0, "safety_angle": 0, "safety_height": 0}
+
+    def reset_model(self) -> None:
+        rng = self.np_random
+        qpos, qvel = self.init_qpos.copy(), self.init_qvel.copy()
+        qpos[self._ball_q] = rng.uniform(-0.2, 0.2)
+        qvel[self._ball_v] = rng.uniform(-self._reset_noise_scale, self._reset_noise_scale)
+        self.set_state(qpos, qvel)
+        self._setpoint = rng.uniform(-self.setpoint_range, self.setpoint_range)
+        self._velocity_command = 0.0
+        self._human_target = 0.0
+        self._human_intent = 0.0
+        self._tremor = 0.0
+        self._human_hold = None
+        self._seen = []
+        self._safety = {key: 0 for key in self._safety}
+        self.data.ctrl[:] = 0.0
+
+    def _apply_reset_option(self, name: str, value: Any) -> None:
+        if not (isinstance(value, (int, float, np.integer, np.floating)) and np.isfinite(value)):
+            raise ValueError(f"reset option {name!r} needs a finite number, got {value!r}")
+        if name == "setpoint":
+            if abs(value) > self.setpoint_range:
+                raise ValueError(f"reset option 'setpoint' must be within +-{self.setpoint_range} m, got {value!r}")
+            self._setpoint = float(value)
+        else:
+            if abs(value) >= PLANK_LENGTH / 2:
+                raise ValueError(f"reset option 'ball_position' must be within +-{PLANK_LENGTH / 2} m, got {value!r}")
+            self.data.qpos[self._ball_q] = float(value)
+
+    def _check_perturbation_value(self, name: str, value: Any) -> None:
+        super()._check_perturbation_value(name, value)
+        if name in ("ball_mass",) and value <= 0:
+            raise ValueError(f"perturbation 'ball_mass' must be > 0 kg, got {value!r}")
+        if name == "rolling_damping" and value < 0:
+            raise ValueError(f"perturbation 'rolling_damping' must be >= 0, got {value!r}")
+        if name == "human_offset" and abs(value) > HUMAN_RANGE:
+            raise ValueError(f"perturbation 'human_offset' must be within +-{HUMAN_RANGE} m, got {value!r}")
+
+    def _apply_perturbation(self, name: str, value: float) -> None:
+        if name == "ball_mass":
+            self.model.body_mass[self._ball_body] = value
+            self.model.dof_armature[self._ball_v] = 0.4 * value
+        elif name == "rolling_damping":
+            self.model.dof_damping[self._ball_v] = value
+        elif name == "human_offset":
+            self._human_hold = float(value)
+
+    # ---- the partner and the safety layer ---------------------------------------------------
+    def _human_step(self) -> None:
+        """Advance the human model one control step and set its servo target."""
+        rng = self.np_random
+        self._tremor = 0.9 * self._tremor + self.tremor_std * rng.standard_normal()
+        ball, ball_velocity = self.data.qpos[self._ball_q], self.data.qvel[self._ball_v]
+        self._seen.append((ball - self._setpoint, ball_velocity))
+        if len(self._seen) > self.reaction_delay + 1:
+            self._seen.pop(0)
+        if self._human_hold is not None:
+            desired = self._human_hold
+        elif self.human == "cooperative":
+            error, velocity = self._seen[0]
+            desired = COOPERATIVE_GAINS[0] * error + COOPERATIVE_GAINS[1] * velocity
+        elif self.human == "noisy":
+            if rng.random() < 1.0 / 20.0:
+                self._human_intent = rng.uniform(-HUMAN_RANGE, HUMAN_RANGE)
+            desired = self._human_intent
+        else:
+            desired = 0.0
+        desired = float(np.clip(desired + self._tremor, -HUMAN_RANGE, HUMAN_RANGE))
+        step = HUMAN_MAX_SPEED * self.dt
+        self._human_target += float(np.clip(desired - self._human_target, -step, step))
+        self.data.ctrl[self._human_act] = self._human_target
+
+    def _safe_velocity(self, requested: float) -> float:
+        """Limit the requested velocity: acceleration, speed, then height and angle with braking room."""
+        dt, accel = self.dt, self.max_accel
+        previous = self._velocity_command
+        low = max(previous - accel * dt, -self.max_speed)
+        high = min(previous + accel * dt, self.max_speed)
+        velocity = min(max(requested, low), high)
+        if velocity != requested and low <= high:
+            self._safety["safety_accel"] += 1
+        target = float(self.data.act[self._robot_actadr])
+        # Room before the angle limit (relative to the human's end) and the height limit.
+        margin = HUMAN_MAX_SPEED * dt
+        room_up = min(self._human_target + self._max_height_gap - margin, self._height_limit) - target
+        room_down = target - max(self._human_target - self._max_height_gap + margin, -self._height_limit)
+        # The fastest speed from which the command can still stop inside the room (v^2 / 2a, one step late).
+        up_max = max(np.sqrt(2.0 * accel * max(room_up, 0.0)) - accel * dt, 0.0)
+        down_max = max(np.sqrt(2.0 * accel * max(room_down, 0.0)) - accel * dt, 0.0)
+        up_max = min(up_max, max(room_up, 0.0) / dt)
+        down_max = min(down_max, max(room_down, 0.0) / dt)
+        bounded = min(max(velocity, -down_max), up_max)
+        if bounded != velocity:
+            near_height = min(room_up, room_down) == min(self._height_limit - target, target + self._height_limit)
+            self._safety["safety_height" if near_height else "safety_angle"] += 1
+        return bounded
+
+    def _simulate(self, action: np.ndarray) -> None:
+        self._human_step()
+        velocity = self._safe_velocity(float(action[0]) * self.max_speed)
+        self._velocity_command = velocity
+        self.data.ctrl[self._robot_act] = velocity / self.max_speed
+        self.do_simulation(self.data.ctrl, self.frame_skip)
+
+    def _after_simulation(self) -> None:
+        if self._step_count % self.setpoint_interval == 0:
+            self._setpoint = self.np_random.uniform(-self.setpoint_range, self.setpoint_range)
+
+    # ---- observations and rewards --------------------------------------------------------------
+    def _wrist_force(self) -> float:
+        rotation = self.data.site_xmat[self._wrist_site].reshape(3, 3)
+        return float(rotation[2] @ self.data.sensordata[self._force_adr])
+
+    def _state_obs(self) -> np.ndarray:
+        qpos, qvel = self.data.qpos, self.data.qvel
+        return np.array([
+            qpos[self._ball_q], qvel[self._ball_v], qpos[self._pitch_q], qvel[self._pitch_v],
+            qpos[self._robot_q], qpos[self._human_q], self._wrist_force(), self._setpoint, self._velocity_command,
+        ])
+
+    def dense_reward_terms(self, obs: Any, action: Any, next_obs: Any) -> dict[str, Any]:
+        ball, setpoint = next_obs[..., 0], next_obs[..., 7]
+        return {
+            "alive": self.reward_alive_weight * (abs(ball) <= PLANK_LENGTH / 2),
+            "dist": -self.reward_dist_weight * abs(ball - setpoint),
+            "ctrl": -self.reward_ctrl_weight * (action**2).sum(-1),
+        }
+
+    def _task_error(self) -> float:
+        return float(abs(self.data.qpos[self._ball_q] - self._setpoint))
+
+    def _success_condition(self) -> bool:
+        return self._task_error() <= 0.05
+
+    def _terminated(self) -> bool:
+        return bool(abs(self.data.qpos[self._ball_q]) > PLANK_LENGTH / 2)
+
+    def _task_state(self) -> np.ndarray:
+        state = self._state_obs()
+        return np.concatenate((state[[0, 1, 2, 3, 4, 5, 7, 8]], [self._human_target]))
+
+    def _extra_info(self) -> dict[str, Any]:
+        return {
+            "plank_angle": float(self.data.qpos[self._pitch_q]),
+            "wrist_force": self._wrist_force(),
+            "robot_velocity_command": self._velocity_command,
+            "human_target": self._human_target,
+            **self._safety,
+            "safety_interventions": sum(self._safety.values()),
+        }
+
+    @property
+    def goal(self) -> np.ndarray:
+        return np.array([self._setpoint])

@@ -1,0 +1,428 @@
+"""The shared MuJoCo base every SMC task is built on.
+
+`SMCMujocoEnv` follows Gymnasium's v5 MuJoCo conventions (it *is* a `MujocoEnv` and an
+`EzPickle`) and adds, once for every task, what tasks.md asks of all of them:
+
+- observation modes (`"state"`, `"pixels"`, `"features"` where the task defines them,
+  `"dict"` combining them) and reward modes (`"dense"`, `"terminal"`, `"qualitative"`);
+- the `info` contract: `reward_<term>` entries that sum exactly to the reward,
+  `is_success`, `task_error`, `qualitative_reward`, `task_state`, `sim_unstable`;
+- action checking (wrong shape or non-finite values raise, out-of-range values are clipped);
+- perturbations through `reset(options=...)`, each optionally from a given step;
+- instability detection: an unstable simulation ends the episode, never returns NaN;
+- the model-based contract: a batched, differentiable `task_cost` that equals minus
+  the dense reward, and the current `goal`.
+
+A task subclass supplies the physics-specific pieces (see the "task hooks" section).
+"""
+
+from __future__ import annotations
+
+import inspect
+import os
+from typing import Any, ClassVar
+
+import mujoco
+import numpy as np
+import torch
+import gymnasium as gym
+from gymnasium import spaces
+from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
+from gymnasium.utils import EzPickle
+
+ASSETS_DIR = os.path.join(os.path.dirname(__file__), "assets")
+
+OBS_MODES_ALL = ("state", "features", "pixels", "dict")
+REWARD_MODES = ("dense", "terminal", "qualitative")
+QUALITATIVE_LABELS = ("bad", "fair", "good", "excellent")
+
+# Rendering arguments passed through to Gymnasium's MujocoEnv.
+RENDER_KWARGS = ("camera_id", "camera_name", "default_camera_config", "max_geom", "visual_options")
+
+# Warnings MuJoCo raises when the integration blows up (it then resets mjData itself).
+_INSTABILITY_WARNINGS = (
+    mujoco.mjtWarning.mjWARN_BADQACC,
+    mujoco.mjtWarning.mjWARN_BADQPOS,
+    mujoco.mjtWarning.mjWARN_BADQVEL,
+)
+
+
+def resolve_asset_path(xml_file: str) -> str:
+    """Return the path of an MJCF file: absolute/relative paths as given, bare names from assets/."""
+    if not isinstance(xml_file, str) or not xml_file:
+        raise ValueError(f"xml_file must be a non-empty path string, got {xml_file!r}")
+    if xml_file.startswith(("/", ".", "~")):
+        path = os.path.expanduser(xml_file)
+    else:
+        path = os.path.join(ASSETS_DIR, xml_file)
+    if not os.path.exists(path):
+        raise ValueError(f"xml_file {xml_file!r} does not exist (looked for {path})")
+    return os.path.abspath(path)
+
+
+def qualitative_category(task_error: float, thresholds: tuple[float, float, float]) -> int:
+    """Map a task error to the thesis's categories: 3 excellent, 2 good, 1 fair, 0 bad.
+
+    `thresholds` are the upper error bounds of excellent, good and fair, increasing.
+    """
+    for category, bound in zip((3, 2, 1), thresholds):
+        if task_error <= bound:
+            return category
+    return 0
+
+
+class SMCMujocoEnv(MujocoEnv, EzPickle):
+    """Base class of every SMC task (one subclass per task module)."""
+
+    metadata: ClassVar[dict[str, Any]] = {
+        "render_modes": ["human", "rgb_array", "depth_array", "rgbd_tuple"],
+    }
+
+    # ---- what a task declares -------------------------------------------------------
+    obs_modes: ClassVar[tuple[str, ...]] = ("state", "pixels", "dict")
+    perturbations: ClassVar[dict[str, str]] = {}  # name -> what it does (documented)
+    extra_reset_options: ClassVar[dict[str, str]] = {}  # other accepted reset options
+    qualitative_thresholds: ClassVar[tuple[float, float, float]] = (0.0, 0.0, 0.0)
+    success_hold_steps: ClassVar[int] = 1
+    observation_camera: ClassVar[str] = "observer"
+    perturbed_model_fields: ClassVar[tuple[str, ...]] = ()  # model arrays restored on reset
+    task_error_unit: ClassVar[str] = ""
+
+    def __init__(
+        self,
+        *,
+        xml_file: str,
+        frame_skip: int,
+        obs_mode: str,
+        reward_mode: str,
+        episode_steps: int,
+        reset_noise_scale: float,
+        render_mode: str | None,
+        width: int | None,
+        height: int | None,
+        render_kwargs: dict[str, Any],
+    ) -> None:
+        if obs_mode not in self.obs_modes:
+            raise ValueError(f"obs_mode={obs_mode!r} is not supported by {type(self).__name__}; accepted values: {self.obs_modes}")
+        if reward_mode not in REWARD_MODES:
+            raise ValueError(f"reward_mode={reward_mode!r} is not accepted; accepted values: {REWARD_MODES}")
+        unknown = sorted(set(render_kwargs) - set(RENDER_KWARGS))
+        if unknown:
+            accepted = sorted(set(inspect.signature(type(self).__init__).parameters) - {"self", "kwargs"} | set(RENDER_KWARGS))
+            raise TypeError(f"{type(self).__name__} got unknown keyword argument(s) {unknown}; accepted: {accepted}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode={render_mode!r} is not accepted; accepted values: {self.metadata['render_modes']} or None")
+        if not (isinstance(frame_skip, (int, np.integer)) and frame_skip >= 1):
+            raise ValueError(f"frame_skip must be an integer >= 1, got {frame_skip!r}")
+        if not (isinstance(episode_steps, (int, np.integer)) and episode_steps >= 1):
+            raise ValueError(f"episode_steps must be an integer >= 1, got {episode_steps!r}")
+        if not reset_noise_scale >= 0:
+            raise ValueError(f"reset_noise_scale must be >= 0, got {reset_noise_scale!r}")
+        uses_pixels = obs_mode in ("pixels", "dict")
+        default_size = 64 if uses_pixels else 480
+        width = default_size if width is None else int(width)
+        height = default_size if height is None else int(height)
+        if width < 1 or height < 1:
+            raise ValueError(f"width and height must be positive, got {width}x{height}")
+
+        self.obs_mode = obs_mode
+        self.reward_mode = reward_mode
+        self.episode_steps = int(episode_steps)
+        self._reset_noise_scale = float(reset_noise_scale)
+        self._obs_renderer: mujoco.Renderer | None = None
+
+        path = resolve_asset_path(xml_file)
+        try:
+            MujocoEnv.__init__(
+                self,
+                path,
+                int(frame_skip),
+                observation_space=None,
+                render_mode=render_mode,
+                width=width,
+                height=height,
+                **render_kwargs,
+            )
+        except ValueError as error:  # MuJoCo's XML parser and compiler errors
+            raise ValueError(f"xml_file {xml_file!r} could not be loaded by MuJoCo: {error}") from error
+        self.metadata = {**self.metadata, "render_fps": int(np.round(1.0 / self.dt))}
+        self.xml_file = xml_file
+
+        try:
+            self._setup_task()
+        except KeyError as error:
+            raise ValueError(f"xml_file {xml_file!r} lacks an element {type(self).__name__} needs: {error}") from error
+
+        self._nominal_model = {name: getattr(self.model, name).copy() for name in self.perturbed_model_fields}
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(self.action_dim,), dtype=np.float32)
+        self.observation_space = self._build_observation_space()
+        self._step_count = 0
+        self._success_streak = 0
+        self._schedule: list[tuple[int, str, float]] = []
+        self._perturbation_active = False
+        self._last_state = np.zeros(self.state_dim)
+        self._last_obs: Any = None
+
+    # ---- task hooks (override in a task) -----------------------------------------------
+    action_dim: int = 0
+    state_dim: int = 0
+
+    def _setup_task(self) -> None:
+        """Look up model ids, read nominal parameters. KeyErrors become a clear xml_file error."""
+
+    def reset_model(self) -> None:
+        """Set the task's initial state (qpos/qvel, goal, partner), using self.np_random."""
+        raise NotImplementedError
+
+    def _simulate(self, action: np.ndarray) -> None:
+        """Apply the (clipped) action and advance the physics by one control step."""
+        raise NotImplementedError
+
+    def _after_simulation(self) -> None:
+        """Advance task-level state after the physics step (goals, partner, distractors)."""
+
+    def _state_obs(self) -> np.ndarray:
+        """The state observation vector (float64, shape (state_dim,))."""
+        raise NotImplementedError
+
+    def _features_obs(self) -> np.ndarray:
+        """The feature observation, for tasks that list "features" in obs_modes."""
+        raise NotImplementedError
+
+    def dense_reward_terms(self, obs: Any, action: Any, next_obs: Any) -> dict[str, Any]:
+        """Weighted, signed dense reward terms from state observations.
+
+        Written with arithmetic operators, `abs`, `.sum(-1)` and `.clip` only, so one
+        function serves numpy (one transition, in `step`) and torch (batched, in `task_cost`).
+        """
+        raise NotImplementedError
+
+    def _task_error(self) -> float:
+        """The task error in physical units (task_error_unit)."""
+        raise NotImplementedError
+
+    def _success_condition(self) -> bool:
+        """Whether the task is solved at this instant (is_success needs it held)."""
+        raise NotImplementedError
+
+    def _terminated(self) -> bool:
+        """Task failure that ends the episode (ball off the plank, ...)."""
+        return False
+
+    def _terminal_reward(self) -> float:
+        """The reward of reward_mode="terminal", given on the last step: minus the task error."""
+        return -self._task_error()
+
+    def _task_state(self) -> np.ndarray:
+        """The full low-dimensional task state z."""
+        return self._state_obs()
+
+    def _extra_info(self) -> dict[str, Any]:
+        """Task-specific entries of info."""
+        return {}
+
+    def _apply_perturbation(self, name: str, value: float) -> None:
+        """Change the model or the task for perturbation `name`."""
+        raise NotImplementedError
+
+    def _apply_reset_option(self, name: str, value: Any) -> None:
+        """Handle one of extra_reset_options (after reset_model)."""
+        raise NotImplementedError
+
+    @property
+    def goal(self) -> np.ndarray:
+        """The current goal (target configuration, set-point) the task error is measured against."""
+        raise NotImplementedError
+
+    # ---- observation ---------------------------------------------------------------------
+    def _build_observation_space(self) -> spaces.Space:
+        state_space = spaces.Box(-np.inf, np.inf, shape=(self.state_dim,), dtype=np.float64)
+        pixel_space = spaces.Box(0, 255, shape=(self.height, self.width, 3), dtype=np.uint8)
+        if self.obs_mode == "state":
+            return state_space
+        if self.obs_mode == "pixels":
+            return pixel_space
+        if self.obs_mode == "features":
+            return spaces.Box(-np.inf, np.inf, shape=self._features_obs_shape(), dtype=np.float64)
+        parts = {"state": state_space, "pixels": pixel_space}
+        if "features" in self.obs_modes:
+            parts["features"] = spaces.Box(-np.inf, np.inf, shape=self._features_obs_shape(), dtype=np.float64)
+        return spaces.Dict(parts)
+
+    def _features_obs_shape(self) -> tuple[int, ...]:
+        raise NotImplementedError
+
+    def _pixels(self) -> np.ndarray:
+        """A camera image from `observation_camera`, rendered with a lean scene."""
+        if self._obs_renderer is None:
+            self._obs_renderer = mujoco.Renderer(self.model, self.height, self.width)
+            for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION, mujoco.mjtRndFlag.mjRND_SKYBOX):
+                self._obs_renderer.scene.flags[flag] = 0
+        self._obs_renderer.update_scene(self.data, camera=self.observation_camera)
+        return self._obs_renderer.render()
+
+    def _get_obs(self, state: np.ndarray) -> Any:
+        if self.obs_mode == "state":
+            return state
+        if self.obs_mode == "pixels":
+            return self._pixels()
+        if self.obs_mode == "features":
+            return self._features_obs()
+        obs = {"state": state, "pixels": self._pixels()}
+        if "features" in self.obs_modes:
+            obs["features"] = self._features_obs()
+        return obs
+
+    # ---- the Gymnasium API ---------------------------------------------------------------
+    def _check_action(self, action: Any) -> np.ndarray:
+        """Reject wrong shapes and non-finite values; clip to the action space."""
+        try:
+            action = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError) as error:
+            raise ValueError(f"action must be numeric with shape {self.action_space.shape}, got {action!r}") from error
+        if action.shape != self.action_space.shape:
+            raise ValueError(f"action has shape {action.shape}; expected shape {self.action_space.shape}")
+        if not np.isfinite(action).all():
+            raise ValueError(f"action contains NaN or infinite values: {action}; expected finite values in [-1, 1]")
+        return action.clip(-1.0, 1.0)
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        action = self._check_action(action)
+        self._apply_due_perturbations()
+        self._simulate(action)
+        self._step_count += 1
+
+        unstable = self._sim_unstable()
+        if unstable:
+            # MuJoCo has already reset mjData; keep the last finite observation.
+            state = self._last_state.copy()
+            obs = {k: v.copy() for k, v in self._last_obs.items()} if isinstance(self._last_obs, dict) else self._last_obs.copy()
+        else:
+            self._after_simulation()
+            state = self._state_obs()
+            obs = self._get_obs(state)
+
+        terminated = unstable or self._terminated()
+        final = terminated or self._step_count >= self.episode_steps
+        if self.reward_mode == "dense":
+            terms = self.dense_reward_terms(self._last_state, action, state)
+        elif self.reward_mode == "terminal":
+            terms = {"terminal": self._terminal_reward() if final else 0.0}
+        else:
+            terms = {"qualitative": float(self._qualitative()) if final else 0.0}
+        info = {f"reward_{name}": float(value) for name, value in terms.items()}
+        reward = sum(info.values())
+
+        self._success_streak = self._success_streak + 1 if (not unstable and self._success_condition()) else 0
+        info.update(self._common_info(unstable))
+        self._last_state, self._last_obs = state, obs
+        if self.render_mode == "human":
+            self.render()
+        return obs, reward, bool(terminated), False, info
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
+        schedule, extra = self._parse_reset_options(options)
+        gym.Env.reset(self, seed=seed)  # seeds self.np_random
+        self.reset_model_parameters()
+        mujoco.mj_resetData(self.model, self.data)
+        self.reset_model()
+        self._step_count = 0
+        self._success_streak = 0
+        self._schedule = schedule
+        for name, value in extra.items():
+            self._apply_reset_option(name, value)
+        self._apply_due_perturbations()
+        mujoco.mj_forward(self.model, self.data)
+        self._last_state = self._state_obs()
+        self._last_obs = self._get_obs(self._last_state)
+        return self._last_obs, self._get_reset_info()
+
+    def _get_reset_info(self) -> dict[str, Any]:
+        return self._common_info(False)
+
+    def _common_info(self, unstable: bool) -> dict[str, Any]:
+        error = self._task_error()
+        info = {
+            "is_success": bool(self._success_streak >= self.success_hold_steps),
+            "task_error": float(error),
+            "qualitative_reward": qualitative_category(error, self.qualitative_thresholds),
+            "task_state": self._task_state(),
+            "sim_unstable": bool(unstable),
+            "perturbation_active": self._perturbation_active,
+        }
+        info.update(self._extra_info())
+        return info
+
+    def _qualitative(self) -> int:
+        return qualitative_category(self._task_error(), self.qualitative_thresholds)
+
+    def _sim_unstable(self) -> bool:
+        warnings = self.data.warning
+        if any(warnings[w].number > 0 for w in _INSTABILITY_WARNINGS):
+            return True
+        return not (np.isfinite(self.data.qpos).all() and np.isfinite(self.data.qvel).all())
+
+    def close(self) -> None:
+        if self._obs_renderer is not None:
+            self._obs_renderer.close()
+            self._obs_renderer = None
+        super().close()
+
+    # ---- perturbations -------------------------------------------------------------------
+    def _parse_reset_options(self, options: dict[str, Any] | None) -> tuple[list[tuple[int, str, float]], dict[str, Any]]:
+        """Split reset options into a perturbation schedule and the task's other options.
+
+        A perturbation is given as a number (in effect from the start) or as
+        `{"value": number, "start_step": k}` (in effect from the k-th step on, 0-based).
+        """
+        options = {} if options is None else options
+        if not isinstance(options, dict):
+            raise ValueError(f"options must be a dict or None, got {type(options).__name__}")
+        accepted = sorted(set(self.perturbations) | set(self.extra_reset_options))
+        schedule, extra = [], {}
+        for name, spec in options.items():
+            if name in self.extra_reset_options:
+                extra[name] = spec
+                continue
+            if name not in self.perturbations:
+                raise ValueError(f"unknown reset option {name!r} for {type(self).__name__}; accepted: {accepted}")
+            if isinstance(spec, dict):
+                bad = sorted(set(spec) - {"value", "start_step"})
+                if bad or "value" not in spec:
+                    raise ValueError(f"perturbation {name!r} must be a number or a dict with 'value' and optional 'start_step', got {spec!r}")
+                value, start = spec["value"], spec.get("start_step", 0)
+            else:
+                value, start = spec, 0
+            if not (isinstance(start, (int, np.integer)) and start >= 0):
+                raise ValueError(f"start_step of perturbation {name!r} must be an integer >= 0, got {start!r}")
+            self._check_perturbation_value(name, value)
+            schedule.append((int(start), name, value))
+        return sorted(schedule, key=lambda item: item[0]), extra
+
+    def _check_perturbation_value(self, name: str, value: Any) -> None:
+        if not (isinstance(value, (int, float, np.integer, np.floating)) and np.isfinite(value)):
+            raise ValueError(f"perturbation {name!r} needs a finite number, got {value!r}")
+
+    def _apply_due_perturbations(self) -> None:
+        while self._schedule and self._schedule[0][0] <= self._step_count:
+            _, name, value = self._schedule.pop(0)
+            self._apply_perturbation(name, value)
+            self._perturbation_active = True
+
+    def reset_model_parameters(self) -> None:
+        """Restore every model array a perturbation may have changed."""
+        for name, nominal in self._nominal_model.items():
+            np.copyto(getattr(self.model, name), nominal)
+        self._perturbation_active = False
+
+    # ---- model-based contract --------------------------------------------------------------
+    def task_cost(self, obs: torch.Tensor, action: torch.Tensor, next_obs: torch.Tensor) -> torch.Tensor:
+        """Batched, differentiable cost of transitions: minus the dense reward.
+
+        Takes state observations (the `"state"` part in dict mode) of shape (..., state_dim)
+        and actions of shape (..., action_dim); returns shape (...). Actions are clipped
+        to [-1, 1] as `step` does.
+        """
+        obs, action, next_obs = (torch.as_tensor(x, dtype=torch.float64) for x in (obs, action, next_obs))
+        terms = self.dense_reward_terms(obs, action.clip(-1.0, 1.0), next_obs)
+        return -sum(terms.values())

@@ -1,0 +1,11 @@
+"""Test set-up: headless rendering, and the registered ids every conformance test runs over."""
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import smc_envs  # noqa: E402  (registers the ids)
+
+ALL_IDS = smc_envs.registered_ids()
+EPISODIC_IDS = [env_id for env_id in ALL_IDS if not env_id.split("/")[1].split("-")[0].endswith("Bandit")]
+BANDIT_IDS = [env_id for env_id in ALL_IDS if env_id not in EPISODIC_IDS]
