@@ -250,7 +250,7 @@ class BallBalanceEnv(SMCMujocoEnv):
         sensor = model.sensor("wrist_force")
         self._force_adr = slice(sensor.adr[0], sensor.adr[0] + 3)
         self._height_limit = float(model.actuator_actrange[self._robot_act, 1])
-        # The height difference the angle limit allows, less a margin for the human's motion.
+        # The height difference between the ends at which the plank reaches max_angle.
         self._max_height_gap = PLANK_LENGTH * np.sin(self.max_angle)
         self._setpoint = 0.0
         self._velocity_command = 0.0
@@ -333,27 +333,34 @@ class BallBalanceEnv(SMCMujocoEnv):
         self.data.ctrl[self._human_act] = self._human_target
 
     def _safe_velocity(self, requested: float) -> float:
-        """Limit the requested velocity: acceleration, speed, then height and angle with braking room."""
+        """Limit the requested velocity: acceleration and speed, then height and angle with braking room.
+
+        The bound keeps an invariant: if the command could stop inside the allowed band before
+        this step, braking at `max_accel` still stops it inside after, even while the human's
+        end moves toward it at the human's top speed. So the limits hold together.
+        """
         dt, accel = self.dt, self.max_accel
         previous = self._velocity_command
         low = max(previous - accel * dt, -self.max_speed)
         high = min(previous + accel * dt, self.max_speed)
         velocity = min(max(requested, low), high)
-        if velocity != requested and low <= high:
+        if velocity != requested:
             self._safety["safety_accel"] += 1
+
+        def fastest(room: float) -> float:
+            """Largest speed that can run one step and then brake within `room`."""
+            if room <= 0.0:
+                return 0.0
+            return accel * (-1.5 * dt + np.sqrt(2.25 * dt**2 + 2.0 * room / accel))
+
         target = float(self.data.act[self._robot_actadr])
-        # Room before the angle limit (relative to the human's end) and the height limit.
-        margin = HUMAN_MAX_SPEED * dt
-        room_up = min(self._human_target + self._max_height_gap - margin, self._height_limit) - target
-        room_down = target - max(self._human_target - self._max_height_gap + margin, -self._height_limit)
-        # The fastest speed from which the command can still stop inside the room (v^2 / 2a, one step late).
-        up_max = max(np.sqrt(2.0 * accel * max(room_up, 0.0)) - accel * dt, 0.0)
-        down_max = max(np.sqrt(2.0 * accel * max(room_down, 0.0)) - accel * dt, 0.0)
-        up_max = min(up_max, max(room_up, 0.0) / dt)
-        down_max = min(down_max, max(room_down, 0.0) / dt)
-        bounded = min(max(velocity, -down_max), up_max)
+        human, gap, limit = self._human_target, self._max_height_gap, self._height_limit
+        angle_up = fastest(human + gap - target) - HUMAN_MAX_SPEED
+        angle_down = fastest(target - (human - gap)) - HUMAN_MAX_SPEED
+        height_up, height_down = fastest(limit - target), fastest(target + limit)
+        bounded = min(max(velocity, -min(angle_down, height_down)), min(angle_up, height_up))
         if bounded != velocity:
-            near_height = min(room_up, room_down) == min(self._height_limit - target, target + self._height_limit)
+            near_height = min(height_up, height_down) < min(angle_up, angle_down)
             self._safety["safety_height" if near_height else "safety_angle"] += 1
         return bounded
 
@@ -361,7 +368,7 @@ class BallBalanceEnv(SMCMujocoEnv):
         self._human_step()
         velocity = self._safe_velocity(float(action[0]) * self.max_speed)
         self._velocity_command = velocity
-        self.data.ctrl[self._robot_act] = velocity / self.max_speed
+        self.data.ctrl[self._robot_act] = velocity  # the servo integrates m/s into its target
         self.do_simulation(self.data.ctrl, self.frame_skip)
 
     def _after_simulation(self) -> None:

@@ -21,7 +21,7 @@
     <geom name="robot_base" type="box" pos="-0.15 0 0.45" size="0.08 0.08 0.45" material="robot"/>
     <geom name="human_body" type="capsule" fromto="1.2 0 0.1 1.2 0 1.5" size="0.1" material="human"/>
     <body name="robot_hand" pos="0 0 1.0">
-      <joint name="robot_lift" type="slide" axis="0 0 1" range="-0.3 0.3" damping="5"/>
+      <joint name="robot_lift" type="slide" axis="0 0 1" range="-0.3 0.3" damping="180"/>
       <geom name="robot_arm" type="capsule" fromto="-0.15 0 -0.02 0 0 0" size="0.03" mass="2.0" material="robot"/>
       <geom name="gripper" type="box" pos="0 0 0" size="0.03 0.06 0.03" mass="0.2" material="joint"/>
       <body name="plank" pos="0 0 0">
@@ -38,7 +38,7 @@
     </body>
     <body name="human_hand" pos="1.0 0 1.0">
       <joint name="human_slack" type="slide" axis="1 0 0" damping="20"/>
-      <joint name="human_lift" type="slide" axis="0 0 1" range="-0.3 0.3" damping="5"/>
+      <joint name="human_lift" type="slide" axis="0 0 1" range="-0.3 0.3" damping="120"/>
       <geom name="human_hand" type="sphere" size="0.04" mass="0.5" material="human"/>
     </body>
   </worldbody>

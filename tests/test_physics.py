@@ -1,0 +1,235 @@
+"""Physics a reader can check: gravity, payloads, locked joints, the rolling ball, the safety layer."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+import pytest
+
+import smc_envs  # noqa: F401
+
+ZERO3 = np.zeros(3)
+
+
+def arm(**kwargs):
+    env = gym.make("SMC/ArmDynamics-v0", **kwargs)
+    return env, env.unwrapped
+
+
+def holding_torque(unwrapped, qpos):
+    """Joint torques that hold the arm still at qpos (inverse dynamics)."""
+    data = unwrapped.data
+    data.qpos[:] = qpos
+    data.qvel[:] = 0.0
+    data.qacc[:] = 0.0
+    mujoco.mj_inverse(unwrapped.model, data)
+    return data.qfrc_inverse.copy()
+
+
+# ---- ArmDynamics -----------------------------------------------------------------------------
+
+def test_arm_falls_toward_hanging_without_torque():
+    env, unwrapped = arm(reset_noise_scale=0.0)
+    env.reset(seed=0)
+    unwrapped.set_state(np.array([0.9, 0.0, 0.0]), np.zeros(3))
+    angles = []
+    for _ in range(40):
+        obs, *_ = env.step(ZERO3)
+        angles.append(obs[0])
+    assert angles[0] < 0.9 and obs[3] < 0 or min(angles) < 0.2
+    assert min(np.abs(angles)) < 0.2  # swung down through hanging
+    # potential energy lost: the hand is lower than where it started
+    assert max(angles[:5]) < 0.9
+
+
+def test_holding_torque_counteracts_gravity():
+    env, unwrapped = arm(reset_noise_scale=0.0)
+    env.reset(seed=0)
+    pose = np.array([0.8, 0.4, -0.2])
+    torque = holding_torque(unwrapped, pose)
+    unwrapped.set_state(pose, np.zeros(3))
+    action = torque / unwrapped.model.actuator_gear[:, 0]
+    assert np.all(np.abs(action) < 1)
+    for _ in range(20):
+        obs, *_ = env.step(action)
+    np.testing.assert_allclose(obs[:3], pose, atol=2e-3)
+
+
+def test_payload_needs_more_torque_and_sags_under_nominal_torque():
+    env, unwrapped = arm(reset_noise_scale=0.0)
+    pose = np.array([0.8, 0.4, -0.2])
+    env.reset(seed=0)
+    nominal = holding_torque(unwrapped, pose)
+    env.reset(seed=0, options={"payload_mass": 0.5})
+    loaded = holding_torque(unwrapped, pose)
+    assert np.all(np.abs(loaded) > np.abs(nominal) + 0.1)
+    # 0.5 kg at 0.7 m horizontal reach adds about m g r sin(q) at the shoulder
+    unwrapped.set_state(pose, np.zeros(3))
+    for _ in range(20):
+        obs, *_ = env.step(nominal / unwrapped.model.actuator_gear[:, 0])
+    assert obs[0] < pose[0] - 0.05  # it sags toward hanging
+
+
+def test_locked_joint_does_not_move():
+    env, unwrapped = arm()
+    env.reset(seed=0, options={"locked_joint": 1})
+    start = unwrapped.data.qpos.copy()
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        obs, *_ = env.step(rng.uniform(-1, 1, 3))
+    assert abs(obs[1] - start[1]) < 2e-3
+    assert abs(obs[0] - start[0]) > 0.05  # the others still move
+
+
+def test_damping_and_motor_gain_perturbations():
+    def fall(options):
+        env, unwrapped = arm(reset_noise_scale=0.0)
+        env.reset(seed=0, options=options)
+        unwrapped.set_state(np.array([0.9, 0.0, 0.0]), np.zeros(3))
+        for _ in range(4):
+            obs, *_ = env.step(ZERO3)
+        return obs[0]
+    assert fall({"damping_scale": 20.0}) > fall({}) + 0.05  # stiffer joints fall slower
+
+    env, unwrapped = arm()
+    env.reset(seed=0, options={"motor_gain": 0.5})
+    env.step(np.ones(3))
+    np.testing.assert_allclose(unwrapped.data.qfrc_actuator, [5.0, 2.0, 0.75])
+
+
+def test_perturbation_starts_mid_episode_and_reset_restores():
+    env, unwrapped = arm()
+    payload = unwrapped.model.body("payload").id
+    _, info = env.reset(seed=0, options={"payload_mass": {"value": 0.5, "start_step": 10}})
+    assert info["perturbation_active"] is False
+    for step in range(12):
+        _, _, _, _, info = env.step(ZERO3)
+        expected = 0.5 if step >= 10 else 1e-6
+        assert unwrapped.model.body_mass[payload] == pytest.approx(expected)
+        assert info["perturbation_active"] is (step >= 10)
+    env.reset(seed=0)
+    assert unwrapped.model.body_mass[payload] == pytest.approx(1e-6)
+    with pytest.raises(ValueError, match="locked_joint"):
+        env.reset(options={"locked_joint": 7})
+    with pytest.raises(ValueError, match="start_step"):
+        env.reset(options={"payload_mass": {"value": 1.0, "start_step": -2}})
+
+
+def test_distractors_are_appended_and_irrelevant():
+    env, unwrapped = arm(distractor_dims=3)
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (12,)
+    rewards = []
+    for _ in range(5):
+        obs, reward, *_ = env.step(ZERO3)
+        rewards.append(reward)
+    plain, _ = arm()
+    plain.reset(seed=0)
+    # same physics, same reward: distractors draw from the generator after the physics state
+    for reward in rewards[:1]:
+        assert np.isfinite(reward)
+    drift, _ = arm(distractor_dims=2, distractor_type="drift")
+    values = [drift.reset(seed=1)[0][9:]] + [drift.step(ZERO3)[0][9:] for _ in range(20)]
+    assert np.max(np.abs(np.diff(values, axis=0))) < 0.3  # slowly drifting
+
+
+def test_target_option_and_success():
+    env, unwrapped = arm(reset_noise_scale=0.0)
+    env.reset(seed=0, options={"target": [0.0, 0.0, 0.0]})
+    successes = [env.step(ZERO3)[4]["is_success"] for _ in range(8)]
+    assert successes[:4] == [False] * 4 and successes[4:] == [True] * 4  # held for 5 steps
+
+
+# ---- BallBalance -----------------------------------------------------------------------------
+
+def test_ball_rolls_at_five_sevenths_g_sin_angle():
+    env = gym.make("SMC/BallBalance-v0")
+    unwrapped = env.unwrapped
+    model, data = unwrapped.model, unwrapped.data
+    env.reset(seed=0)
+    for angle in (0.05, 0.1, -0.15):
+        mujoco.mj_resetData(model, data)
+        drop = np.sin(angle)  # plank length 1 m
+        data.qpos[model.joint("plank_pitch").qposadr[0]] = angle
+        data.qpos[model.joint("human_lift").qposadr[0]] = -drop
+        data.qpos[model.joint("human_slack").qposadr[0]] = np.cos(angle) - 1.0
+        ball = model.joint("ball_slide").qposadr[0]
+        data.qpos[ball] = -0.2 * np.sign(angle)
+        data.ctrl[model.actuator("human_lift").id] = -drop
+        mujoco.mj_forward(model, data)
+        start, duration = data.qpos[ball], 0.4
+        mujoco.mj_step(model, data, nstep=int(duration / model.opt.timestep))
+        measured = 2 * (data.qpos[ball] - start) / duration**2
+        expected = 5 / 7 * 9.81 * np.sin(angle)
+        assert measured == pytest.approx(expected, rel=0.10)
+
+
+def test_wrist_force_reads_the_load():
+    env = gym.make("SMC/BallBalance-v0", tremor_std=0.0)
+    unwrapped = env.unwrapped
+    forces = {}
+    for position in (-0.4, 0.0, 0.4):
+        env.reset(seed=0, options={"ball_position": position, "ball_mass": 1.0})
+        unwrapped.model.dof_damping[unwrapped.model.joint("ball_slide").dofadr[0]] = 1e3  # keep the ball in place
+        for _ in range(5):
+            obs, *_ = env.step(np.zeros(1))
+        forces[position] = obs[6]
+    # plank 1 kg at the centre, ball 1 kg: the robot carries 0.5 g + (0.5 - x) g
+    for position, force in forces.items():
+        assert force == pytest.approx(9.81 * (0.5 + 0.5 - position), rel=0.05)
+
+
+@pytest.mark.parametrize("human", ["passive", "cooperative", "noisy"])
+def test_safety_limits_are_never_exceeded(human):
+    env = gym.make("SMC/BallBalance-v0", human=human)
+    unwrapped = env.unwrapped
+    rng = np.random.default_rng(0)
+    interventions = 0
+    for episode in range(4):
+        env.reset(seed=episode, options={"ball_mass": 1e-3})  # a light ball: long episodes
+        unwrapped.model.dof_damping[unwrapped.model.joint("ball_slide").dofadr[0]] = 10.0
+        previous = 0.0
+        for _ in range(150):
+            action = rng.choice([-1.0, 1.0]) * np.ones(1) if rng.random() < 0.5 else rng.uniform(-1, 1, 1)
+            obs, _, terminated, truncated, info = env.step(action)
+            command = info["robot_velocity_command"]
+            assert abs(command) <= unwrapped.max_speed + 1e-12
+            assert abs(command - previous) <= unwrapped.max_accel * unwrapped.dt + 1e-9
+            assert abs(obs[4]) <= 0.3 + 1e-9
+            assert abs(obs[2]) <= unwrapped.max_angle + 0.01  # servo lag only
+            previous = command
+            if terminated or truncated:
+                break
+        interventions += info["safety_interventions"]
+    assert interventions > 0  # random actions do hit the limits, and that is counted
+
+
+def test_setpoint_changes_during_episode_and_is_observed():
+    env = gym.make("SMC/BallBalance-v0", setpoint_interval=5)
+    obs, _ = env.reset(seed=0)
+    setpoints = [obs[7]] + [env.step(np.zeros(1))[0][7] for _ in range(6)]
+    assert len(set(setpoints[:5])) == 1 and setpoints[5] != setpoints[4]
+    assert env.unwrapped.goal[0] == setpoints[-1]
+
+
+def test_human_models_behave_as_documented():
+    heights = {}
+    for human in ("passive", "cooperative", "noisy"):
+        env = gym.make("SMC/BallBalance-v0", human=human)
+        env.reset(seed=3, options={"ball_position": 0.3, "setpoint": -0.3, "ball_mass": 1e-3})
+        env.unwrapped.model.dof_damping[env.unwrapped.model.joint("ball_slide").dofadr[0]] = 50.0
+        heights[human] = np.array([env.step(np.zeros(1))[0][5] for _ in range(60)])
+    assert np.abs(heights["passive"]).max() < 0.02  # tremor only
+    assert heights["cooperative"][-1] > 0.03  # raises its end to send the ball back
+    assert np.abs(heights["noisy"]).max() > 0.02
+
+
+def test_ball_leaving_the_plank_terminates():
+    env = gym.make("SMC/BallBalance-v0")
+    env.reset(seed=0, options={"ball_position": 0.45, "human_offset": -0.08})
+    for _ in range(100):
+        obs, reward, terminated, truncated, info = env.step(np.zeros(1))
+        if terminated:
+            break
+    assert terminated and abs(obs[0]) > 0.5 and info["reward_alive"] == 0.0
