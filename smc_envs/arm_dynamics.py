@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -12,6 +13,15 @@ from smc_envs.base import SMCMujocoEnv
 
 DEFAULT_CAMERA_CONFIG = {"distance": 2.2, "azimuth": 90.0, "elevation": -5.0, "lookat": np.array([0.0, 0.0, 0.7])}
 JOINTS = ("shoulder", "elbow", "wrist")
+LINK_LENGTHS = np.array([0.30, 0.25, 0.15])
+SHOULDER_POSITION = np.array([0.0, 0.0, 1.0])
+
+
+def fingertip_position(joint_angles: np.ndarray) -> np.ndarray:
+    """Forward kinematics of the planar arm: the fingertip in world coordinates (m)."""
+    absolute = np.cumsum(joint_angles)
+    offsets = LINK_LENGTHS[:, None] * np.stack((-np.sin(absolute), np.zeros(3), -np.cos(absolute)), axis=1)
+    return SHOULDER_POSITION + offsets.sum(axis=0)
 
 
 class ArmDynamicsEnv(SMCMujocoEnv):
@@ -195,9 +205,14 @@ class ArmDynamicsEnv(SMCMujocoEnv):
     def _setup_task(self) -> None:
         self._joint_qpos = np.array([self.model.joint(name).qposadr[0] for name in JOINTS])
         self._joint_dof = np.array([self.model.joint(name).dofadr[0] for name in JOINTS])
+        if not (np.all(np.diff(self._joint_qpos) == 1) and np.all(np.diff(self._joint_dof) == 1)):
+            raise KeyError("the joints shoulder, elbow, wrist in this order, one after another")
+        self._qpos_slice = slice(self._joint_qpos[0], self._joint_qpos[0] + 3)
+        self._qvel_slice = slice(self._joint_dof[0], self._joint_dof[0] + 3)
         self._lock_ids = np.array([self.model.equality(f"lock_{name}").id for name in JOINTS])
         self._payload_body = self.model.body("payload").id
         self._payload_geom = self.model.geom("payload").id
+        self._target_mocap = self.model.body_mocapid[self.model.body("target_marker").id]
         for name in JOINTS:
             self.model.actuator(name)
         if self.model.nu != 3:
@@ -210,7 +225,7 @@ class ArmDynamicsEnv(SMCMujocoEnv):
         qpos = self.init_qpos + self.np_random.uniform(-noise, noise, size=self.model.nq)
         qvel = self.init_qvel + self.np_random.uniform(-noise, noise, size=self.model.nv)
         self.set_state(qpos, qvel)
-        self._target = self.np_random.uniform(-self.target_range, self.target_range, size=3)
+        self._set_target(self.np_random.uniform(-self.target_range, self.target_range, size=3))
         if self.distractor_type == "noise":
             self._distractors = self.np_random.standard_normal(self.distractor_dims)
         else:
@@ -220,7 +235,11 @@ class ArmDynamicsEnv(SMCMujocoEnv):
         target = np.asarray(value, dtype=np.float64)
         if target.shape != (3,) or not np.isfinite(target).all():
             raise ValueError(f"reset option 'target' must be 3 finite joint angles (rad), got {value!r}")
-        self._target = target.copy()
+        self._set_target(target.copy())
+
+    def _set_target(self, target: np.ndarray) -> None:
+        self._target = target
+        self.data.mocap_pos[self._target_mocap] = fingertip_position(target)
 
     def _simulate(self, action: np.ndarray) -> None:
         self.do_simulation(action, self.frame_skip)
@@ -231,8 +250,8 @@ class ArmDynamicsEnv(SMCMujocoEnv):
             self._distractors = eps if self.distractor_type == "noise" else 0.98 * self._distractors + 0.05 * eps
 
     def _state_obs(self) -> np.ndarray:
-        qpos = self.data.qpos[self._joint_qpos]
-        qvel = self.data.qvel[self._joint_dof]
+        qpos = self.data.qpos[self._qpos_slice]
+        qvel = self.data.qvel[self._qvel_slice]
         return np.concatenate((qpos, qvel, self._target, self._distractors))
 
     def dense_reward_terms(self, obs: Any, action: Any, next_obs: Any) -> dict[str, Any]:
@@ -244,15 +263,16 @@ class ArmDynamicsEnv(SMCMujocoEnv):
             "ctrl": -self.reward_ctrl_weight * (action**2).sum(-1),
         }
 
-    def _task_error(self) -> float:
-        return float(np.linalg.norm(self.data.qpos[self._joint_qpos] - self._target))
+    def _task_error(self, state: np.ndarray) -> float:
+        offset = state[0:3] - state[6:9]
+        return math.sqrt(offset @ offset)
 
-    def _success_condition(self) -> bool:
-        still = np.linalg.norm(self.data.qvel[self._joint_dof]) < 0.1
-        return bool(self._task_error() < 0.05 and still)
+    def _success_condition(self, state: np.ndarray, task_error: float) -> bool:
+        velocity = state[3:6]
+        return task_error < 0.05 and velocity @ velocity < 0.1**2
 
-    def _task_state(self) -> np.ndarray:
-        return self._state_obs()[:9]
+    def _task_state(self, state: np.ndarray) -> np.ndarray:
+        return state[:9]
 
     @property
     def goal(self) -> np.ndarray:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -29,9 +30,9 @@ class BallBalanceEnv(SMCMujocoEnv):
     learns, from its own data, how its motion and its partner's move the ball.
 
     The ball rolls without slipping (modelled by its slide joint's armature, 2/5 of its mass,
-    so it accelerates at 5/7 g sin(angle)); the plank's far end is tied to the human's hand
-    by a connect constraint, the hand yielding horizontally; a force sensor at the robot's
-    wrist reads the load the gripper carries.
+    so it accelerates at 5/7 g sin(angle)); the human's hand is a vertical spring-damper on
+    the plank's far end (500 N/m, 25 N s/m) that yields horizontally; a force sensor at the
+    robot's wrist reads the load the gripper carries.
 
     Human partner models (`human=`):
     - `"passive"`: holds its end at rest height with tremor, an AR(1) process
@@ -241,7 +242,6 @@ class BallBalanceEnv(SMCMujocoEnv):
         self._pitch_q = model.joint("plank_pitch").qposadr[0]
         self._pitch_v = model.joint("plank_pitch").dofadr[0]
         self._robot_q = model.joint("robot_lift").qposadr[0]
-        self._human_q = model.joint("human_lift").qposadr[0]
         self._robot_act = model.actuator("robot_lift").id
         self._robot_actadr = model.actuator_actadr[self._robot_act]
         self._human_act = model.actuator("human_lift").id
@@ -312,7 +312,7 @@ class BallBalanceEnv(SMCMujocoEnv):
         """Advance the human model one control step and set its servo target."""
         rng = self.np_random
         self._tremor = 0.9 * self._tremor + self.tremor_std * rng.standard_normal()
-        ball, ball_velocity = self.data.qpos[self._ball_q], self.data.qvel[self._ball_v]
+        ball, ball_velocity = float(self.data.qpos[self._ball_q]), float(self.data.qvel[self._ball_v])
         self._seen.append((ball - self._setpoint, ball_velocity))
         if len(self._seen) > self.reaction_delay + 1:
             self._seen.pop(0)
@@ -327,9 +327,9 @@ class BallBalanceEnv(SMCMujocoEnv):
             desired = self._human_intent
         else:
             desired = 0.0
-        desired = float(np.clip(desired + self._tremor, -HUMAN_RANGE, HUMAN_RANGE))
+        desired = min(max(desired + self._tremor, -HUMAN_RANGE), HUMAN_RANGE)
         step = HUMAN_MAX_SPEED * self.dt
-        self._human_target += float(np.clip(desired - self._human_target, -step, step))
+        self._human_target += min(max(desired - self._human_target, -step), step)
         self.data.ctrl[self._human_act] = self._human_target
 
     def _safe_velocity(self, requested: float) -> float:
@@ -351,7 +351,7 @@ class BallBalanceEnv(SMCMujocoEnv):
             """Largest speed that can run one step and then brake within `room`."""
             if room <= 0.0:
                 return 0.0
-            return accel * (-1.5 * dt + np.sqrt(2.25 * dt**2 + 2.0 * room / accel))
+            return accel * (-1.5 * dt + math.sqrt(2.25 * dt**2 + 2.0 * room / accel))
 
         target = float(self.data.act[self._robot_actadr])
         human, gap, limit = self._human_target, self._max_height_gap, self._height_limit
@@ -377,14 +377,21 @@ class BallBalanceEnv(SMCMujocoEnv):
 
     # ---- observations and rewards --------------------------------------------------------------
     def _wrist_force(self) -> float:
+        """Vertical force (N) the robot's gripper exerts on the plank.
+
+        MuJoCo's force sensor gives the force the parent must supply to the plank subtree
+        from the subtree's motion and external forces; the human's hand acts through an
+        actuator (a generalised force), which the sensor does not see, so it is subtracted.
+        """
         rotation = self.data.site_xmat[self._wrist_site].reshape(3, 3)
-        return float(rotation[2] @ self.data.sensordata[self._force_adr])
+        supported = rotation[2] @ self.data.sensordata[self._force_adr]
+        return float(supported - self.data.actuator_force[self._human_act])
 
     def _state_obs(self) -> np.ndarray:
         qpos, qvel = self.data.qpos, self.data.qvel
         return np.array([
             qpos[self._ball_q], qvel[self._ball_v], qpos[self._pitch_q], qvel[self._pitch_v],
-            qpos[self._robot_q], qpos[self._human_q], self._wrist_force(), self._setpoint, self._velocity_command,
+            qpos[self._robot_q], self.data.actuator_length[self._human_act], self._wrist_force(), self._setpoint, self._velocity_command,
         ])
 
     def dense_reward_terms(self, obs: Any, action: Any, next_obs: Any) -> dict[str, Any]:
@@ -395,23 +402,24 @@ class BallBalanceEnv(SMCMujocoEnv):
             "ctrl": -self.reward_ctrl_weight * (action**2).sum(-1),
         }
 
-    def _task_error(self) -> float:
-        return float(abs(self.data.qpos[self._ball_q] - self._setpoint))
+    def _task_error(self, state: np.ndarray) -> float:
+        return abs(state[0] - state[7])
 
-    def _success_condition(self) -> bool:
-        return self._task_error() <= 0.05
+    def _success_condition(self, state: np.ndarray, task_error: float) -> bool:
+        return task_error <= 0.05
 
-    def _terminated(self) -> bool:
-        return bool(abs(self.data.qpos[self._ball_q]) > PLANK_LENGTH / 2)
+    def _terminated(self, state: np.ndarray) -> bool:
+        return abs(state[0]) > PLANK_LENGTH / 2
 
-    def _task_state(self) -> np.ndarray:
-        state = self._state_obs()
-        return np.concatenate((state[[0, 1, 2, 3, 4, 5, 7, 8]], [self._human_target]))
+    def _task_state(self, state: np.ndarray) -> np.ndarray:
+        task_state = state.copy()
+        task_state[6] = self._human_target  # the partner's intent replaces the wrist force
+        return task_state
 
-    def _extra_info(self) -> dict[str, Any]:
+    def _extra_info(self, state: np.ndarray) -> dict[str, Any]:
         return {
-            "plank_angle": float(self.data.qpos[self._pitch_q]),
-            "wrist_force": self._wrist_force(),
+            "plank_angle": float(state[2]),
+            "wrist_force": float(state[6]),
             "robot_velocity_command": self._velocity_command,
             "human_target": self._human_target,
             **self._safety,

@@ -35,16 +35,10 @@ ASSETS_DIR = os.path.join(os.path.dirname(__file__), "assets")
 OBS_MODES_ALL = ("state", "features", "pixels", "dict")
 REWARD_MODES = ("dense", "terminal", "qualitative")
 QUALITATIVE_LABELS = ("bad", "fair", "good", "excellent")
+_INSTABILITY_WARNINGS = np.array([int(mujoco.mjtWarning.mjWARN_BADQACC), int(mujoco.mjtWarning.mjWARN_BADQPOS), int(mujoco.mjtWarning.mjWARN_BADQVEL)])
 
 # Rendering arguments passed through to Gymnasium's MujocoEnv.
 RENDER_KWARGS = ("camera_id", "camera_name", "default_camera_config", "max_geom", "visual_options")
-
-# Warnings MuJoCo raises when the integration blows up (it then resets mjData itself).
-_INSTABILITY_WARNINGS = (
-    mujoco.mjtWarning.mjWARN_BADQACC,
-    mujoco.mjtWarning.mjWARN_BADQPOS,
-    mujoco.mjtWarning.mjWARN_BADQVEL,
-)
 
 
 def resolve_asset_path(xml_file: str) -> str:
@@ -197,27 +191,27 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
         """
         raise NotImplementedError
 
-    def _task_error(self) -> float:
-        """The task error in physical units (task_error_unit)."""
+    def _task_error(self, state: np.ndarray) -> float:
+        """The task error in physical units (task_error_unit), from the state observation."""
         raise NotImplementedError
 
-    def _success_condition(self) -> bool:
+    def _success_condition(self, state: np.ndarray, task_error: float) -> bool:
         """Whether the task is solved at this instant (is_success needs it held)."""
         raise NotImplementedError
 
-    def _terminated(self) -> bool:
+    def _terminated(self, state: np.ndarray) -> bool:
         """Task failure that ends the episode (ball off the plank, ...)."""
         return False
 
-    def _terminal_reward(self) -> float:
+    def _terminal_reward(self, task_error: float) -> float:
         """The reward of reward_mode="terminal", given on the last step: minus the task error."""
-        return -self._task_error()
+        return -task_error
 
-    def _task_state(self) -> np.ndarray:
+    def _task_state(self, state: np.ndarray) -> np.ndarray:
         """The full low-dimensional task state z."""
-        return self._state_obs()
+        return state
 
-    def _extra_info(self) -> dict[str, Any]:
+    def _extra_info(self, state: np.ndarray) -> dict[str, Any]:
         """Task-specific entries of info."""
         return {}
 
@@ -292,9 +286,10 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
         self._simulate(action)
         self._step_count += 1
 
-        unstable = self._sim_unstable()
+        # MuJoCo resets mjData itself when the integration blows up (bad qacc/qpos/qvel) and
+        # counts a warning; mj_resetData clears the counters, so any count means this episode.
+        unstable = bool(self.data.warning.number[_INSTABILITY_WARNINGS].any())
         if unstable:
-            # MuJoCo has already reset mjData; keep the last finite observation.
             state = self._last_state.copy()
             obs = {k: v.copy() for k, v in self._last_obs.items()} if isinstance(self._last_obs, dict) else self._last_obs.copy()
         else:
@@ -302,19 +297,21 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
             state = self._state_obs()
             obs = self._get_obs(state)
 
-        terminated = unstable or self._terminated()
+        error = self._task_error(state)
+        terminated = unstable or self._terminated(state)
         final = terminated or self._step_count >= self.episode_steps
         if self.reward_mode == "dense":
             terms = self.dense_reward_terms(self._last_state, action, state)
         elif self.reward_mode == "terminal":
-            terms = {"terminal": self._terminal_reward() if final else 0.0}
+            terms = {"terminal": self._terminal_reward(error) if final else 0.0}
         else:
-            terms = {"qualitative": float(self._qualitative()) if final else 0.0}
+            terms = {"qualitative": float(qualitative_category(error, self.qualitative_thresholds)) if final else 0.0}
         info = {f"reward_{name}": float(value) for name, value in terms.items()}
         reward = sum(info.values())
 
-        self._success_streak = self._success_streak + 1 if (not unstable and self._success_condition()) else 0
-        info.update(self._common_info(unstable))
+        solved = not unstable and self._success_condition(state, error)
+        self._success_streak = self._success_streak + 1 if solved else 0
+        info.update(self._common_info(state, error, unstable))
         self._last_state, self._last_obs = state, obs
         if self.render_mode == "human":
             self.render()
@@ -338,29 +335,19 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
         return self._last_obs, self._get_reset_info()
 
     def _get_reset_info(self) -> dict[str, Any]:
-        return self._common_info(False)
+        return self._common_info(self._last_state, self._task_error(self._last_state), False)
 
-    def _common_info(self, unstable: bool) -> dict[str, Any]:
-        error = self._task_error()
+    def _common_info(self, state: np.ndarray, error: float, unstable: bool) -> dict[str, Any]:
         info = {
-            "is_success": bool(self._success_streak >= self.success_hold_steps),
+            "is_success": self._success_streak >= self.success_hold_steps,
             "task_error": float(error),
             "qualitative_reward": qualitative_category(error, self.qualitative_thresholds),
-            "task_state": self._task_state(),
+            "task_state": self._task_state(state),
             "sim_unstable": bool(unstable),
             "perturbation_active": self._perturbation_active,
         }
-        info.update(self._extra_info())
+        info.update(self._extra_info(state))
         return info
-
-    def _qualitative(self) -> int:
-        return qualitative_category(self._task_error(), self.qualitative_thresholds)
-
-    def _sim_unstable(self) -> bool:
-        warnings = self.data.warning
-        if any(warnings[w].number > 0 for w in _INSTABILITY_WARNINGS):
-            return True
-        return not (np.isfinite(self.data.qpos).all() and np.isfinite(self.data.qvel).all())
 
     def close(self) -> None:
         if self._obs_renderer is not None:

@@ -144,24 +144,26 @@ def test_target_option_and_success():
 # ---- BallBalance -----------------------------------------------------------------------------
 
 def test_ball_rolls_at_five_sevenths_g_sin_angle():
-    env = gym.make("SMC/BallBalance-v0")
+    env = gym.make("SMC/BallBalance-v0", tremor_std=0.0)
     unwrapped = env.unwrapped
     model, data = unwrapped.model, unwrapped.data
-    env.reset(seed=0)
-    for angle in (0.05, 0.1, -0.15):
-        mujoco.mj_resetData(model, data)
-        drop = np.sin(angle)  # plank length 1 m
-        data.qpos[model.joint("plank_pitch").qposadr[0]] = angle
-        data.qpos[model.joint("human_lift").qposadr[0]] = -drop
-        data.qpos[model.joint("human_slack").qposadr[0]] = np.cos(angle) - 1.0
-        ball = model.joint("ball_slide").qposadr[0]
-        data.qpos[ball] = -0.2 * np.sign(angle)
-        data.ctrl[model.actuator("human_lift").id] = -drop
-        mujoco.mj_forward(model, data)
-        start, duration = data.qpos[ball], 0.4
-        mujoco.mj_step(model, data, nstep=int(duration / model.opt.timestep))
+    ball_dof = model.joint("ball_slide").dofadr[0]
+    ball = model.joint("ball_slide").qposadr[0]
+    pitch = model.joint("plank_pitch").qposadr[0]
+    for offset in (-0.05, -0.1, 0.15):
+        env.reset(seed=0, options={"ball_position": 0.25 if offset > 0 else -0.25})
+        data.ctrl[model.actuator("human_lift").id] = offset  # tilt the plank, hold the ball meanwhile
+        model.dof_damping[ball_dof] = 1e4
+        mujoco.mj_step(model, data, nstep=150)
+        model.dof_damping[ball_dof] = 0.0
+        data.qvel[ball_dof] = 0.0
+        start, angles, duration = data.qpos[ball], [], 0.4
+        for _ in range(int(duration / model.opt.timestep)):
+            mujoco.mj_step(model, data)
+            angles.append(data.qpos[pitch])
         measured = 2 * (data.qpos[ball] - start) / duration**2
-        expected = 5 / 7 * 9.81 * np.sin(angle)
+        expected = 5 / 7 * 9.81 * np.sin(np.mean(angles))
+        assert abs(np.mean(angles)) > 0.04
         assert measured == pytest.approx(expected, rel=0.10)
 
 

@@ -5,13 +5,14 @@ Cholesky factors, O(n^2) append/remove, analytic input gradients of the predicti
 mean/variance, LML hyperparameter fitting and pickle-free serialisation.
 """
 
-from smc_agents.gp.exact import ExactGP, log_marginal_likelihood
+from smc_agents.gp.exact import ExactGP, log_marginal_likelihood, pairwise_sq_diffs
 from smc_agents.gp.kernel import scaled_sq_dist, se_kernel
 from smc_agents.gp.linalg import chol_append, chol_delete, chol_update, robust_cholesky
 
 __all__ = [
     "ExactGP",
     "log_marginal_likelihood",
+    "pairwise_sq_diffs",
     "se_kernel",
     "scaled_sq_dist",
     "robust_cholesky",

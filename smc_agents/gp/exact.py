@@ -20,26 +20,50 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 import scipy.linalg
+import scipy.linalg.lapack
 import scipy.optimize
 from scipy.linalg import blas
 
-from smc_agents.gp.kernel import scaled_sq_dist, se_kernel
+from smc_agents.gp.kernel import se_kernel
 from smc_agents.gp.linalg import chol_append, chol_delete, robust_cholesky
 
 _LOG_2PI = float(np.log(2.0 * np.pi))
 STATE_DICT_VERSION = 1
-# Up to this many queries, K^-1 k uses one BLAS symv per output and query (reads half of
-# K^-1, memory bound); beyond it a batched matmul is faster.
+# For at most this many queries and at least _SYMV_MIN_POINTS training points, K^-1 k
+# uses one BLAS symv per output and query (reads half of K^-1; the single-query cost is
+# memory bound); otherwise one batched matmul is faster.
 _SYMV_MAX_QUERIES = 2
+_SYMV_MIN_POINTS = 200
+
+
+def _chol_inverse(R: np.ndarray) -> np.ndarray:
+    """Symmetric ``K^-1`` from the upper factor ``R`` (``K = R^T R``) via LAPACK potri."""
+    # R.T is a Fortran-ordered view of the lower factor, so potri works without a copy.
+    inv_lower, info = scipy.linalg.lapack.dpotri(R.T, lower=1)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"dpotri failed (info={info})")
+    lower = np.tril(inv_lower)
+    return lower + np.tril(lower, -1).T
+
+
+def pairwise_sq_diffs(X: np.ndarray) -> np.ndarray:
+    """Per-dimension squared differences ``(x_ij - x_kj)^2``, shape (d, n, n).
+
+    Precomputed once per hyperparameter fit (d * n^2 floats) and shared by all outputs,
+    restarts and iterations.
+    """
+    X = np.asarray(X, dtype=np.float64)
+    return np.stack([np.square(np.subtract.outer(X[:, j], X[:, j])) for j in range(X.shape[1])])
 
 
 def log_marginal_likelihood(
-    X: np.ndarray,
+    X: np.ndarray | None,
     y: np.ndarray,
     log_lengthscales: np.ndarray,
     log_signal_var: float,
     log_noise_var: float,
     max_jitter: float = 1e-4,
+    sq_diffs: np.ndarray | None = None,
 ) -> tuple[float, np.ndarray]:
     """Log marginal likelihood of a single-output SE-ARD GP and its analytic gradient.
 
@@ -47,28 +71,32 @@ def log_marginal_likelihood(
     Returns ``(lml, grad)`` with ``grad`` w.r.t. ``[log_lengthscales (d), log_signal_var,
     log_noise_var]``, using ``dlml/dtheta = 0.5 tr((alpha alpha^T - K^-1) dK/dtheta)``.
     A jitter needed for the Cholesky is treated as a constant (no gradient).
+    ``sq_diffs`` (from ``pairwise_sq_diffs(X)``) avoids recomputing the distances; ``X``
+    is then unused and may be None.
     """
-    X = np.asarray(X, dtype=np.float64)
+    if sq_diffs is None:
+        sq_diffs = pairwise_sq_diffs(X)
     y = np.asarray(y, dtype=np.float64).reshape(-1)
-    n, d = X.shape
-    ls = np.exp(np.asarray(log_lengthscales, dtype=np.float64).reshape(d))
+    d, n, _ = sq_diffs.shape
+    inv_l2 = np.exp(-2.0 * np.asarray(log_lengthscales, dtype=np.float64).reshape(d))
     sf2 = float(np.exp(log_signal_var))
     sn2 = float(np.exp(log_noise_var))
 
-    Ksig = sf2 * np.exp(-0.5 * scaled_sq_dist(X, X, ls[None])[0])
+    sq = np.tensordot(inv_l2, sq_diffs, axes=1)  # (n, n)
+    Ksig = np.exp(-0.5 * sq)
+    Ksig *= sf2
     K = Ksig.copy()
     K.flat[:: n + 1] += sn2
     R, _ = robust_cholesky(K, sf2 + sn2, max_jitter)
-    alpha = scipy.linalg.cho_solve((R, False), y, check_finite=False)
-    lml = -0.5 * y @ alpha - np.sum(np.log(np.diag(R))) - 0.5 * n * _LOG_2PI
+    z = scipy.linalg.solve_triangular(R, y, trans="T", check_finite=False)
+    alpha = scipy.linalg.solve_triangular(R, z, check_finite=False)
+    lml = -0.5 * z @ z - np.sum(np.log(np.diag(R))) - 0.5 * n * _LOG_2PI
 
-    Kinv = scipy.linalg.cho_solve((R, False), np.eye(n), check_finite=False)
-    W = np.outer(alpha, alpha) - Kinv
+    W = np.outer(alpha, alpha)
+    W -= _chol_inverse(R)
     M = W * Ksig
     grad = np.empty(d + 2)
-    for j in range(d):
-        diff2 = np.square(np.subtract.outer(X[:, j], X[:, j]))
-        grad[j] = 0.5 * np.sum(M * diff2) / ls[j] ** 2
+    grad[:d] = 0.5 * np.tensordot(sq_diffs, M, axes=([1, 2], [0, 1])) * inv_l2
     grad[d] = 0.5 * np.sum(M)
     grad[d + 1] = 0.5 * sn2 * np.trace(W)
     return float(lml), grad
@@ -244,9 +272,9 @@ class ExactGP:
             B = scipy.linalg.solve_triangular(self._R[o], R12, lower=False, check_finite=False)
             T = scipy.linalg.solve_triangular(R22, np.eye(k), lower=False, check_finite=False)
             W = B @ T
-            top = Kinv_new[o, :n, :n]
-            top[...] = self._Kinv[o]
-            top += W @ W.T
+            # (numpy's matmul is slow for a thin inner dimension, hence np.outer for k = 1)
+            WWt = np.outer(W[:, 0], W[:, 0]) if k == 1 else W @ W.T
+            np.add(self._Kinv[o], WWt, out=Kinv_new[o, :n, :n])
             Kinv_new[o, :n, n:] = -(W @ T.T)
             Kinv_new[o, n:, :n] = Kinv_new[o, :n, n:].T
             Kinv_new[o, n:, n:] = T @ T.T
@@ -264,11 +292,12 @@ class ExactGP:
         matching inverse downdate, O(n^2) per point. Hyperparameters are kept.
         """
         n = self.n_points
-        idx = np.unique(np.asarray(index, dtype=np.int64).reshape(-1) % max(n, 1))
+        idx = np.asarray(index, dtype=np.int64).reshape(-1)
         if idx.size == 0:
             return self
-        if n == 0:
-            raise IndexError("remove() on a GP without data")
+        if np.any(idx >= n) or np.any(idx < -n):
+            raise IndexError(f"index {index} out of range for a GP with {n} points")
+        idx = np.unique(idx % n)
         R, Kinv = self._R, self._Kinv
         for i in idx[::-1]:  # descending, so earlier indices stay valid
             i = int(i)
@@ -372,6 +401,7 @@ class ExactGP:
         y_var = Yc.var(axis=0)
         y_var = np.where(y_var > 0.0, y_var, 1.0)
         log_snr2 = 2.0 * np.log(self.snr_max)
+        sq_diffs = pairwise_sq_diffs(self.X)
 
         for o in range(D):
             bounds = np.empty((d + 2, 2))
@@ -398,7 +428,7 @@ class ExactGP:
                     res = scipy.optimize.minimize(
                         self._objective,
                         t0,
-                        args=(self.X, Yc[:, o]),
+                        args=(sq_diffs, Yc[:, o]),
                         jac=True,
                         method="L-BFGS-B",
                         bounds=bounds,
@@ -416,11 +446,11 @@ class ExactGP:
         self._refactor()
         return self
 
-    def _objective(self, theta: np.ndarray, X: np.ndarray, y: np.ndarray):
+    def _objective(self, theta: np.ndarray, sq_diffs: np.ndarray, y: np.ndarray):
         """Negative LML in the fit parametrisation ``(log l, log sf^2, log(sn^2/sf^2))``."""
         d = self.input_dim
         lml, g = log_marginal_likelihood(
-            X, y, theta[:d], theta[d], theta[d] + theta[d + 1], self.max_jitter
+            None, y, theta[:d], theta[d], theta[d] + theta[d + 1], self.max_jitter, sq_diffs
         )
         grad = np.concatenate([g[:d], [g[d] + g[d + 1], g[d + 1]]])
         return -lml, -grad
@@ -502,12 +532,10 @@ class ExactGP:
         if n:
             sf2, sn2 = self.signal_var, self.noise_var
             K = se_kernel(self.X, self.X, self.log_lengthscales, self.log_signal_var)
-            eye = np.eye(n)
             for o in range(D):
                 K[o].flat[:: n + 1] += sn2[o]
                 self._R[o], self._jitter[o] = robust_cholesky(K[o], sf2[o] + sn2[o], self.max_jitter)
-                Kinv = scipy.linalg.cho_solve((self._R[o], False), eye, check_finite=False)
-                self._Kinv[o] = 0.5 * (Kinv + Kinv.T)
+                self._Kinv[o] = _chol_inverse(self._R[o])
         self._update_targets()
         self._update_query_cache()
 
@@ -518,7 +546,9 @@ class ExactGP:
         Yc = self.Y - self.y_mean
         self._alpha = np.empty((self.output_dim, n))
         for o in range(self.output_dim):
-            self._alpha[o] = scipy.linalg.cho_solve((self._R[o], False), Yc[:, o], check_finite=False)
+            # Two triangular solves (no copy of the C-ordered R, unlike cho_solve).
+            z = scipy.linalg.solve_triangular(self._R[o], Yc[:, o], trans="T", check_finite=False)
+            self._alpha[o] = scipy.linalg.solve_triangular(self._R[o], z, check_finite=False)
 
     def _update_query_cache(self) -> None:
         """Scaled, centred training inputs used by the fast cross-kernel."""
@@ -542,7 +572,7 @@ class ExactGP:
     def _kinv_times(self, k: np.ndarray) -> np.ndarray:
         """``k K^-1`` for cross-kernel rows ``k`` (D, m, n), per output."""
         m = k.shape[1]
-        if m > _SYMV_MAX_QUERIES or self.n_points == 0:
+        if m > _SYMV_MAX_QUERIES or self.n_points < _SYMV_MIN_POINTS:
             return k @ self._Kinv
         out = np.empty_like(k)
         for o in range(self.output_dim):

@@ -12,6 +12,9 @@
   </default>
   <worldbody>
     <camera name="observer" pos="0 -1.9 0.9" xyaxes="1 0 0 0 0 1" fovy="45"/>
+    <body name="target_marker" mocap="true" pos="0 0 0.3">
+      <geom name="target_marker" type="sphere" size="0.03" material="target"/>
+    </body>
     <geom name="stand" type="box" pos="0 0.08 0.5" size="0.04 0.04 0.5" material="joint"/>
     <body name="upper_arm" pos="0 0 1.0">
       <joint name="shoulder" range="-2.6 2.6"/>

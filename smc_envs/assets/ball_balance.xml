@@ -7,8 +7,8 @@
      - ball_slide: the ball rolling in the plank's groove, 0 at the plank centre. Rolling
        without slipping is modelled by the joint's armature: a solid ball's rotational
        inertia over r^2 (2/5 m), so that it accelerates at 5/7 g sin(angle);
-     - human_lift / human_slack: the partner's vertical servo and horizontal compliance,
-       tied to the plank's end by a connect constraint. -->
+     - human_lift: the partner's hand, a vertical servo acting at the plank's far end
+       (it exerts no horizontal force, so the hand yields as the plank tilts). -->
 <mujoco model="ball_balance">
   <include file="common_visual.xml"/>
   <compiler angle="radian" autolimits="true"/>
@@ -30,24 +30,21 @@
         <geom name="plank" type="box" pos="0.5 0 0" size="0.5 0.05 0.01" mass="1.0" material="wood"/>
         <geom name="groove_left" type="box" pos="0.5 0.035 0.02" size="0.5 0.006 0.01" mass="0" material="wood"/>
         <geom name="groove_right" type="box" pos="0.5 -0.035 0.02" size="0.5 0.006 0.01" mass="0" material="wood"/>
+        <site name="human_grip" pos="1.0 0 0" size="0.01"/>
+        <geom name="human_hand" type="sphere" pos="1.02 0 0" size="0.04" mass="0" material="human"/>
         <body name="ball" pos="0.5 0 0.035">
           <joint name="ball_slide" type="slide" axis="1 0 0" damping="0.002" armature="0.04"/>
           <geom name="ball" type="sphere" size="0.025" mass="0.1" material="ball"/>
         </body>
       </body>
     </body>
-    <body name="human_hand" pos="1.0 0 1.0">
-      <joint name="human_slack" type="slide" axis="1 0 0" damping="20"/>
-      <joint name="human_lift" type="slide" axis="0 0 1" range="-0.3 0.3" damping="120"/>
-      <geom name="human_hand" type="sphere" size="0.04" mass="0.5" material="human"/>
-    </body>
+    <site name="human_rest" pos="1.0 0 1.0" size="0.01"/>
   </worldbody>
-  <equality>
-    <connect name="human_grip" body1="plank" body2="human_hand" anchor="1.0 0 0"/>
-  </equality>
   <actuator>
     <intvelocity name="robot_lift" joint="robot_lift" kp="3000" actrange="-0.3 0.3" ctrlrange="-1 1"/>
-    <position name="human_lift" joint="human_lift" kp="3000" ctrlrange="-0.3 0.3"/>
+    <!-- The human's hand: a vertical spring-damper on the plank's end toward a target height
+         offset from human_rest (a Cartesian servo through a site transmission). -->
+    <position name="human_lift" site="human_grip" refsite="human_rest" gear="0 0 1 0 0 0" kp="500" kv="25" ctrlrange="-0.3 0.3"/>
   </actuator>
   <sensor>
     <force name="wrist_force" site="wrist"/>

@@ -1,0 +1,182 @@
+"""Environment throughput and memory benchmark, written into docs/benchmarks.md.
+
+    python benchmarks/bench_envs.py [--duration 3] [--memory-steps 100000] [--no-write]
+
+For each registered episodic task, in one run on one machine:
+- `env.step` throughput through `gymnasium.make` (Gymnasium's `benchmark_step`: random
+  actions, reset on episode end), against Gymnasium's `Reacher-v5` measured the same way;
+- the raw physics ceiling: `mj_step(model, data, nstep=frame_skip)` calls per second with
+  random controls (what `env.step` would reach with zero Python overhead);
+- pixel observations (64x64) and the bandit interface, for reference;
+- memory: resident set size after the first 1,000 steps, and after 100,000 more steps
+  and 1,000 resets, in a fresh process per task; the growth must stay under 5%.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import multiprocessing
+import os
+import platform
+import sys
+import time
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import gymnasium as gym  # noqa: E402
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+import psutil  # noqa: E402
+from gymnasium.utils.performance import benchmark_step  # noqa: E402
+
+import smc_envs  # noqa: E402
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+REPORT = os.path.join(ROOT, "docs", "benchmarks.md")
+START, END = "<!-- bench-envs:start -->", "<!-- bench-envs:end -->"
+TARGET_RATIO = 0.8
+MAX_GROWTH = 0.05
+
+
+def raw_physics_rate(env_id: str, duration: float) -> float:
+    """mj_step calls per second with nstep=frame_skip and random controls, reset every 200 calls."""
+    env = gym.make(env_id)
+    unwrapped = env.unwrapped
+    model, data, frame_skip = unwrapped.model, unwrapped.data, unwrapped.frame_skip
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    low, high = model.actuator_ctrlrange.T
+    calls, start = 0, time.perf_counter()
+    while time.perf_counter() - start < duration:
+        for _ in range(200):
+            data.ctrl[:] = rng.uniform(low, high)
+            mujoco.mj_step(model, data, nstep=frame_skip)
+        calls += 200
+        env.reset()
+    return calls / (time.perf_counter() - start)
+
+
+def bandit_rate(env_id: str, duration: float) -> tuple[float, float]:
+    """Bandit decisions per second and the episodic steps per second they amount to."""
+    env = gym.make(env_id)
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    decisions, steps, start = 0, 0, time.perf_counter()
+    while time.perf_counter() - start < duration:
+        _, _, _, _, info = env.step(env.action_space.sample())
+        env.reset()
+        decisions += 1
+        steps += info["rollout_steps"]
+    elapsed = time.perf_counter() - start
+    return decisions / elapsed, steps / elapsed
+
+
+def memory_probe(env_id: str, steps: int, resets: int, queue: multiprocessing.Queue) -> None:
+    """In a fresh process: RSS after 1,000 steps, then after `steps` steps and `resets` resets."""
+    process = psutil.Process()
+    env = gym.make(env_id)
+    env.reset(seed=0)
+    env.action_space.seed(0)
+
+    def run(n: int) -> None:
+        for _ in range(n):
+            _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+            if terminated or truncated:
+                env.reset()
+
+    run(1_000)
+    before = process.memory_info().rss
+    run(steps)
+    for _ in range(resets):
+        env.reset()
+    after = process.memory_info().rss
+    queue.put((before, after))
+
+
+def measure_memory(env_id: str, steps: int, resets: int) -> tuple[float, float]:
+    context = multiprocessing.get_context("spawn")
+    queue = context.Queue()
+    process = context.Process(target=memory_probe, args=(env_id, steps, resets, queue))
+    process.start()
+    before, after = queue.get()
+    process.join()
+    return before / 2**20, after / 2**20
+
+
+def machine_line() -> str:
+    return (
+        f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
+        f"mujoco {mujoco.__version__}, gymnasium {gym.__version__}, numpy {np.__version__}, "
+        f"MUJOCO_GL={os.environ.get('MUJOCO_GL')}"
+    )
+
+
+def run(duration: float, memory_steps: int, memory_resets: int) -> tuple[str, bool]:
+    """Measure everything; return the markdown section and whether every target is met."""
+    reacher = benchmark_step(gym.make("Reacher-v5"), target_duration=duration, seed=0)
+    reacher_raw = raw_physics_rate("Reacher-v5", duration)
+    print(f"Reacher-v5: {reacher:,.0f} steps/s (raw {reacher_raw:,.0f})", flush=True)
+    rows = [f"| Reacher-v5 (Gymnasium) | {reacher:,.0f} | 1.00 | {reacher_raw:,.0f} | - | - | - | - |"]
+    all_met = True
+    for name in smc_envs.TASKS:
+        env_id = f"SMC/{name}-v0"
+        sps = benchmark_step(gym.make(env_id), target_duration=duration, seed=0)
+        raw = raw_physics_rate(env_id, duration)
+        pixels = benchmark_step(gym.make(env_id, obs_mode="pixels"), target_duration=duration, seed=0)
+        decisions, bandit_steps = bandit_rate(f"SMC/{name}Bandit-v0", duration)
+        before, after = measure_memory(env_id, memory_steps, memory_resets)
+        ratio, growth = sps / reacher, after / before - 1.0
+        met = ratio >= TARGET_RATIO and growth <= MAX_GROWTH
+        all_met &= met
+        print(f"{env_id}: {sps:,.0f} steps/s ({ratio:.2f}x Reacher), raw {raw:,.0f}, pixels {pixels:,.0f}, "
+              f"bandit {decisions:.1f}/s, RSS {before:.1f} -> {after:.1f} MiB ({growth:+.1%})", flush=True)
+        rows.append(
+            f"| {env_id} | {sps:,.0f} | {ratio:.2f} | {raw:,.0f} | {pixels:,.0f} | {decisions:,.1f} ({bandit_steps:,.0f} steps/s) "
+            f"| {before:.1f} -> {after:.1f} ({growth:+.1%}) | {'yes' if met else '**no**'} |"
+        )
+    section = "\n".join([
+        START,
+        "## Environment throughput and memory",
+        "",
+        f"Measured {datetime.date.today().isoformat()} by `python benchmarks/bench_envs.py` on {machine_line()}.",
+        f"Steps/s through `gymnasium.make` with random actions (Gymnasium's `benchmark_step`, {duration:g} s each); "
+        "raw = `mj_step(nstep=frame_skip)` calls/s, the ceiling without Python; pixels = `obs_mode=\"pixels\"` at 64x64 "
+        "(software EGL); memory = resident set size after 1,000 steps -> after "
+        f"{memory_steps:,} more steps and {memory_resets:,} resets, in a fresh process. "
+        f"Targets: at least {TARGET_RATIO}x Reacher-v5 steps/s, memory growth at most {MAX_GROWTH:.0%}.",
+        "",
+        "| env | steps/s | x Reacher-v5 | raw physics steps/s | pixel-obs steps/s | bandit decisions/s | RSS MiB | targets met |",
+        "|---|---:|---:|---:|---:|---:|---:|:---:|",
+        *rows,
+        END,
+    ])
+    return section, all_met
+
+
+def write_section(section: str) -> None:
+    text = open(REPORT).read() if os.path.exists(REPORT) else "# Benchmarks\n\nEvery number here is written by a committed script; rerun it to refresh.\n"
+    if START in text and END in text:
+        text = text[: text.index(START)] + section + text[text.index(END) + len(END):]
+    else:
+        text = text.rstrip("\n") + "\n\n" + section + "\n"
+    with open(REPORT, "w") as handle:
+        handle.write(text)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--duration", type=float, default=3.0, help="seconds per throughput measurement")
+    parser.add_argument("--memory-steps", type=int, default=100_000)
+    parser.add_argument("--memory-resets", type=int, default=1_000)
+    parser.add_argument("--no-write", action="store_true", help="print only, leave docs/benchmarks.md alone")
+    args = parser.parse_args(argv)
+    section, all_met = run(args.duration, args.memory_steps, args.memory_resets)
+    if not args.no_write:
+        write_section(section)
+        print(f"wrote {REPORT}")
+    return 0 if all_met else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,162 @@
+"""Generate the env pages in docs/envs/ from the task classes' docstrings and signatures.
+
+    python docs/generate.py           # write every page and its rendered picture
+    python docs/generate.py --check   # fail if a page is stale (what the tests do)
+
+A page is the class docstring (Gymnasium's env-page sections) with a header table of the
+spaces and ids, and the "## Arguments" section filled with a table built from the
+constructor's signature and its docstring's `Args:` entries, so defaults can't drift.
+"""
+
+from __future__ import annotations
+
+import argparse
+import inspect
+import os
+import re
+import sys
+import textwrap
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import gymnasium as gym  # noqa: E402
+
+import smc_envs  # noqa: E402
+from smc_envs.bandit import BanditEnv, load_task_class  # noqa: E402
+
+DOCS_DIR = os.path.dirname(os.path.abspath(__file__))
+ENV_DIR = os.path.join(DOCS_DIR, "envs")
+IMAGE_SIZE = (480, 320)  # width, height of the page picture
+
+
+def snake_case(name: str) -> str:
+    return re.sub(r"(?<!^)(?=[A-Z])", "_", name).lower()
+
+
+def parse_args_section(docstring: str | None) -> dict[str, str]:
+    """Google-style `Args:` entries of a docstring: name -> one-line description."""
+    descriptions: dict[str, str] = {}
+    lines = inspect.cleandoc(docstring or "").splitlines()
+    inside, current = False, None
+    for line in lines:
+        if line.strip() == "Args:":
+            inside = True
+            continue
+        if inside:
+            if line and not line.startswith(" "):
+                break
+            match = re.match(r"^\s{4}(\*{0,2}\w+):\s*(.*)$", line)
+            if match:
+                current = match.group(1)
+                descriptions[current] = match.group(2).strip()
+            elif current and line.strip():
+                descriptions[current] += " " + line.strip()
+    return descriptions
+
+
+def format_default(value: object) -> str:
+    if isinstance(value, dict):
+        return "see code" if value else "{}"
+    return f"`{value!r}`"
+
+
+def arguments_table(cls: type) -> str:
+    """Markdown table of a constructor's parameters: name, type, default, description."""
+    signature = inspect.signature(cls.__init__)
+    descriptions = parse_args_section(cls.__init__.__doc__ or cls.__doc__)
+    rows = ["| Parameter | Type | Default | Description |", "|---|---|---|---|"]
+    for name, parameter in signature.parameters.items():
+        if name == "self" or parameter.kind in (parameter.VAR_KEYWORD, parameter.VAR_POSITIONAL):
+            continue
+        annotation = parameter.annotation if isinstance(parameter.annotation, str) else getattr(parameter.annotation, "__name__", str(parameter.annotation))
+        default = "required" if parameter.default is parameter.empty else format_default(parameter.default)
+        rows.append(f"| `{name}` | `{annotation}` | {default} | {descriptions.get(name, '')} |")
+    return "\n".join(rows)
+
+
+def env_page(name: str) -> str:
+    """The markdown page of task `name` (a key of smc_envs.TASKS)."""
+    entry_point, _ = smc_envs.TASKS[name]
+    cls = load_task_class(entry_point)
+    env_id, bandit_id = f"SMC/{name}-v0", f"SMC/{name}Bandit-v0"
+    env, bandit = gym.make(env_id), gym.make(bandit_id)
+    spec = gym.spec(env_id)
+    header = textwrap.dedent(
+        f"""\
+        # {name}
+
+        ![{name}](../images/{snake_case(name)}.png)
+
+        | | |
+        |---|---|
+        | Action Space | `{env.action_space}` |
+        | Observation Space | `{env.observation_space}` |
+        | import | `gymnasium.make("{env_id}")` |
+        | Episode length | {spec.max_episode_steps} steps, `dt` = {env.unwrapped.dt:g} s |
+        | Bandit | `gymnasium.make("{bandit_id}")`, action `{bandit.action_space}` |
+        """
+    )
+    env.close()
+    bandit.close()
+    body = inspect.cleandoc(cls.__doc__)
+    arguments = (
+        "## Arguments\n"
+        f"`gymnasium.make(\"{env_id}\", **kwargs)` takes these arguments; rendering arguments "
+        "(`camera_id`, `camera_name`, `max_geom`, `visual_options`) pass through to Gymnasium's `MujocoEnv`.\n\n"
+        f"{arguments_table(cls)}\n\n"
+        f"`gymnasium.make(\"{bandit_id}\", **kwargs)` takes the arguments above (they go to the task) and these:\n\n"
+        f"{arguments_table(BanditEnv)}\n"
+    )
+    if "## Arguments" not in body:
+        raise ValueError(f"{cls.__name__}'s docstring has no '## Arguments' section")
+    body = body.replace("## Arguments", arguments, 1)
+    return header + "\n" + body + "\n"
+
+
+def render_picture(name: str, path: str) -> None:
+    """Save a rendered frame of the task after a short seeded rollout."""
+    import numpy as np
+    from PIL import Image
+
+    width, height = IMAGE_SIZE
+    env = gym.make(f"SMC/{name}-v0", render_mode="rgb_array", width=width, height=height)
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    action = env.action_space.sample()
+    for _ in range(12):
+        env.step(action)
+    Image.fromarray(np.asarray(env.render())).save(path)
+    env.close()
+
+
+def page_path(name: str) -> str:
+    return os.path.join(ENV_DIR, f"{snake_case(name)}.md")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--check", action="store_true", help="only check that every page is current")
+    args = parser.parse_args(argv)
+    stale = []
+    for name in smc_envs.TASKS:
+        text = env_page(name)
+        path = page_path(name)
+        current = open(path).read() if os.path.exists(path) else None
+        if args.check:
+            if current != text:
+                stale.append(path)
+            continue
+        os.makedirs(ENV_DIR, exist_ok=True)
+        with open(path, "w") as handle:
+            handle.write(text)
+        os.makedirs(os.path.join(DOCS_DIR, "images"), exist_ok=True)
+        render_picture(name, os.path.join(DOCS_DIR, "images", f"{snake_case(name)}.png"))
+        print(f"wrote {path}")
+    if stale:
+        print("stale pages (run python docs/generate.py):", *stale, sep="\n  ")
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
