@@ -126,6 +126,12 @@ class ExactGP:
 
     Notes
     -----
+    Defaults before fitting: l = 1, sf^2 = 1, sn^2 = 0.01. After assigning the
+    ``log_*`` attributes directly call ``refactor()`` (``set_hyperparameters`` does it).
+    ``append``/``remove`` keep the current jitter and hyperparameters; the cached
+    ``K^-1`` accumulates rounding over very many updates, so an occasional
+    ``refactor()`` (or a ``fit``) resets it.
+
     PILCO enforces its bounds with a soft penalty; here they are hard L-BFGS-B box bounds
     on ``(log l, log sf^2, log(sn^2/sf^2))``, so inside the bounds the objective is the
     exact log marginal likelihood.
@@ -331,7 +337,7 @@ class ExactGP:
 
         The variance is the latent (noise-free) one unless ``include_noise``.
         """
-        Zq, k = self._cross_kernel(Xq)
+        _, k = self._cross_kernel(Xq)
         mean = np.einsum("omn,on->mo", k, self._alpha) + self.y_mean
         var = self.signal_var[:, None] - np.sum(k * self._kinv_times(k), axis=-1)
         np.maximum(var, 0.0, out=var)

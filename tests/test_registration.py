@@ -1,0 +1,73 @@
+"""Registration and v5 conventions: ids, make paths, the listing command, frame_skip, reset noise."""
+
+import subprocess
+import sys
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import smc_envs
+from conftest import EPISODIC_IDS
+from test_conformance import untolerated
+
+
+def test_every_task_has_an_episodic_and_a_bandit_id():
+    ids = smc_envs.registered_ids()
+    for name, (_, steps) in smc_envs.TASKS.items():
+        assert gym.spec(f"SMC/{name}-v0").max_episode_steps == steps
+        assert gym.spec(f"SMC/{name}Bandit-v0").max_episode_steps == 1
+        assert {f"SMC/{name}-v0", f"SMC/{name}Bandit-v0"} <= set(ids)
+
+
+def test_module_prefixed_make_and_register_envs_work_in_a_fresh_process():
+    code = (
+        "import gymnasium as gym\n"
+        "env = gym.make('smc_envs:SMC/ArmDynamics-v0'); env.reset(seed=0)\n"
+        "import smc_envs; gym.register_envs(smc_envs)\n"
+        "gym.make('SMC/BallBalanceBandit-v0').reset(seed=0)\n"
+        "print('ok')\n"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == "ok"
+
+
+def test_listing_command_prints_every_id_with_spaces():
+    result = subprocess.run([sys.executable, "-m", "smc_envs"], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    for env_id in smc_envs.registered_ids():
+        assert env_id in result.stdout
+    assert result.stdout.count("action:") == len(smc_envs.registered_ids())
+
+
+@pytest.mark.parametrize("env_id", EPISODIC_IDS)
+@pytest.mark.parametrize("frame_skip", [1, 3])
+def test_frame_skip_values_pass_check_env(env_id, frame_skip):
+    env = gym.make(env_id, frame_skip=frame_skip).unwrapped
+    assert env.dt == pytest.approx(env.model.opt.timestep * frame_skip)
+    assert env.metadata["render_fps"] == int(np.round(1 / env.dt))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env, skip_render_check=True)
+    assert untolerated(caught) == []
+
+
+def test_zero_reset_noise_gives_the_initial_configuration():
+    env = gym.make("SMC/ArmDynamics-v0", reset_noise_scale=0.0).unwrapped
+    env.reset(seed=5)
+    np.testing.assert_array_equal(env.data.qpos, env.init_qpos)
+    np.testing.assert_array_equal(env.data.qvel, env.init_qvel)
+
+
+@pytest.mark.parametrize("env_id", EPISODIC_IDS)
+def test_observation_structure_matches_the_observation(env_id):
+    env = gym.make(env_id).unwrapped
+    obs, _ = env.reset(seed=0)
+    structure = env.observation_structure
+    covered = set()
+    for part in structure.values():
+        covered |= set(range(obs.shape[0])[part] if isinstance(part, slice) else [part])
+    assert covered == set(range(obs.shape[0]))
