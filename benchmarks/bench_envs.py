@@ -154,10 +154,11 @@ def run(duration: float, memory_steps: int, memory_resets: int) -> tuple[str, bo
     return section, all_met
 
 
-def write_section(section: str) -> None:
+def write_section(section: str, start: str = START, end: str = END) -> None:
+    """Replace the text between the markers `start` and `end` in docs/benchmarks.md (append if absent)."""
     text = open(REPORT).read() if os.path.exists(REPORT) else "# Benchmarks\n\nEvery number here is written by a committed script; rerun it to refresh.\n"
-    if START in text and END in text:
-        text = text[: text.index(START)] + section + text[text.index(END) + len(END):]
+    if start in text and end in text:
+        text = text[: text.index(start)] + section + text[text.index(end) + len(end):]
     else:
         text = text.rstrip("\n") + "\n\n" + section + "\n"
     with open(REPORT, "w") as handle:

@@ -6,7 +6,8 @@ decides what happens to it (thesis section 3.2, "Incremental learning"):
 1. add: the model lacks data here (the predictive variance is a large fraction of the
    prior variance), so the point is appended;
 2. replace: the model knows this region and the error is at noise level: the point
-   would only add complexity, so it replaces its closest (or oldest) neighbour;
+   would only add complexity, so it replaces its closest (or oldest) neighbour (an error
+   above noise level but short of rule 3 adds the point: the model is not yet accurate);
 3. adapt: the model is confident here but wrong (the error is many predictive standard
    deviations): the system has changed, so the neighbours that interfere with the new
    point are removed and the point is inserted;
@@ -53,6 +54,7 @@ class IncrementalGPDataset:
             the model is confident, means "the system changed" (rule 3); below it the
             error counts as noise (rule 2).
         neighbour_correlation: kernel correlation above which a point is a neighbour.
+        noise_threshold: an error up to this many predictive standard deviations is noise level.
         replace: which neighbour a noise-level point replaces, "closest" or "oldest".
     """
 
@@ -64,6 +66,7 @@ class IncrementalGPDataset:
         adapt_threshold: float = 5.0,
         neighbour_correlation: float = 0.6,
         replace: str = "closest",
+        noise_threshold: float = 2.0,
     ) -> None:
         if replace not in ("closest", "oldest"):
             raise ValueError(f"replace={replace!r} is not accepted; accepted values: ('closest', 'oldest')")
@@ -73,6 +76,7 @@ class IncrementalGPDataset:
         self.max_points = int(max_points)
         self.variance_threshold = float(variance_threshold)
         self.adapt_threshold = float(adapt_threshold)
+        self.noise_threshold = float(noise_threshold)
         self.neighbour_correlation = float(neighbour_correlation)
         self.replace = replace
         self.ids = np.empty(0, dtype=np.int64)  # insertion order of every stored point
@@ -100,7 +104,7 @@ class IncrementalGPDataset:
         neighbours = self.neighbours(x)
         if error_score > self.adapt_threshold:
             return Decision("adapt", variance_ratio, error_score, removed=[int(self.ids[i]) for i in neighbours])
-        if len(neighbours) == 0:
+        if len(neighbours) == 0 or error_score > self.noise_threshold:
             return Decision("add", variance_ratio, error_score)
         if self.replace == "closest":
             victim = neighbours[np.argmax(self.correlations(x)[neighbours])]

@@ -368,6 +368,14 @@ class ExactGP:
         mean = mean.T + self.y_mean
         return mean, var.T, np.swapaxes(dmean, 0, 1), np.swapaxes(dvar, 0, 1)
 
+    def predict_mean_with_grad(self, Xq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Mean (m, D) and its input gradient (m, D, d) only: O(D n) per query instead of O(D n^2)."""
+        Zq, k = self._cross_kernel(Xq)
+        ka = k * self._alpha[:, None, :]
+        mean = ka.sum(axis=-1)
+        dmean = -(Zq * mean[..., None] - ka @ self._Z) * self._inv_ls[:, None, :]
+        return mean.T + self.y_mean, np.swapaxes(dmean, 0, 1)
+
     def log_marginal_likelihood(self) -> np.ndarray:
         """Log marginal likelihood of each output at the current hyperparameters, (D,)."""
         n = self.n_points

@@ -1,0 +1,403 @@
+"""GP-MPC: model-predictive control on an incrementally learned GP forward model (thesis 3.1-3.2).
+
+The loop, per environment step:
+1. plan: optimise an action sequence over a short horizon against the task's own cost
+   (`env.unwrapped.task_cost`), by gradient descent through the GP's analytic input
+   gradients, warm-started from the previous plan; transitions the model is unsure of are
+   penalised, and the first action is only taken where the model's variance is under the
+   bound (the trust region). When the local optimiser stalls far from the goal, an RRT*
+   over the model plans a longer path, which is executed and refines the model;
+2. act, observe the transition, and let the data manager decide what the model keeps
+   (add / replace / adapt / forget);
+3. at the end of every `refit_every` episodes, refit hyperparameters and relevance.
+
+The first `exploration_episodes` episodes babble: random actions scaled by
+`exploration_scale`, so the model has data to start from.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections import deque
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from gymnasium import spaces
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.type_aliases import MaybeCallback
+
+from smc_agents.gp.data_manager import RULES
+from smc_agents.gp.forward_model import GPForwardModel
+from smc_agents.planning import ModelRRTStar, optimise_actions
+
+SAVE_FORMAT = "smc_agents.GPMPC/1"
+
+
+def model_based_contract(env: Any) -> tuple[Any, Any]:
+    """Return the env's (task_cost, goal getter), or say clearly what is missing."""
+    if hasattr(env, "get_attr"):  # a VecEnv
+        try:
+            task_cost = env.get_attr("task_cost", indices=[0])[0]
+        except AttributeError:
+            task_cost = None
+    else:
+        task_cost = getattr(env.unwrapped, "task_cost", None)
+    if not callable(task_cost):
+        raise ValueError(
+            "GPMPC needs the model-based contract: env.unwrapped.task_cost(obs, action, next_obs), a batched, "
+            "differentiable torch cost equal to minus the dense reward (SMC envs provide it); this env has none"
+        )
+    return task_cost
+
+
+class GPMPC(BaseAlgorithm):
+    """GP-MPC agent with the Stable-Baselines3 surface (learn / predict / save / load, logger, callbacks).
+
+    Args:
+        env: a Gymnasium env (or a 1-env VecEnv) with Box observations and actions and the
+            model-based contract (`task_cost`).
+        horizon: planning horizon in steps.
+        n_candidates: action sequences optimised in parallel (warm start, zero, random).
+        optimizer_steps: Adam iterations per decision.
+        learning_rate: Adam step size (actions live in [-1, 1]).
+        variance_bound: trust region: largest normalised predictive variance (var / prior var)
+            of a transition the planner may use.
+        trust_penalty: weight of the squared variance excess in the planning loss.
+        max_points: dataset cap of the forward model.
+        variance_threshold: data manager: variance ratio above which a point is added.
+        adapt_threshold: data manager: error (in predictive sd) above which the model adapts.
+        noise_threshold: data manager: error (in predictive sd) up to which a point is noise level.
+        neighbour_correlation: data manager: kernel correlation that makes a neighbour.
+        replace: data manager: neighbour a noise-level point replaces, "closest" or "oldest".
+        relevance_threshold: lengthscale / input spread above which an input is dropped.
+        exploration_episodes: episodes of random babbling before planning starts.
+        exploration_scale: amplitude of the babbling actions.
+        refit_every: refit hyperparameters every this many episodes.
+        fit_points: hyperparameters are fitted on at most this many points.
+        n_restarts: extra random starts of the hyperparameter fit (first fit).
+        use_rrt: plan globally with RRT* when the local optimiser stalls.
+        rrt_iterations: RRT* tree expansions per global plan.
+        stall_steps: steps without cost improvement that count as a stall.
+        variance_steps: the trust region is checked on this many first steps of the horizon.
+        seed: seed of every random choice (numpy, torch, env).
+        verbose: 0 silent, 1 episode logs.
+    """
+
+    policy_aliases: dict[str, Any] = {}
+
+    def __init__(
+        self,
+        env: gym.Env | Any,
+        horizon: int = 8,
+        n_candidates: int = 3,
+        optimizer_steps: int = 8,
+        learning_rate: float = 0.3,
+        variance_bound: float = 0.2,
+        trust_penalty: float = 50.0,
+        max_points: int = 500,
+        variance_threshold: float = 0.02,
+        adapt_threshold: float = 6.0,
+        noise_threshold: float = 1.0,
+        neighbour_correlation: float = 0.8,
+        replace: str = "closest",
+        relevance_threshold: float = 10.0,
+        exploration_episodes: int = 1,
+        exploration_scale: float = 0.6,
+        refit_every: int = 1,
+        fit_points: int = 200,
+        n_restarts: int = 1,
+        use_rrt: bool = True,
+        rrt_iterations: int = 120,
+        stall_steps: int = 15,
+        variance_steps: int = 2,
+        seed: int | None = None,
+        verbose: int = 0,
+        device: str = "cpu",
+        _init_setup_model: bool = True,
+    ) -> None:
+        super().__init__(
+            policy=None,  # type: ignore[arg-type]  # no neural policy: the planner is the policy
+            env=env,
+            learning_rate=learning_rate,
+            verbose=verbose,
+            device=device,
+            seed=seed,
+            support_multi_env=False,
+            supported_action_spaces=(spaces.Box,),
+        )
+        if not (isinstance(self.observation_space, spaces.Box) and len(self.observation_space.shape) == 1):
+            raise ValueError(f"GPMPC needs a 1-D Box observation space (a state vector), got {self.observation_space}")
+        self.hyperparameters = dict(
+            horizon=horizon, n_candidates=n_candidates, optimizer_steps=optimizer_steps, learning_rate=learning_rate,
+            variance_bound=variance_bound, trust_penalty=trust_penalty, max_points=max_points,
+            variance_threshold=variance_threshold, adapt_threshold=adapt_threshold,
+            noise_threshold=noise_threshold, neighbour_correlation=neighbour_correlation, replace=replace, relevance_threshold=relevance_threshold,
+            exploration_episodes=exploration_episodes, exploration_scale=exploration_scale, refit_every=refit_every,
+            fit_points=fit_points, n_restarts=n_restarts, use_rrt=use_rrt, rrt_iterations=rrt_iterations,
+            stall_steps=stall_steps, variance_steps=variance_steps,
+        )
+        for name, value in self.hyperparameters.items():
+            setattr(self, name, value)
+        if _init_setup_model:
+            self._setup_model()
+
+    # ---- set-up --------------------------------------------------------------------------------
+    def _setup_model(self) -> None:
+        self.task_cost = model_based_contract(self.env) if self.env is not None else None
+        self.set_random_seed(self.seed)  # torch, numpy, the action space and the env's next reset
+        self.rng = np.random.default_rng(self.seed)
+        self.state_dim = int(self.observation_space.shape[0])
+        self.action_dim = int(self.action_space.shape[0])
+        self.action_low = self.action_space.low.astype(np.float64)
+        self.action_high = self.action_space.high.astype(np.float64)
+        self.model = GPForwardModel(
+            self.state_dim, self.action_dim, max_points=self.max_points, variance_threshold=self.variance_threshold,
+            adapt_threshold=self.adapt_threshold, noise_threshold=self.noise_threshold,
+            neighbour_correlation=self.neighbour_correlation,
+            replace=self.replace, relevance_threshold=self.relevance_threshold,
+        )
+        self._babble: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        self._plans: dict[int, np.ndarray] = {}
+        self._queued: dict[int, list[np.ndarray]] = {}
+        self._recent_costs: dict[int, deque] = {}
+        self.episode_rules = {rule: 0 for rule in RULES}
+        self.total_rules = {rule: 0 for rule in RULES}
+        self.prediction_errors: list[float] = []
+        self.decision_latencies: list[float] = []
+        self.rrt_plans = 0
+
+    def _normalise(self, action: np.ndarray) -> np.ndarray:
+        """Env action -> [-1, 1] planning units."""
+        return 2.0 * (action - self.action_low) / (self.action_high - self.action_low) - 1.0
+
+    def _denormalise(self, action: np.ndarray) -> np.ndarray:
+        return self.action_low + (action + 1.0) * 0.5 * (self.action_high - self.action_low)
+
+    def _cost(self, obs: torch.Tensor, action: torch.Tensor, next_obs: torch.Tensor) -> torch.Tensor:
+        """The task cost on planning-unit actions."""
+        low, high = torch.from_numpy(self.action_low), torch.from_numpy(self.action_high)
+        return self.task_cost(obs, low + (action + 1.0) * 0.5 * (high - low), next_obs)
+
+    @property
+    def is_exploring(self) -> bool:
+        return self.model.n_points == 0
+
+    # ---- acting --------------------------------------------------------------------------------
+    def _decide(self, obs: np.ndarray, env_index: int = 0) -> np.ndarray:
+        """One planning decision (planning units) from a state observation."""
+        start = time.perf_counter()
+        queued = self._queued.get(env_index)
+        if queued:
+            action = queued.pop(0)
+        else:
+            action = self._plan_locally(obs, env_index)
+        self.decision_latencies.append(time.perf_counter() - start)
+        return action
+
+    def _plan_locally(self, obs: np.ndarray, env_index: int) -> np.ndarray:
+        previous = self._plans.get(env_index)
+        shape = (self.horizon, self.action_dim)
+        warm = np.zeros(shape) if previous is None else np.vstack((previous[1:], previous[-1:]))
+        initial = [warm, np.zeros(shape)]
+        initial += [self.rng.uniform(-0.5, 0.5, shape) for _ in range(max(self.n_candidates - 2, 0))]
+        plan = optimise_actions(self.model, self._cost, obs, np.array(initial[: max(self.n_candidates, 1)]),
+                                iterations=self.optimizer_steps, learning_rate=self.learning_rate,
+                                variance_bound=self.variance_bound, trust_penalty=self.trust_penalty,
+                                variance_steps=self.variance_steps)
+        action = plan.actions[0]
+        if plan.variance_ratios[0] > self.variance_bound:
+            action = self._edge_action(obs, action)
+        self._plans[env_index] = plan.actions
+        return action
+
+    def _edge_action(self, obs: np.ndarray, proposed: np.ndarray) -> np.ndarray:
+        """The proposal lies outside the trust region: the cheapest known action, or the nearest to known."""
+        candidates = np.vstack((proposed[None], self.rng.uniform(-1, 1, (31, self.action_dim)),
+                                proposed[None] * np.linspace(0.9, 0.0, 8)[:, None]))
+        with torch.no_grad():
+            states = torch.as_tensor(np.repeat(obs[None], len(candidates), 0), dtype=torch.float64)
+            actions = torch.as_tensor(candidates, dtype=torch.float64)
+            next_states, ratios = self.model.step(states, actions)
+            costs = self._cost(states, actions, next_states).numpy()
+        ratios = ratios.numpy()
+        inside = ratios <= self.variance_bound
+        if inside.any():
+            return candidates[np.flatnonzero(inside)[np.argmin(costs[inside])]]
+        return candidates[int(np.argmin(ratios))]
+
+    def _maybe_plan_globally(self, obs: np.ndarray, cost: float, env_index: int = 0) -> None:
+        """Run RRT* when the cost has not improved for `stall_steps` steps."""
+        history = self._recent_costs.setdefault(env_index, deque(maxlen=2 * self.stall_steps))
+        history.append(cost)
+        if not self.use_rrt or len(history) < history.maxlen or self._queued.get(env_index):
+            return
+        recent, earlier = list(history)[self.stall_steps:], list(history)[: self.stall_steps]
+        if np.mean(recent) < 0.95 * np.mean(earlier) or np.mean(recent) < 1e-3 + 0.2 * min(history):
+            return
+        states, _, _ = self.model.stored_transitions()
+        planner = ModelRRTStar(self.model, self._cost, self.action_dim, states.min(axis=0), states.max(axis=0),
+                               variance_bound=self.variance_bound, iterations=self.rrt_iterations, rng=self.rng)
+        path, arrival = planner.plan(obs)
+        if len(path) and arrival < np.mean(recent):
+            self._queued[env_index] = list(path)
+            self.rrt_plans += 1
+            self.logger.record("planner/rrt_path_length", len(path))
+            self.logger.record("planner/rrt_rewires", planner.rewires)
+        history.clear()
+
+    def predict(
+        self,
+        observation: np.ndarray | dict[str, np.ndarray],
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """Actions for one observation (obs_dim,) or a batch (n_envs, obs_dim); planning is deterministic."""
+        obs = np.asarray(observation, dtype=np.float64)
+        batched = obs.ndim == 2
+        obs = obs if batched else obs[None]
+        if obs.shape[1:] != (self.state_dim,):
+            raise ValueError(f"observation has shape {obs.shape[1:]}; expected ({self.state_dim},)")
+        actions = []
+        for index, single in enumerate(obs):
+            if episode_start is not None and episode_start[index]:
+                self._plans.pop(index, None)
+                self._queued.pop(index, None)
+            if self.is_exploring:
+                actions.append(np.zeros(self.action_dim))
+            else:
+                actions.append(self._decide(single, index))
+        result = self._denormalise(np.array(actions)).astype(self.action_space.dtype)
+        return (result if batched else result[0]), state
+
+    # ---- learning --------------------------------------------------------------------------------
+    def learn(
+        self,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 1,
+        tb_log_name: str = "GPMPC",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> "GPMPC":
+        total_timesteps, callback = self._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
+        callback.on_training_start(locals(), globals())
+        obs = self._last_obs
+        while self.num_timesteps < total_timesteps:
+            state = np.asarray(obs[0], dtype=np.float64)
+            if self._episode_num < self.exploration_episodes or self.is_exploring:
+                action = self.rng.uniform(-self.exploration_scale, self.exploration_scale, self.action_dim)
+            else:
+                action = self._decide(state)
+            new_obs, rewards, dones, infos = self.env.step(self._denormalise(action)[None].astype(self.action_space.dtype))
+            next_state = np.asarray(infos[0]["terminal_observation"] if dones[0] else new_obs[0], dtype=np.float64)
+            self._learn_from(state, action, next_state)
+            if not self.is_exploring:
+                self._maybe_plan_globally(next_state, -float(rewards[0]))
+            self.num_timesteps += 1
+            self._update_info_buffer(infos, dones)
+            callback.update_locals(locals())
+            if not callback.on_step():
+                break
+            if dones[0]:
+                self._episode_num += 1
+                self._end_episode()
+                if log_interval and self._episode_num % log_interval == 0:
+                    self._dump_logs()
+            obs = new_obs
+            self._last_obs = obs
+            self._update_current_progress_remaining(self.num_timesteps, total_timesteps)
+        callback.on_training_end()
+        return self
+
+    def _learn_from(self, state: np.ndarray, action: np.ndarray, next_state: np.ndarray) -> None:
+        if self.is_exploring:
+            self._babble.append((state, action, next_state))
+            return
+        rule, error = self.model.observe(state, action, next_state)
+        self.episode_rules[rule] += 1
+        self.total_rules[rule] += 1
+        self.prediction_errors.append(float(np.mean(error)))
+
+    def _end_episode(self) -> None:
+        self._plans.clear()
+        self._queued.clear()
+        self._recent_costs.clear()
+        if self.is_exploring and self._episode_num >= self.exploration_episodes and self._babble:
+            states, actions, next_states = (np.array(x) for x in zip(*self._babble))
+            self.model.fit(states, actions, next_states, self._cost, self.rng, n_restarts=self.n_restarts,
+                           max_fit_points=self.fit_points)
+            self._babble = []
+        elif not self.is_exploring and self._episode_num % self.refit_every == 0:
+            self.model.refit(self._cost, self.rng, n_restarts=0, max_fit_points=self.fit_points)
+
+    def _dump_logs(self) -> None:
+        """SB3 logger records: episode stats, dataset, rule counts, prediction error, latency."""
+        if self.ep_info_buffer:
+            self.logger.record("rollout/ep_rew_mean", float(np.mean([info["r"] for info in self.ep_info_buffer])))
+            self.logger.record("rollout/ep_len_mean", float(np.mean([info["l"] for info in self.ep_info_buffer])))
+        if self.ep_success_buffer:
+            self.logger.record("rollout/success_rate", float(np.mean(self.ep_success_buffer)))
+        self.logger.record("time/episodes", self._episode_num)
+        self.logger.record("gp/dataset_size", self.model.n_points)
+        for rule in RULES:
+            self.logger.record(f"gp/rule_{rule}", self.episode_rules[rule])
+        if self.model.data is not None:
+            self.logger.record("gp/input_dims", len(self.model.input_state_dims) + len(self.model.input_action_dims))
+        if self.prediction_errors:
+            self.logger.record("gp/prediction_error", float(np.mean(self.prediction_errors)))
+        if self.decision_latencies:
+            self.logger.record("time/decision_latency_ms", 1e3 * float(np.mean(self.decision_latencies)))
+        self.logger.record("planner/rrt_plans", self.rrt_plans)
+        self.logger.dump(step=self.num_timesteps)
+        self.episode_rules = {rule: 0 for rule in RULES}
+        self.prediction_errors, self.decision_latencies = [], []
+
+    # ---- persistence ---------------------------------------------------------------------------------
+    def save(self, path: str, exclude: Any = None, include: Any = None) -> None:  # type: ignore[override]
+        """Save to `path` (.npz added if missing): arrays and a JSON header, no pickle."""
+        path = path if str(path).endswith(".npz") else f"{path}.npz"
+        meta = {
+            "format": SAVE_FORMAT, "hyperparameters": self.hyperparameters, "seed": self.seed,
+            "state_dim": self.state_dim, "action_dim": self.action_dim,
+            "action_low": self.action_low.tolist(), "action_high": self.action_high.tolist(),
+            "num_timesteps": self.num_timesteps, "episodes": self._episode_num, "total_rules": self.total_rules,
+            "has_model": self.model.data is not None,
+        }
+        arrays = {f"model_{key}": np.asarray(value) for key, value in self.model.state_dict().items()} if self.model.data is not None else {}
+        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+        np.savez(path, meta=np.array(json.dumps(meta)), **arrays)
+
+    @classmethod
+    def load(cls, path: str, env: gym.Env | Any = None, device: str = "cpu", **kwargs: Any) -> "GPMPC":  # type: ignore[override]
+        """Load a saved agent (no unpickling); `env` is needed to act (it provides task_cost)."""
+        path = path if str(path).endswith(".npz") else f"{path}.npz"
+        try:
+            with np.load(path, allow_pickle=False) as archive:
+                meta = json.loads(str(archive["meta"]))
+                arrays = {key[6:]: archive[key] for key in archive.files if key.startswith("model_")}
+        except (OSError, ValueError, KeyError, json.JSONDecodeError) as error:
+            raise ValueError(f"{path} is not a saved GPMPC agent (or it is corrupt): {error}") from error
+        if meta.get("format") != SAVE_FORMAT:
+            raise ValueError(f"{path} has format {meta.get('format')!r}; expected {SAVE_FORMAT!r}")
+        if env is None:
+            raise ValueError("GPMPC.load needs env= (the planner uses the env's task_cost)")
+        agent = cls(env, seed=meta["seed"], device=device, **{**meta["hyperparameters"], **kwargs})
+        if agent.state_dim != meta["state_dim"] or agent.action_dim != meta["action_dim"]:
+            raise ValueError(f"{path} was saved for state/action dims {meta['state_dim']}/{meta['action_dim']}, "
+                             f"the env has {agent.state_dim}/{agent.action_dim}")
+        if meta["has_model"]:
+            try:
+                agent.model.load_state_dict(arrays)
+            except (KeyError, ValueError, IndexError) as error:
+                raise ValueError(f"{path}: the saved forward model is corrupt: {error}") from error
+        agent.num_timesteps, agent._episode_num = meta["num_timesteps"], meta["episodes"]
+        agent.total_rules = meta["total_rules"]
+        return agent
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        return [], []

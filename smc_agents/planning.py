@@ -1,0 +1,226 @@
+"""Planning over a learned forward model: local gradient optimisation and a global RRT*.
+
+Both plan only where the model knows what will happen: a transition whose normalised
+predictive variance exceeds `variance_bound` is penalised (local) or rejected (global).
+This is the trust region of the thesis (section 3.2): the robot acts inside the part of
+the state-action space it has data for, and explores at its edge.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Protocol
+
+import numpy as np
+import torch
+
+CostFn = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
+
+
+class Model(Protocol):
+    def step(self, states: torch.Tensor, actions: torch.Tensor, with_variance: bool = True) -> tuple[torch.Tensor, torch.Tensor]: ...
+
+
+@dataclass
+class LocalPlan:
+    actions: np.ndarray  # (horizon, action_dim), the best sequence
+    cost: float  # its predicted cost over the horizon
+    variance_ratios: np.ndarray  # (horizon,) normalised predictive variance along it (nan: not checked)
+
+
+def rollout_cost(model: Model, cost_fn: CostFn, state: torch.Tensor, actions: torch.Tensor, variance_bound: float,
+                 variance_steps: int | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Predicted cost, trust-region excess and per-step variance of action sequences.
+
+    `actions` is (batch, horizon, action_dim); the rollout follows the model's mean. The
+    trust region is checked on the first `variance_steps` steps (all if None): the variance
+    costs O(n^2) a prediction, the mean O(n), and the near steps are the ones acted on.
+    """
+    batch, horizon, _ = actions.shape
+    states = state.expand(batch, -1)
+    cost = torch.zeros(batch, dtype=torch.float64)
+    excess = torch.zeros(batch, dtype=torch.float64)
+    ratios = []
+    checked = horizon if variance_steps is None else min(variance_steps, horizon)
+    for k in range(horizon):
+        next_states, ratio = model.step(states, actions[:, k], with_variance=k < checked)
+        cost = cost + cost_fn(states, actions[:, k], next_states)
+        if k < checked:
+            excess = excess + torch.relu(ratio - variance_bound) ** 2
+        ratios.append(ratio)
+        states = next_states
+    return cost, excess, torch.stack(ratios, dim=1)
+
+
+def optimise_actions(
+    model: Model,
+    cost_fn: CostFn,
+    state: np.ndarray,
+    initial: np.ndarray,
+    iterations: int = 8,
+    learning_rate: float = 0.15,
+    variance_bound: float = 0.1,
+    trust_penalty: float = 100.0,
+    variance_steps: int | None = None,
+    decay: float = 0.7,
+) -> LocalPlan:
+    """Gradient-based optimisation of action sequences in [-1, 1] (projected Adam), best of a batch.
+
+    `initial` is (batch, horizon, action_dim): warm start and restarts. The loss is the
+    predicted cost plus `trust_penalty` times the squared excess of variance over the bound.
+    The step size shrinks by `decay` every iteration: big moves first, then precision
+    (holding a pose against gravity needs the torque to a fraction of a percent).
+    """
+    state_t = torch.as_tensor(state, dtype=torch.float64)[None, :]
+    actions = torch.as_tensor(initial, dtype=torch.float64).clone().requires_grad_(True)
+    optimiser = torch.optim.Adam([actions], lr=learning_rate)
+    schedule = torch.optim.lr_scheduler.ExponentialLR(optimiser, gamma=decay)
+    for _ in range(iterations):
+        optimiser.zero_grad()
+        cost, excess, _ = rollout_cost(model, cost_fn, state_t, actions, variance_bound, variance_steps)
+        (cost + trust_penalty * excess).sum().backward()
+        optimiser.step()
+        schedule.step()
+        with torch.no_grad():
+            actions.clamp_(-1.0, 1.0)
+    with torch.no_grad():
+        cost, excess, ratios = rollout_cost(model, cost_fn, state_t, actions, variance_bound, variance_steps)
+        best = int(torch.argmin(cost + trust_penalty * excess))
+    return LocalPlan(actions[best].detach().numpy().copy(), float(cost[best]), ratios[best].numpy())
+
+
+class ModelRRTStar:
+    """RRT* over a learned model: a tree of predicted states grown by sampled actions.
+
+    Each expansion picks a random target state (from the box spanned by the model's data,
+    or, with probability `goal_bias`, the node of lowest cost), extends the nearest node by
+    the best of `actions_per_expansion` sampled actions, propagated with the model's mean,
+    and rejects transitions whose variance exceeds the bound. New nodes are rewired: a
+    neighbour is re-parented to the new node when the model predicts the new node can reach
+    it (within `steer_tolerance`) at a lower cost-to-come. The plan is the action path to the
+    node whose arrival cost is lowest.
+    """
+
+    def __init__(
+        self,
+        model: Model,
+        cost_fn: CostFn,
+        action_dim: int,
+        state_low: np.ndarray,
+        state_high: np.ndarray,
+        variance_bound: float = 0.1,
+        iterations: int = 150,
+        actions_per_expansion: int = 16,
+        goal_bias: float = 0.3,
+        rewire_radius: float = 0.3,
+        steer_tolerance: float = 0.05,
+        max_depth: int = 30,
+        rng: np.random.Generator | None = None,
+    ) -> None:
+        self.model, self.cost_fn, self.action_dim = model, cost_fn, action_dim
+        self.state_low, self.state_high = np.asarray(state_low, float), np.asarray(state_high, float)
+        self.scale = np.maximum(self.state_high - self.state_low, 1e-9)
+        self.variance_bound = variance_bound
+        self.iterations, self.actions_per_expansion = iterations, actions_per_expansion
+        self.goal_bias, self.rewire_radius, self.steer_tolerance = goal_bias, rewire_radius, steer_tolerance
+        self.max_depth = max_depth
+        self.rng = rng if rng is not None else np.random.default_rng()
+        self.rewires = 0
+
+    def _predict(self, states: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        with torch.no_grad():
+            s = torch.as_tensor(states, dtype=torch.float64)
+            a = torch.as_tensor(actions, dtype=torch.float64)
+            next_states, ratio = self.model.step(s, a)
+            cost = self.cost_fn(s, a, next_states)
+        return next_states.numpy(), ratio.numpy(), cost.numpy()
+
+    def _distance(self, states: np.ndarray, target: np.ndarray) -> np.ndarray:
+        return np.sqrt((((states - target) / self.scale) ** 2).sum(axis=-1))
+
+    def plan(self, start: np.ndarray) -> tuple[np.ndarray, float]:
+        """Grow the tree from `start`; returns the action path (k, action_dim) and its arrival cost."""
+        states = [np.asarray(start, float)]
+        parents, actions, step_costs = [-1], [np.zeros(self.action_dim)], [0.0]
+        cost_to_come, arrival, depth = [0.0], [np.inf], [0]
+        for _ in range(self.iterations):
+            nodes = np.array(states)
+            if self.rng.random() < self.goal_bias and len(states) > 1:
+                nearest = int(np.argmin(arrival))
+                target = None
+            else:
+                target = self.rng.uniform(self.state_low, self.state_high)
+                nearest = int(np.argmin(self._distance(nodes, target)))
+            if depth[nearest] >= self.max_depth:
+                continue
+            candidates = self.rng.uniform(-1.0, 1.0, (self.actions_per_expansion, self.action_dim))
+            source = np.repeat(nodes[nearest][None], len(candidates), axis=0)
+            next_states, ratios, costs = self._predict(source, candidates)
+            valid = ratios <= self.variance_bound
+            if not valid.any():
+                continue
+            score = costs if target is None else self._distance(next_states, target)
+            score = np.where(valid, score, np.inf)
+            best = int(np.argmin(score))
+            new = len(states)
+            states.append(next_states[best])
+            parents.append(nearest)
+            actions.append(candidates[best])
+            step_costs.append(float(costs[best]))
+            cost_to_come.append(cost_to_come[nearest] + float(costs[best]))
+            arrival.append(float(costs[best]))
+            depth.append(depth[nearest] + 1)
+            self._rewire(new, states, parents, actions, step_costs, cost_to_come, depth)
+        goal = int(np.argmin(arrival))
+        path = []
+        node = goal
+        while parents[node] >= 0:
+            path.append(actions[node])
+            node = parents[node]
+        return np.array(path[::-1]).reshape(-1, self.action_dim), float(arrival[goal])
+
+    def _rewire(self, new, states, parents, actions, step_costs, cost_to_come, depth) -> None:
+        """Re-parent neighbours of the new node through it where that is cheaper and predictable."""
+        nodes = np.array(states)
+        distance = self._distance(nodes, nodes[new])
+        neighbours = [i for i in np.flatnonzero(distance < self.rewire_radius) if i != new and i != 0 and parents[new] != i]
+        if not neighbours:
+            return
+        # Steer: one gradient-free try, the best of sampled actions toward each neighbour.
+        candidates = self.rng.uniform(-1.0, 1.0, (self.actions_per_expansion, self.action_dim))
+        source = np.repeat(nodes[new][None], len(candidates), axis=0)
+        next_states, ratios, costs = self._predict(source, candidates)
+        for i in neighbours:
+            if self._is_ancestor(i, new, parents):
+                continue
+            gaps = self._distance(next_states, nodes[i])
+            gaps = np.where(ratios <= self.variance_bound, gaps, np.inf)
+            best = int(np.argmin(gaps))
+            if gaps[best] > self.steer_tolerance:
+                continue
+            through_new = cost_to_come[new] + float(costs[best])
+            if through_new < cost_to_come[i]:
+                parents[i], actions[i], step_costs[i] = new, candidates[best], float(costs[best])
+                shift = through_new - cost_to_come[i]
+                cost_to_come[i] = through_new
+                depth[i] = depth[new] + 1
+                self._propagate(i, shift, parents, cost_to_come)
+                self.rewires += 1
+
+    @staticmethod
+    def _is_ancestor(candidate: int, node: int, parents: list[int]) -> bool:
+        while node >= 0:
+            if node == candidate:
+                return True
+            node = parents[node]
+        return False
+
+    @staticmethod
+    def _propagate(root: int, shift: float, parents: list[int], cost_to_come: list[float]) -> None:
+        for node in range(len(parents)):
+            ancestor = parents[node]
+            while ancestor >= 0:
+                if ancestor == root:
+                    cost_to_come[node] += shift
+                    break
+                ancestor = parents[ancestor]

@@ -1,0 +1,112 @@
+"""The data manager's four rules on constructed data, and relevance determination on ArmDynamics."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import smc_envs  # noqa: F401
+from smc_agents.gp import ExactGP
+from smc_agents.gp.data_manager import IncrementalGPDataset
+from smc_agents.gp.forward_model import GPForwardModel
+
+
+def sine_dataset(n: int = 30, **kwargs) -> IncrementalGPDataset:
+    """A 1-D GP on sin(x), x in [0, 3], with fixed, known hyperparameters."""
+    gp = ExactGP(1, 1)
+    gp.set_hyperparameters(np.log([[0.5]]), np.log([1.0]), np.log([1e-4]))
+    data = IncrementalGPDataset(gp, **kwargs)
+    x = np.linspace(0.0, 3.0, n)[:, None]
+    data.extend(x, np.sin(x))
+    return data
+
+
+def test_add_where_the_model_lacks_data():
+    data = sine_dataset()
+    decision = data.update(np.array([6.0]), np.array([np.sin(6.0)]))
+    assert decision.rule == "add" and decision.variance_ratio > 0.5
+    assert len(data) == 31 and data.counts["add"] == 1
+
+
+def test_replace_the_closest_neighbour_at_noise_level():
+    data = sine_dataset()
+    closest = int(np.argmin(np.abs(data.gp.X[:, 0] - 1.51)))
+    closest_id = int(data.ids[closest])
+    decision = data.update(np.array([1.51]), np.array([np.sin(1.51)]))
+    assert decision.rule == "replace" and decision.removed == [closest_id]
+    assert len(data) == 30 and closest_id not in data.ids
+    assert np.isclose(data.gp.X[:, 0], 1.51).any()
+
+
+def test_replace_the_oldest_neighbour_when_asked():
+    data = sine_dataset(replace="oldest")
+    neighbours = data.neighbours(np.array([1.51]))
+    oldest = int(data.ids[neighbours].min())
+    decision = data.update(np.array([1.51]), np.array([np.sin(1.51)]))
+    assert decision.rule == "replace" and decision.removed == [oldest]
+
+
+def test_adapt_removes_interfering_neighbours_when_a_confident_prediction_is_wrong():
+    data = sine_dataset()
+    neighbours = set(int(i) for i in data.ids[data.neighbours(np.array([1.5]))])
+    assert len(neighbours) >= 2
+    decision = data.update(np.array([1.5]), np.array([np.sin(1.5) + 2.0]))  # the system changed
+    assert decision.rule == "adapt" and set(decision.removed) == neighbours
+    assert len(data) == 30 - len(neighbours) + 1
+    mean, _ = data.gp.predict(np.array([[1.5]]))
+    assert mean[0, 0] == pytest.approx(np.sin(1.5) + 2.0, abs=0.05)  # it now predicts the new system
+
+
+def test_add_when_the_error_is_above_noise_but_not_a_change():
+    data = sine_dataset(noise_threshold=2.0, adapt_threshold=1e9)
+    decision = data.update(np.array([1.5]), np.array([np.sin(1.5) + 0.5]))
+    assert decision.rule == "add"
+
+
+def test_forget_the_oldest_beyond_the_cap():
+    data = sine_dataset(n=10, max_points=10)
+    first_ids = data.ids.copy()
+    for k in range(5):
+        data.update(np.array([10.0 + 3 * k]), np.array([0.0]))
+    assert len(data) == 10 and data.counts["forget"] == 5
+    assert set(first_ids[:5]).isdisjoint(data.ids) and set(first_ids[5:]) <= set(data.ids)
+
+
+def test_rule_counts_and_state_round_trip():
+    data = sine_dataset()
+    data.update(np.array([6.0]), np.array([0.0]))
+    data.update(np.array([1.51]), np.array([np.sin(1.51)]))
+    copy = IncrementalGPDataset(ExactGP(1, 1))
+    copy.load_state_dict(data.state_dict())
+    assert copy.counts == data.counts and np.array_equal(copy.ids, data.ids)
+    query = np.linspace(0, 6, 7)[:, None]
+    np.testing.assert_allclose(copy.gp.predict(query)[0], data.gp.predict(query)[0], atol=1e-9)  # refactored vs updated
+
+
+def arm_transitions(distractor_dims: int, steps: int = 300, seed: int = 0):
+    env = gym.make("SMC/ArmDynamics-v0", distractor_dims=distractor_dims, distractor_type="drift")
+    rng = np.random.default_rng(seed)
+    states, actions, next_states = [], [], []
+    obs, _ = env.reset(seed=seed)
+    for _ in range(steps):
+        action = rng.uniform(-0.6, 0.6, 3)
+        next_obs, _, terminated, truncated, _ = env.step(action)
+        states.append(obs), actions.append(action), next_states.append(next_obs)
+        obs = next_obs
+        if terminated or truncated:
+            obs, _ = env.reset()
+    return env.unwrapped, np.array(states), np.array(actions), np.array(next_states)
+
+
+def test_relevance_determination_drops_distractors_and_keeps_the_arm():
+    env, states, actions, next_states = arm_transitions(distractor_dims=3)
+    model = GPForwardModel(states.shape[1], 3, max_points=400)
+    model.fit(states[:200], actions[:200], next_states[:200], env.task_cost, np.random.default_rng(0), n_restarts=0, max_fit_points=200)
+    assert list(model.output_dims) == [0, 1, 2, 3, 4, 5]  # joint angles and velocities: what the cost needs
+    assert list(model.input_state_dims) == [0, 1, 2, 3, 4, 5]  # distractors (9-11) and the static target (6-8) dropped
+    assert list(model.input_action_dims) == [0, 1, 2]
+    predicted, _ = model.predict(states[200:], actions[200:])
+    error = np.abs(predicted[:, :6] - next_states[200:, :6]).mean()
+    baseline = np.abs(states[200:, :6] - next_states[200:, :6]).mean()  # "nothing changes"
+    assert error < 0.2 * baseline

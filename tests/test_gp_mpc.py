@@ -1,0 +1,81 @@
+"""GP-MPC: the SB3 surface, save/load without pickle, determinism, and that it learns."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.logger import configure
+
+import smc_envs  # noqa: F401
+from smc_agents.gp_mpc import GPMPC
+
+FAST = dict(horizon=3, n_candidates=2, optimizer_steps=3, use_rrt=False, max_points=200, fit_points=100, n_restarts=0)
+
+
+@pytest.fixture(scope="module")
+def trained():
+    """One babbling episode and 60 planned steps on a short ArmDynamics episode."""
+    env = gym.make("SMC/ArmDynamics-v0", episode_steps=40, max_episode_steps=40)
+    agent = GPMPC(env, seed=3, **FAST)
+    agent.set_logger(configure(None, ["csv"]) if False else configure(None, []))
+    agent.learn(100)
+    return agent, env
+
+
+def test_env_without_the_model_based_contract_is_refused():
+    with pytest.raises(ValueError, match="task_cost"):
+        GPMPC(gym.make("Pendulum-v1"))
+
+
+def test_learn_builds_a_model_and_counts_its_decisions(trained):
+    agent, _ = trained
+    assert agent.num_timesteps == 100 and agent._episode_num == 2
+    assert 0 < agent.model.n_points <= 200
+    assert sum(agent.total_rules.values()) == 60 - 0  # every planned step went through the data manager
+    assert list(agent.model.output_dims) == [0, 1, 2, 3, 4, 5]
+
+
+def test_predict_and_evaluate_policy(trained):
+    agent, env = trained
+    obs, _ = env.reset(seed=0)
+    action, state = agent.predict(obs, deterministic=True)
+    assert action.shape == (3,) and state is None and env.action_space.contains(action)
+    batch, _ = agent.predict(np.stack([obs, obs]), episode_start=np.array([True, True]))
+    assert batch.shape == (2, 3)
+    mean_return, _ = evaluate_policy(agent, env, n_eval_episodes=1)
+    assert np.isfinite(mean_return)
+
+
+def test_save_load_round_trip_without_pickle(trained, tmp_path):
+    agent, env = trained
+    agent.save(tmp_path / "agent")
+    with np.load(tmp_path / "agent.npz", allow_pickle=False) as archive:
+        assert "meta" in archive.files
+    loaded = GPMPC.load(tmp_path / "agent", env=env)
+    obs, _ = env.reset(seed=4)
+    for a, b in zip(agent.predict(obs, episode_start=np.array([True]))[0], loaded.predict(obs, episode_start=np.array([True]))[0]):
+        assert a == pytest.approx(b, abs=1e-9)
+    assert loaded.model.n_points == agent.model.n_points and loaded.total_rules == agent.total_rules
+
+
+def test_corrupt_or_foreign_files_raise_clearly(tmp_path, trained):
+    _, env = trained
+    (tmp_path / "junk.npz").write_bytes(b"not a zip file")
+    with pytest.raises(ValueError, match="not a saved GPMPC agent"):
+        GPMPC.load(tmp_path / "junk", env=env)
+    np.savez(tmp_path / "other.npz", meta=np.array('{"format": "something else"}'))
+    with pytest.raises(ValueError, match="format"):
+        GPMPC.load(tmp_path / "other", env=env)
+
+
+def test_same_seed_same_decisions():
+    def run():
+        env = gym.make("SMC/ArmDynamics-v0", episode_steps=30, max_episode_steps=30)
+        agent = GPMPC(env, seed=11, **FAST)
+        agent.set_logger(configure(None, []))
+        agent.learn(45)
+        obs, _ = env.reset(seed=2)
+        return agent.predict(obs, episode_start=np.array([True]))[0]
+    np.testing.assert_array_equal(run(), run())
