@@ -8,4 +8,4 @@ python -m pip install --quiet --upgrade pip
 python -m pip install --quiet torch==2.13.0
 python -m pip install --quiet -e .
 export MUJOCO_GL=egl
-python -m zoo.demo "$@"
+python -m zoo.main_job "$@"

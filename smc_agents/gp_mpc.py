@@ -36,6 +36,25 @@ from smc_agents.planning import ModelRRTStar, optimise_actions
 
 SAVE_FORMAT = "smc_agents.GPMPC/1"
 
+# What each logger record means (the docs page is generated from this).
+LOG_KEYS = {
+    "rollout/ep_rew_mean": "mean episode return over the last 100 episodes (Monitor)",
+    "rollout/ep_len_mean": "mean episode length over the last 100 episodes",
+    "rollout/success_rate": "fraction of the last 100 episodes that ended with info['is_success']",
+    "time/episodes": "training episodes so far",
+    "gp/dataset_size": "points the forward model holds now",
+    "gp/input_dims": "GP input dimensions left after relevance determination",
+    "gp/rule_add": "points added since the last log line (the model lacked data there, or was inaccurate)",
+    "gp/rule_replace": "points that replaced a neighbour (noise-level error where the model knew the region)",
+    "gp/rule_adapt": "points that triggered adaptation (a confident prediction was wrong: the system changed)",
+    "gp/rule_forget": "oldest points dropped beyond max_points",
+    "gp/prediction_error": "mean absolute one-step error of the model on the transitions just seen (state units)",
+    "time/decision_latency_ms": "mean planning time per action (ms)",
+    "planner/rrt_plans": "global RRT* plans made so far (the local optimiser had stalled)",
+    "planner/rrt_path_length": "actions in the last RRT* plan",
+    "planner/rrt_rewires": "rewirings in the last RRT* tree",
+}
+
 
 def model_based_contract(env: Any) -> tuple[Any, Any]:
     """Return the env's (task_cost, goal getter), or say clearly what is missing."""
@@ -62,8 +81,7 @@ class GPMPC(BaseAlgorithm):
             model-based contract (`task_cost`).
         horizon: planning horizon in steps.
         n_candidates: action sequences optimised in parallel (warm start, zero, random).
-        optimizer_steps: Adam iterations per decision.
-        learning_rate: Adam step size (actions live in [-1, 1]).
+        optimizer_steps: loss-and-gradient evaluations of the L-BFGS-B planner per decision.
         variance_bound: trust region: largest normalised predictive variance (var / prior var)
             of a transition the planner may use.
         trust_penalty: weight of the squared variance excess in the planning loss.
@@ -83,6 +101,7 @@ class GPMPC(BaseAlgorithm):
         rrt_iterations: RRT* tree expansions per global plan.
         stall_steps: steps without cost improvement that count as a stall.
         variance_steps: the trust region is checked on this many first steps of the horizon.
+        smoothness: weight of the planner's penalty on squared action changes (anti-chattering).
         seed: seed of every random choice (numpy, torch, env).
         verbose: 0 silent, 1 episode logs.
     """
@@ -93,9 +112,8 @@ class GPMPC(BaseAlgorithm):
         self,
         env: gym.Env | Any,
         horizon: int = 8,
-        n_candidates: int = 3,
-        optimizer_steps: int = 8,
-        learning_rate: float = 0.3,
+        n_candidates: int = 1,
+        optimizer_steps: int = 10,
         variance_bound: float = 0.2,
         trust_penalty: float = 50.0,
         max_points: int = 500,
@@ -114,6 +132,7 @@ class GPMPC(BaseAlgorithm):
         rrt_iterations: int = 120,
         stall_steps: int = 15,
         variance_steps: int = 2,
+        smoothness: float = 1.0,
         seed: int | None = None,
         verbose: int = 0,
         device: str = "cpu",
@@ -122,7 +141,7 @@ class GPMPC(BaseAlgorithm):
         super().__init__(
             policy=None,  # type: ignore[arg-type]  # no neural policy: the planner is the policy
             env=env,
-            learning_rate=learning_rate,
+            learning_rate=0.0,  # unused: planning, not gradient training of a policy
             verbose=verbose,
             device=device,
             seed=seed,
@@ -132,13 +151,13 @@ class GPMPC(BaseAlgorithm):
         if not (isinstance(self.observation_space, spaces.Box) and len(self.observation_space.shape) == 1):
             raise ValueError(f"GPMPC needs a 1-D Box observation space (a state vector), got {self.observation_space}")
         self.hyperparameters = dict(
-            horizon=horizon, n_candidates=n_candidates, optimizer_steps=optimizer_steps, learning_rate=learning_rate,
+            horizon=horizon, n_candidates=n_candidates, optimizer_steps=optimizer_steps,
             variance_bound=variance_bound, trust_penalty=trust_penalty, max_points=max_points,
             variance_threshold=variance_threshold, adapt_threshold=adapt_threshold,
             noise_threshold=noise_threshold, neighbour_correlation=neighbour_correlation, replace=replace, relevance_threshold=relevance_threshold,
             exploration_episodes=exploration_episodes, exploration_scale=exploration_scale, refit_every=refit_every,
             fit_points=fit_points, n_restarts=n_restarts, use_rrt=use_rrt, rrt_iterations=rrt_iterations,
-            stall_steps=stall_steps, variance_steps=variance_steps,
+            stall_steps=stall_steps, variance_steps=variance_steps, smoothness=smoothness,
         )
         for name, value in self.hyperparameters.items():
             setattr(self, name, value)
@@ -163,6 +182,7 @@ class GPMPC(BaseAlgorithm):
         self._babble: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self._plans: dict[int, np.ndarray] = {}
         self._queued: dict[int, list[np.ndarray]] = {}
+        self._last_actions: dict[int, np.ndarray] = {}
         self._recent_costs: dict[int, deque] = {}
         self.episode_rules = {rule: 0 for rule in RULES}
         self.total_rules = {rule: 0 for rule in RULES}
@@ -205,13 +225,14 @@ class GPMPC(BaseAlgorithm):
         initial = [warm, np.zeros(shape)]
         initial += [self.rng.uniform(-0.5, 0.5, shape) for _ in range(max(self.n_candidates - 2, 0))]
         plan = optimise_actions(self.model, self._cost, obs, np.array(initial[: max(self.n_candidates, 1)]),
-                                iterations=self.optimizer_steps, learning_rate=self.learning_rate,
-                                variance_bound=self.variance_bound, trust_penalty=self.trust_penalty,
+                                iterations=self.optimizer_steps, previous_action=self._last_actions.get(env_index),
+                                smoothness=self.smoothness, variance_bound=self.variance_bound, trust_penalty=self.trust_penalty,
                                 variance_steps=self.variance_steps)
         action = plan.actions[0]
         if plan.variance_ratios[0] > self.variance_bound:
             action = self._edge_action(obs, action)
         self._plans[env_index] = plan.actions
+        self._last_actions[env_index] = action
         return action
 
     def _edge_action(self, obs: np.ndarray, proposed: np.ndarray) -> np.ndarray:
@@ -267,6 +288,7 @@ class GPMPC(BaseAlgorithm):
             if episode_start is not None and episode_start[index]:
                 self._plans.pop(index, None)
                 self._queued.pop(index, None)
+                self._last_actions.pop(index, None)
             if self.is_exploring:
                 actions.append(np.zeros(self.action_dim))
             else:
@@ -326,6 +348,7 @@ class GPMPC(BaseAlgorithm):
     def _end_episode(self) -> None:
         self._plans.clear()
         self._queued.clear()
+        self._last_actions.clear()
         self._recent_costs.clear()
         if self.is_exploring and self._episode_num >= self.exploration_episodes and self._babble:
             states, actions, next_states = (np.array(x) for x in zip(*self._babble))

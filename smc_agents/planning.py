@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from typing import Callable, Protocol
 
 import numpy as np
+import scipy.optimize
 import torch
 
 CostFn = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
@@ -58,35 +59,47 @@ def optimise_actions(
     state: np.ndarray,
     initial: np.ndarray,
     iterations: int = 8,
-    learning_rate: float = 0.15,
     variance_bound: float = 0.1,
     trust_penalty: float = 100.0,
     variance_steps: int | None = None,
-    decay: float = 0.7,
+    previous_action: np.ndarray | None = None,
+    smoothness: float = 0.0,
 ) -> LocalPlan:
-    """Gradient-based optimisation of action sequences in [-1, 1] (projected Adam), best of a batch.
+    """Gradient-based optimisation of action sequences in [-1, 1], best of a batch.
 
-    `initial` is (batch, horizon, action_dim): warm start and restarts. The loss is the
-    predicted cost plus `trust_penalty` times the squared excess of variance over the bound.
-    The step size shrinks by `decay` every iteration: big moves first, then precision
-    (holding a pose against gravity needs the torque to a fraction of a percent).
+    `initial` is (batch, horizon, action_dim): warm start and restarts, optimised together
+    (their losses are independent) by L-BFGS-B with the bounds, using at most `iterations`
+    evaluations of the loss and its exact gradient (through the model's analytic input
+    gradients). The loss is the predicted cost plus `trust_penalty` times the squared
+    excess of variance over the bound, plus `smoothness` times the squared change between
+    consecutive actions (from `previous_action`, the one just executed): an input-rate
+    penalty that keeps the controller from chattering around a kink of the cost.
     """
     state_t = torch.as_tensor(state, dtype=torch.float64)[None, :]
-    actions = torch.as_tensor(initial, dtype=torch.float64).clone().requires_grad_(True)
-    optimiser = torch.optim.Adam([actions], lr=learning_rate)
-    schedule = torch.optim.lr_scheduler.ExponentialLR(optimiser, gamma=decay)
-    for _ in range(iterations):
-        optimiser.zero_grad()
+    shape = initial.shape
+    previous = None if previous_action is None else torch.as_tensor(previous_action, dtype=torch.float64)[None, None, :]
+
+    def rate_penalty(actions: torch.Tensor) -> torch.Tensor:
+        if smoothness == 0.0:
+            return torch.zeros(actions.shape[0], dtype=torch.float64)
+        sequence = actions if previous is None else torch.cat((previous.expand(actions.shape[0], 1, -1), actions), dim=1)
+        return smoothness * ((sequence[:, 1:] - sequence[:, :-1]) ** 2).sum(dim=(1, 2))
+
+    def loss_and_grad(flat: np.ndarray) -> tuple[float, np.ndarray]:
+        actions = torch.tensor(flat.reshape(shape), dtype=torch.float64, requires_grad=True)
         cost, excess, _ = rollout_cost(model, cost_fn, state_t, actions, variance_bound, variance_steps)
-        (cost + trust_penalty * excess).sum().backward()
-        optimiser.step()
-        schedule.step()
-        with torch.no_grad():
-            actions.clamp_(-1.0, 1.0)
+        loss = (cost + trust_penalty * excess + rate_penalty(actions)).sum()
+        (grad,) = torch.autograd.grad(loss, actions)
+        return float(loss.detach()), grad.numpy().ravel()
+
+    start = np.clip(np.asarray(initial, dtype=np.float64), -1.0, 1.0).ravel()
+    result = scipy.optimize.minimize(loss_and_grad, start, jac=True, method="L-BFGS-B", bounds=[(-1.0, 1.0)] * start.size,
+                                     options={"maxfun": max(int(iterations), 1), "maxiter": max(int(iterations), 1)})
+    actions = torch.as_tensor(np.clip(result.x, -1.0, 1.0).reshape(shape))
     with torch.no_grad():
         cost, excess, ratios = rollout_cost(model, cost_fn, state_t, actions, variance_bound, variance_steps)
-        best = int(torch.argmin(cost + trust_penalty * excess))
-    return LocalPlan(actions[best].detach().numpy().copy(), float(cost[best]), ratios[best].numpy())
+        best = int(torch.argmin(cost + trust_penalty * excess + rate_penalty(actions)))
+    return LocalPlan(actions[best].numpy().copy(), float(cost[best]), ratios[best].numpy())
 
 
 class ModelRRTStar:

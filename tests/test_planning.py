@@ -25,7 +25,7 @@ def distance_cost(obs, action, next_obs):
 
 def test_local_optimiser_moves_toward_the_goal_inside_the_trust_region():
     start = np.zeros(2)
-    plan = optimise_actions(PointModel(), distance_cost, start, np.zeros((2, 4, 2)), iterations=30, learning_rate=0.3, variance_bound=0.5)
+    plan = optimise_actions(PointModel(), distance_cost, start, np.zeros((2, 4, 2)), iterations=30, variance_bound=0.5)
     zero_cost = 4 * float(np.linalg.norm(GOAL.numpy()))
     assert plan.cost < 0.8 * zero_cost
     assert plan.actions.shape == (4, 2) and np.all(np.abs(plan.actions) <= 1.0)

@@ -1,5 +1,13 @@
 """The zoo: train, evaluate and compare agents against Stable-Baselines3 baselines.
 
-Today it holds the demo (`python -m zoo.demo`); the train / evaluate / compare commands
-come with the zoo issue.
+    smc-zoo list | train | evaluate | compare | report | plot | bench     (or python -m zoo ...)
+
+- `zoo.registry`: the algorithms (SB3 PPO/SAC/TD3/A2C, GP-MPC, entry-point plugins);
+- `zoo.hyperparams` and `zoo/hyperparams/<algo>.yml`: hyperparameters keyed by env id;
+- `zoo.train`: one run in the rl-baselines3-zoo layout, and evaluation of a trained one;
+- `zoo.compare`: algorithms x envs x seeds, resumable, locally or on Ray;
+- `zoo.report` and `zoo.stats`: learning curves, data to threshold, IQM, the markdown report;
+- `zoo.main_job`: the README's main job (GP-MPC against SAC); `zoo.demo`: the env demo.
+
+See docs/zoo.md.
 """

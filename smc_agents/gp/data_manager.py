@@ -30,7 +30,7 @@ from smc_agents.gp.kernel import se_kernel
 
 logger = logging.getLogger(__name__)
 
-RULES = ("add", "replace", "adapt", "forget", "skip")
+RULES = ("add", "replace", "adapt", "forget")
 
 
 @dataclass

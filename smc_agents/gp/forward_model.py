@@ -6,7 +6,7 @@ The model (thesis chapter 3.1):
   residual, so the model extrapolates gracefully where data are sparse);
 - models only the state dimensions the task cost depends on, directly or through the
   dynamics of other modelled dimensions; dimensions that never change in the data
-  (a goal in the observation) are carried over unchanged;
+  (a goal in the observation, a set-point that jumps now and then) are carried over unchanged;
 - drops input dimensions whose fitted lengthscales say they do not matter (relevance
   determination), so distractor signals leave the model;
 - is kept small and current by the incremental data manager (add / replace / adapt / forget);
@@ -134,7 +134,9 @@ class GPForwardModel:
         keep refits fast), then the GP is conditioned on every point.
         """
         deltas = next_states - states
-        changing = deltas.std(axis=0) > 1e-12
+        # A dimension that stays put in most transitions (a goal, a set-point that jumps now
+        # and then) is carried over, not modelled: its jumps are not the robot's doing.
+        changing = (np.abs(deltas) > 1e-12).mean(axis=0) > 0.2
         outputs = cost_relevant_dims(cost_fn, states, actions) & changing
         subset = rng.permutation(len(states))[:max_fit_points]
         previous = self.data.gp if (warm_start and self.data is not None) else None

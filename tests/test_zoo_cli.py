@@ -1,0 +1,234 @@
+"""The zoo's command line, registry, entry points and hyperparameter files (no training beyond a few hundred steps)."""
+
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+import yaml
+
+import smc_envs
+from zoo import cli, registry
+from zoo.hyperparams import HyperparamsError, check_algo_kwargs, load_file, parse_kv, preprocess, safe_literal
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+BASELINES = ("a2c", "ppo", "sac", "td3")
+
+
+def run_cli(capsys, *argv):
+    """cli.main in-process: (exit status, stdout, stderr)."""
+    try:
+        status = cli.main(list(argv))
+    except SystemExit as error:
+        status = error.code
+    out, err = capsys.readouterr()
+    return status, out, err
+
+
+def test_list_shows_envs_algorithms_and_availability(capsys):
+    status, out, _ = run_cli(capsys, "list")
+    assert status == 0
+    for env_id in smc_envs.registered_ids():
+        assert env_id in out
+    for name in BASELINES + ("gp_mpc",):
+        assert name in out
+    assert "stable_baselines3:SAC" in out and "smc_agents.gp_mpc:GPMPC" in out
+
+
+def test_python_dash_m_zoo_runs():
+    result = subprocess.run([sys.executable, "-m", "zoo", "list"], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert result.returncode == 0, result.stderr
+    assert "SMC/ArmDynamics-v0" in result.stdout
+
+
+@pytest.mark.parametrize(
+    "argv, expected",
+    [
+        (["train", "--algo", "nope", "--env", "SMC/ArmDynamics-v0", "-n", "100"], ["unknown algorithm 'nope'", "a2c", "ppo", "sac", "td3", "gp_mpc"]),
+        (["train", "--algo", "ppo", "--env", "SMC/ArmDynamic-v0", "-n", "100"], ["unknown env", "Did you mean SMC/ArmDynamics-v0", "SMC/BallBalance-v0"]),
+        (["train", "--algo", "ppo", "--env", "SMC/ArmDynamics-v0", "-n", "100", "--hyperparams", "learning_rate=3"], ["malformed item", "key:value"]),
+        (["train", "--algo", "ppo", "--env", "SMC/ArmDynamics-v0", "-n", "100", "--env-kwargs", ":3"], ["--env-kwargs", "malformed"]),
+        (["train", "--algo", "ppo", "--env", "SMC/ArmDynamics-v0", "-n", "0"], ["positive integer"]),
+        (["train", "--algo", "ppo", "--env", "SMC/ArmDynamics-v0", "-n", "100", "--hyperparams", "not_a_param:1"],
+         ["does not take hyperparameter(s) ['not_a_param']", "learning_rate", "n_timesteps"]),
+        (["train", "--algo", "a2c", "--env", "SMC/ArmDynamics-v0", "-n", "100", "--eval-freq", "2"], ["at least n_envs (4)"]),
+        (["train", "--algo", "ppo", "--env", "SMC/ArmDynamics-v0", "-n", "100", "--hyperparams", "learning_rate:fast"], ["lin_<initial value>"]),
+        (["compare", "--algos", "ppo", "nope", "--envs", "SMC/ArmDynamics-v0", "--seeds", "1"], ["unknown algorithm 'nope'", "accepted"]),
+        (["compare", "--algos", "ppo", "--envs", "SMC/ArmDynamics-v0", "--seeds", "0"], ["positive integer"]),
+        (["compare", "--algos", "ppo", "--envs", "SMC/ArmDynamics-v0", "--seeds", "1", "--backend", "dask"], ["invalid choice", "local", "ray"]),
+        (["compare", "--algos", "ppo", "--envs", "SMC/ArmDynamics-v0", "--seeds", "1", "--success-threshold", "80"], ["(0, 1]"]),
+        (["evaluate", "--algo", "ppo", "--env", "SMC/ArmDynamics-v0", "-f", "/nonexistent/logs"], ["no run of ppo"]),
+        (["report", "-f", "/nonexistent/logs"], ["no runs under"]),
+        (["bench", "nope"], ["invalid choice", "envs", "gp"]),
+    ],
+)
+def test_bad_arguments_fail_at_once_naming_accepted_values(capsys, argv, expected):
+    status, out, err = run_cli(capsys, *argv)
+    assert status == 2
+    for text in expected:
+        assert text in err, f"{text!r} not in {err!r}"
+
+
+def test_ray_backend_without_ray_says_how_to_install(capsys, monkeypatch):
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "ray" else real(name, *a))
+    status, _, err = run_cli(capsys, "compare", "--algos", "a2c", "--envs", "SMC/ArmDynamics-v0", "--seeds", "1", "--backend", "ray")
+    assert status == 2
+    assert "pip install 'smc-gym[ray]'" in err
+
+
+def test_parse_kv_values():
+    values = parse_kv(["learning_rate:1e-3", "n_steps:64", "policy_kwargs:{net_arch: [64, 64]}", "train_freq:[1, episode]",
+                       "normalize:true", "xml_file:/tmp/a:b.xml", "schedule:lin_3e-4"], "--hyperparams")
+    assert values == {"learning_rate": 0.001, "n_steps": 64, "policy_kwargs": {"net_arch": [64, 64]}, "train_freq": [1, "episode"],
+                      "normalize": True, "xml_file": "/tmp/a:b.xml", "schedule": "lin_3e-4"}
+    assert isinstance(values["learning_rate"], float)
+
+
+def test_safe_literal_parses_rl_zoo_strings_without_eval():
+    assert safe_literal("dict(net_arch=[64, 64], activation_fn=nn.ReLU, log_std_init=-2)") == {
+        "net_arch": [64, 64], "activation_fn": "nn.ReLU", "log_std_init": -2}
+    with pytest.raises(HyperparamsError):
+        safe_literal("__import__('os').system('echo owned')")
+
+
+def test_preprocess_schedules_classes_noise_and_zoo_keys():
+    import torch
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    config = preprocess({"n_timesteps": "2e4", "n_envs": 2, "normalize": "{'norm_obs': True, 'norm_reward': False}", "gamma": 0.9,
+                         "learning_rate": "lin_1e-3", "policy_kwargs": "dict(activation_fn=nn.Tanh, net_arch=[32])",
+                         "train_freq": [1, "episode"], "noise_type": "normal", "noise_std": 0.2, "env_kwargs": {"frame_skip": 2}},
+                        action_shape=(3,))
+    assert config.n_timesteps == 20000 and config.n_envs == 2 and config.env_kwargs == {"frame_skip": 2}
+    assert config.normalize == {"norm_obs": True, "norm_reward": False, "gamma": 0.9}
+    assert config.algo_kwargs["learning_rate"](1.0) == pytest.approx(1e-3) and config.algo_kwargs["learning_rate"](0.5) == pytest.approx(5e-4)
+    assert config.algo_kwargs["policy_kwargs"]["activation_fn"] is torch.nn.Tanh
+    assert config.algo_kwargs["train_freq"] == (1, "episode")
+    assert isinstance(config.algo_kwargs["action_noise"], NormalActionNoise)
+    assert np.allclose(config.algo_kwargs["action_noise"]._sigma, 0.2)
+
+
+def test_yaml_is_read_with_the_safe_loader(tmp_path):
+    path = tmp_path / "evil.yml"
+    path.write_text("default:\n  policy: !!python/object/apply:os.system ['echo owned']\n")
+    with pytest.raises(HyperparamsError, match="safe"):
+        load_file(str(path))
+
+
+@pytest.mark.parametrize("algo", BASELINES + ("gp_mpc",))
+def test_hyperparameter_files_have_default_and_every_task(algo):
+    spec = registry.get(algo)
+    data = load_file(spec.hyperparams_path())
+    assert "default" in data
+    env_ids = smc_envs.registered_ids() if spec.baseline else [e for e in smc_envs.registered_ids() if "Bandit" not in e]
+    for env_id in env_ids:
+        assert env_id in data, f"{algo}.yml has no entry for {env_id}"
+    accepted = spec.accepted_hyperparams()
+    for env_id, hyperparams in data.items():
+        assert hyperparams.get("n_timesteps", 0) > 0, f"{algo}.yml {env_id}: no n_timesteps"
+        config = preprocess(hyperparams, action_shape=(3,))
+        check_algo_kwargs(config.algo_kwargs, accepted, algo)
+
+
+def test_gp_mpc_entry_is_lazy_and_constructs_without_policy():
+    spec = registry.get("gp_mpc")
+    assert spec.target == "smc_agents.gp_mpc:GPMPC" and not spec.takes_policy and spec.single_env and not spec.baseline
+    assert spec.model_file("/nonexistent/model") is None
+    broken = registry.AlgoSpec(name="broken", target="smc_agents.does_not_exist:Agent")
+    ok, reason = broken.availability()
+    assert not ok and "ModuleNotFoundError" in reason
+    registry.register(broken)
+    try:
+        rows = {row["name"]: row for row in registry.table()}
+        assert rows["broken"]["status"].startswith("unavailable (ModuleNotFoundError")
+        with pytest.raises(ValueError, match="registered but unavailable"):
+            registry.get_available("broken")
+    finally:
+        registry.unregister("broken")
+
+
+PLUGIN = '''
+from stable_baselines3 import A2C
+
+SPEC = {"target": "stable_baselines3:A2C", "baseline": True, "description": "A2C from a plugin"}
+
+
+class Plain(A2C):
+    """An A2C subclass registered as a class."""
+'''
+
+
+def test_entry_point_plugins_register_without_editing_the_zoo(tmp_path, monkeypatch, capsys):
+    (tmp_path / "zoo_test_plugin.py").write_text(PLUGIN)
+    dist = tmp_path / "zoo_test_plugin-0.1.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: zoo-test-plugin\nVersion: 0.1\n")
+    (dist / "entry_points.txt").write_text(textwrap.dedent("""\
+        [smc_gym.algorithms]
+        plugin_a2c = zoo_test_plugin:SPEC
+        plugin_class = zoo_test_plugin:Plain
+        plugin_broken = zoo_test_plugin_missing:SPEC
+    """))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    registry.reload()
+    try:
+        assert {"plugin_a2c", "plugin_class", "plugin_broken"} <= set(registry.names())
+        spec = registry.get_available("plugin_a2c")
+        assert spec.baseline and spec.takes_policy
+        assert registry.get_available("plugin_class").takes_policy
+        with pytest.raises(ValueError, match="entry point that failed"):
+            registry.get("plugin_broken")
+        status, out, _ = run_cli(capsys, "list")
+        assert "plugin_a2c" in out and "A2C from a plugin" in out and "plugin_broken" in out
+        status, out, err = run_cli(capsys, "train", "--algo", "plugin_a2c", "--env", "SMC/ArmDynamics-v0", "-n", "64",
+                                   "--eval-freq", "32", "--eval-episodes", "1", "-f", str(tmp_path / "logs"))
+        assert status == 0, err
+        assert os.path.exists(tmp_path / "logs" / "plugin_a2c" / "SMC-ArmDynamics-v0_1" / "SMC-ArmDynamics-v0.zip")
+    finally:
+        monkeypatch.undo()
+        registry.reload()
+    assert "plugin_a2c" not in registry.names()
+
+
+def test_bench_gp_says_clearly_when_the_script_is_missing(capsys, monkeypatch):
+    monkeypatch.setitem(cli.BENCHMARKS, "gp", "bench_gp_that_does_not_exist.py")
+    status, _, err = run_cli(capsys, "bench", "gp")
+    assert status == 2
+    assert "does not exist" in err and "GP-MPC" in err
+
+
+def test_bench_envs_runs_the_env_benchmark(capsys):
+    status, out, _ = run_cli(capsys, "bench", "envs", "--duration", "0.02", "--memory-steps", "50", "--memory-resets", "1", "--no-write")
+    assert status in (0, 1)  # 1: a throughput target missed on a loaded machine; the benchmark ran
+    assert "SMC/ArmDynamics-v0" in out and "steps/s" in out
+
+
+def test_config_yml_is_plain_yaml(tmp_path, capsys):
+    status, _, err = run_cli(capsys, "train", "--algo", "ppo", "--env", "SMC/ArmDynamics-v0", "-n", "64", "--eval-freq", "32",
+                             "--eval-episodes", "1", "-f", str(tmp_path), "--hyperparams", "n_steps:16", "batch_size:32",
+                             "policy_kwargs:{net_arch: [16]}", "--env-kwargs", "distractor_dims:2", "-P")
+    assert status == 0, err
+    assert "64/64" in err  # the step progress bar
+    config_dir = tmp_path / "ppo" / "SMC-ArmDynamics-v0_1" / "SMC-ArmDynamics-v0"
+    config = yaml.safe_load((config_dir / "config.yml").read_text())
+    assert config["n_steps"] == 16 and config["policy_kwargs"] == {"net_arch": [16]} and config["env_kwargs"] == {"distractor_dims": 2}
+    assert config["n_envs"] == 4 and config["normalize"] is True and config["learning_rate"] == "lin_3e-4"
+    args = yaml.safe_load((config_dir / "args.yml").read_text())
+    assert args["algo"] == "ppo" and args["n_timesteps"] == 64 and args["hyperparams_entry"] == "SMC/ArmDynamics-v0"
+    assert (config_dir / "command.txt").read_text().startswith("smc-zoo train")
+    from stable_baselines3 import PPO
+
+    model = PPO.load(str(tmp_path / "ppo" / "SMC-ArmDynamics-v0_1" / "SMC-ArmDynamics-v0.zip"))
+    assert model.observation_space.shape == (11,)  # 9 + 2 distractors
+
+
+def test_bench_gp_dispatches_to_the_gp_benchmark(capsys):
+    if not os.path.exists(os.path.join(ROOT, "benchmarks", "bench_gp.py")):
+        pytest.skip("benchmarks/bench_gp.py not written yet")
+    status, out, _ = run_cli(capsys, "bench", "gp", "--help")
+    assert status == 0 and "bench_gp.py" in out

@@ -1,0 +1,175 @@
+"""SB3 callbacks: evaluation at fixed environment-step checkpoints, and a step progress bar.
+
+Both work for SB3 algorithms and for this project's agents, which call SB3 callbacks once
+per environment step and keep `num_timesteps` (the ARS pattern).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from typing import Any
+
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.vec_env import VecNormalize, sync_envs_normalization
+
+
+def checkpoint_grid(n_timesteps: int, eval_freq: int) -> list[int]:
+    """0, eval_freq, 2 eval_freq, ... and n_timesteps itself: the same for every algorithm."""
+    grid = list(range(0, n_timesteps, eval_freq))
+    return grid + [n_timesteps]
+
+
+def evaluate_episodes(model: Any, eval_env: Any, n_episodes: int, seed: int, deterministic: bool = True) -> dict[str, np.ndarray]:
+    """Returns, lengths, success flags and final task errors of `n_episodes` seeded episodes.
+
+    The eval env is reseeded every call, so every checkpoint (and every algorithm with the
+    same seed) is evaluated on the same episodes.
+    """
+    successes: list[float] = []
+    errors: list[float] = []
+
+    def on_step(local: dict[str, Any], _globals: dict[str, Any]) -> None:
+        if local["done"] and "episode" in local["info"]:
+            info = local["info"]
+            successes.append(float(info.get("is_success", np.nan)))
+            errors.append(float(info.get("task_error", np.nan)))
+
+    eval_env.seed(seed)
+    returns, lengths = evaluate_policy(model, eval_env, n_eval_episodes=n_episodes, deterministic=deterministic,
+                                       callback=on_step, return_episode_rewards=True, warn=False)
+    return {
+        "returns": np.asarray(returns, dtype=np.float64),
+        "lengths": np.asarray(lengths, dtype=np.int64),
+        "successes": np.asarray(successes, dtype=np.float64),
+        "task_errors": np.asarray(errors, dtype=np.float64),
+    }
+
+
+class CheckpointEvalCallback(BaseCallback):
+    """Evaluate at the checkpoints of `checkpoint_grid`, write `evaluations.npz`, keep `best_model`.
+
+    Stops training once `n_timesteps` environment steps are done (so every algorithm gets
+    the same budget, whatever its rollout length). `evaluations.npz` holds SB3's keys
+    (`timesteps`, `results`, `ep_lengths`, `successes`, each (checkpoints, episodes)) plus
+    `checkpoints` (the nominal grid), `episodes` (training episodes finished),
+    `task_errors`, `wall_time` (s since training start) and `eval_time` (s spent evaluating).
+    """
+
+    def __init__(
+        self,
+        eval_env: Any,
+        n_timesteps: int,
+        eval_freq: int,
+        n_eval_episodes: int,
+        eval_seed: int,
+        counters: list[Any],
+        log_path: str | None = None,
+        save_best: Any = None,
+        deterministic: bool = True,
+        verbose: int = 0,
+    ) -> None:
+        super().__init__(verbose)
+        self.eval_env = eval_env
+        self.n_timesteps = n_timesteps
+        self.grid = checkpoint_grid(n_timesteps, eval_freq)
+        self.n_eval_episodes = n_eval_episodes
+        self.eval_seed = eval_seed
+        self.counters = counters
+        self.log_path = log_path
+        self.save_best = save_best
+        self.deterministic = deterministic
+        self.records: dict[str, list[Any]] = {k: [] for k in ("checkpoints", "timesteps", "episodes", "results", "ep_lengths",
+                                                              "successes", "task_errors", "wall_time", "eval_time")}
+        self.best_mean = -np.inf
+        self._next = 0
+        self._start = 0.0
+        self._eval_seconds = 0.0
+
+    @property
+    def episodes(self) -> int:
+        return int(sum(counter.episode_count for counter in self.counters))
+
+    def _evaluate(self, checkpoint: int) -> None:
+        start = time.perf_counter()
+        if isinstance(self.eval_env, VecNormalize) and self.model.get_vec_normalize_env() is not None:
+            sync_envs_normalization(self.model.get_env(), self.eval_env)
+        result = evaluate_episodes(self.model, self.eval_env, self.n_eval_episodes, self.eval_seed, self.deterministic)
+        self._eval_seconds += time.perf_counter() - start
+        for key, value in (("checkpoints", checkpoint), ("timesteps", self.num_timesteps), ("episodes", self.episodes),
+                           ("results", result["returns"]), ("ep_lengths", result["lengths"]), ("successes", result["successes"]),
+                           ("task_errors", result["task_errors"]), ("wall_time", time.perf_counter() - self._start),
+                           ("eval_time", self._eval_seconds)):
+            self.records[key].append(value)
+        mean = float(result["returns"].mean())
+        if self.verbose:
+            print(f"eval at {self.num_timesteps} steps ({self.episodes} episodes): return {mean:.2f}, "
+                  f"success {np.nanmean(result['successes']):.2f}")
+        self.logger.record("eval/mean_reward", mean)
+        self.logger.record("eval/success_rate", float(np.nanmean(result["successes"])) if len(result["successes"]) else np.nan)
+        if self.log_path is not None:
+            self.save()
+        if mean > self.best_mean:
+            self.best_mean = mean
+            if self.save_best is not None:
+                self.save_best(self.model)
+
+    def save(self) -> None:
+        """Write evaluations.npz (atomically)."""
+        arrays = {key: np.asarray(values) for key, values in self.records.items()}
+        tmp = self.log_path + ".tmp.npz"
+        np.savez(tmp, **arrays)
+        os.replace(tmp, self.log_path)
+
+    def _on_training_start(self) -> None:
+        self._start = time.perf_counter()
+        self._catch_up()
+
+    def _catch_up(self) -> None:
+        self.num_timesteps = self.model.num_timesteps
+        while self._next < len(self.grid) and self.grid[self._next] <= self.num_timesteps:
+            checkpoint = self.grid[self._next]
+            self._next += 1
+            # several checkpoints passed at once (n_envs > eval_freq): evaluate the last one only
+            if self._next < len(self.grid) and self.grid[self._next] <= self.num_timesteps:
+                continue
+            self._evaluate(checkpoint)
+
+    def _on_step(self) -> bool:
+        self._catch_up()
+        return self.num_timesteps < self.n_timesteps
+
+    def _on_training_end(self) -> None:
+        self._catch_up()  # also refreshes num_timesteps
+        done = self.records["timesteps"]
+        if not done or done[-1] < self.num_timesteps:  # stopped before the last checkpoint
+            self._evaluate(self.num_timesteps)
+
+
+class StepProgressBar(BaseCallback):
+    """A tqdm bar over environment steps (works with any algorithm that calls on_step)."""
+
+    def __init__(self, total: int, desc: str = "", position: int = 0, leave: bool = True) -> None:
+        super().__init__()
+        self.total, self.desc, self.position, self.leave = total, desc, position, leave
+        self.bar = None
+        self._last = 0
+
+    def _on_training_start(self) -> None:
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=self.total, desc=self.desc, position=self.position, leave=self.leave,
+                        unit="step", dynamic_ncols=True, mininterval=0.5)
+        self._last = self.num_timesteps
+
+    def _on_step(self) -> bool:
+        if self.bar is not None:
+            self.bar.update(min(self.num_timesteps, self.total) - self._last)
+            self._last = min(self.num_timesteps, self.total)
+        return True
+
+    def _on_training_end(self) -> None:
+        if self.bar is not None:
+            self.bar.close()

@@ -1,0 +1,273 @@
+"""`smc-zoo` (also `python -m zoo`): list, train, evaluate, compare, plot, report, bench.
+
+    smc-zoo list
+    smc-zoo train --algo sac --env SMC/ArmDynamics-v0 -n 20000 --seed 0 -f logs
+    smc-zoo evaluate --algo sac --env SMC/ArmDynamics-v0 -f logs
+    smc-zoo compare --algos gp_mpc sac --envs SMC/ArmDynamics-v0 --seeds 2 -n 2000 -f logs/compare
+    smc-zoo report -f logs/compare
+    smc-zoo bench envs --no-write
+
+See docs/zoo.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import importlib.util
+import os
+import shlex
+import sys
+from typing import Any
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+BENCHMARKS = {"envs": "bench_envs.py", "gp": "bench_gp.py"}
+
+
+class UsageError(Exception):
+    """A bad argument: printed with the usage, exit status 2."""
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(float(text))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value <= 0 or value != float(text):
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return value
+
+
+def _add_run_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("-n", "--n-timesteps", type=_positive_int, default=None,
+                        help="budget in environment steps (default: n_timesteps of the hyperparameter file)")
+    parser.add_argument("-f", "--log-folder", default="logs", help="log folder (default: logs)")
+    parser.add_argument("--env-kwargs", nargs="+", default=None, metavar="KEY:VALUE", help="env constructor arguments (YAML values)")
+    parser.add_argument("-params", "--hyperparams", nargs="+", default=None, metavar="KEY:VALUE",
+                        help="override hyperparameters (YAML values), e.g. learning_rate:0.001")
+    parser.add_argument("--eval-freq", type=_positive_int, default=None,
+                        help="evaluate every N environment steps (default: budget / 10)")
+    parser.add_argument("--eval-episodes", type=_positive_int, default=5, help="episodes per evaluation (default: 5)")
+    parser.add_argument("--gym-packages", nargs="+", default=[], help="modules to import first (they register more envs)")
+    parser.add_argument("--num-threads", type=int, default=1, help="torch threads per run (default: 1; 0 leaves torch's default)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="smc-zoo", description="Train, evaluate and compare agents against SB3 baselines.",
+                                     formatter_class=argparse.RawDescriptionHelpFormatter, epilog="See docs/zoo.md.")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("list", help="registered envs and algorithms")
+    p.add_argument("--all", action="store_true", help="every registered Gymnasium id, not only SMC/")
+    p.add_argument("--gym-packages", nargs="+", default=[])
+
+    p = sub.add_parser("train", help="train one agent (rl-baselines3-zoo layout)")
+    p.add_argument("--algo", required=True)
+    p.add_argument("--env", required=True)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("-P", "--progress", action="store_true", help="progress bar over environment steps")
+    p.add_argument("--verbose", type=int, default=0)
+    _add_run_options(p)
+
+    p = sub.add_parser("evaluate", aliases=["enjoy"], help="evaluate a trained agent")
+    p.add_argument("--algo", required=True)
+    p.add_argument("--env", required=True)
+    p.add_argument("-f", "--folder", "--log-folder", dest="log_folder", default="logs")
+    p.add_argument("--exp-id", default="0", help="run id N of ENV_N (or a suffix such as seed0); 0: the latest")
+    p.add_argument("-n", "--n-episodes", type=_positive_int, default=10)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--load-best", action="store_true", help="best_model instead of the final model")
+    p.add_argument("--stochastic", action="store_true", help="sample actions instead of the deterministic ones")
+    p.add_argument("--gym-packages", nargs="+", default=[])
+
+    p = sub.add_parser("compare", help="every algorithm on every env for every seed, then the report")
+    p.add_argument("--algos", nargs="+", required=True)
+    p.add_argument("--envs", nargs="+", required=True)
+    p.add_argument("--seeds", type=_positive_int, default=3, help="number of seeds (0 .. N-1, from --seed-offset); default 3")
+    p.add_argument("--seed-offset", type=int, default=0)
+    p.add_argument("--n-jobs", type=_positive_int, default=1, help="runs at once (processes, or Ray tasks in flight)")
+    p.add_argument("--backend", choices=("local", "ray"), default="local")
+    p.add_argument("--ray-address", default=None, help="Ray cluster address (e.g. auto, or HEAD_IP:6379); default: a local Ray")
+    p.add_argument("--overwrite", action="store_true", help="redo runs finished with other settings")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    _add_report_options(p)
+    _add_run_options(p)
+
+    for name, text in (("report", "rebuild plots and report.md from finished runs"), ("plot", "rebuild the plots only")):
+        p = sub.add_parser(name, help=text)
+        p.add_argument("-f", "--log-folder", default="logs")
+        p.add_argument("--algos", nargs="+", default=None)
+        p.add_argument("--envs", nargs="+", default=None)
+        _add_report_options(p)
+
+    p = sub.add_parser("bench", help="benchmarks: envs (throughput, memory) or gp (GP latency)")
+    p.add_argument("which", choices=sorted(BENCHMARKS))
+    p.add_argument("args", nargs=argparse.REMAINDER, help="passed to the benchmark script")
+    return parser
+
+
+def _add_report_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--success-threshold", type=float, default=0.8, help="success rate for the data-to-threshold table (default 0.8)")
+    parser.add_argument("--bootstrap-reps", type=_positive_int, default=2000)
+    parser.add_argument("--bootstrap-seed", type=int, default=0)
+
+
+def cmd_list(args: argparse.Namespace) -> int:
+    import gymnasium as gym
+
+    import smc_envs
+    from zoo import registry
+    from zoo.envs import import_packages
+    from zoo.hyperparams import load_file
+
+    import_packages(args.gym_packages)
+    ids = sorted(gym.registry) if args.all else smc_envs.registered_ids()
+    rows = registry.table()
+    tuned = {row["name"]: set(load_file(registry.get(row["name"]).hyperparams_path())) if row["target"] != "?" else set() for row in rows}
+    print("Environments" + ("" if args.all else " (SMC/; --all for every Gymnasium id)") + ":")
+    width = max(len(i) for i in ids)
+    for env_id in ids:
+        algos = [name for name, keys in tuned.items() if env_id in keys]
+        print(f"  {env_id:{width}s}  tuned: {', '.join(algos) if algos else '-'}")
+    print("\nAlgorithms:")
+    width = max(len(row["name"]) for row in rows)
+    for row in rows:
+        print(f"  {row['name']:{width}s}  {row['kind']:8s}  {row['target']:32s}  {row['status']}")
+        if row["description"]:
+            print(f"  {'':{width}s}  {row['description']}")
+    return 0
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from zoo.envs import import_packages
+    from zoo.hyperparams import parse_kv
+    from zoo.train import RunSpec, resolve, train
+
+    import_packages(args.gym_packages)
+    try:
+        run = RunSpec(algo=args.algo, env=args.env, seed=args.seed, n_timesteps=args.n_timesteps, eval_freq=args.eval_freq,
+                      eval_episodes=args.eval_episodes, hyperparams=parse_kv(args.hyperparams, "--hyperparams"),
+                      env_kwargs=parse_kv(args.env_kwargs, "--env-kwargs"))
+        resolved = resolve(run)
+    except ValueError as error:
+        raise UsageError(str(error)) from error
+    print(f"training {run.algo} on {resolved.run.env}, seed {run.seed}, {resolved.n_timesteps} steps "
+          f"(hyperparameters: '{resolved.entry}' entry of {resolved.spec.hyperparams_path()})")
+    record = train(resolved.run, log_folder=args.log_folder, progress=args.progress, verbose=args.verbose,
+                   num_threads=args.num_threads, command=args.command_line, resolved=resolved)
+    final = record["final"]
+    print(f"done in {record['wall_time_s']:.1f} s: {record['timesteps']} steps, {record['episodes']} episodes; final evaluation: "
+          f"return {final['return_mean']:.2f}, success rate {_fmt(final['success_rate'])}, task error {_fmt(final['task_error_mean'], 3)}")
+    print(f"saved in {_run_dir(args.log_folder, record)}")
+    return 0
+
+
+def _run_dir(log_folder: str, record: dict[str, Any]) -> str:
+    from zoo.envs import env_name
+    from zoo.train import latest_run_id
+
+    name = env_name(record["env"])
+    log_path = os.path.join(log_folder, record["algo"])
+    return os.path.join(log_path, f"{name}_{latest_run_id(log_path, name)}")
+
+
+def _fmt(value: Any, digits: int = 2) -> str:
+    return "-" if value is None else f"{value:.{digits}f}"
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from zoo.envs import import_packages
+    from zoo.train import evaluate
+
+    import_packages(args.gym_packages)
+    try:
+        result = evaluate(args.algo, args.env, args.log_folder, args.exp_id, args.n_episodes, args.seed, args.load_best, not args.stochastic)
+    except ValueError as error:
+        raise UsageError(str(error)) from error
+    print(f"{result['model']}: {result['episodes']} episodes (seed {args.seed})")
+    print(f"  return       {result['return_mean']:.2f} +/- {result['return_std']:.2f}")
+    print(f"  success rate {_fmt(result['success_rate'])}")
+    print(f"  task error   {_fmt(result['task_error_mean'], 3)} +/- {_fmt(result['task_error_std'], 3)}")
+    return 0
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    from zoo import compare, report
+    from zoo.envs import import_packages
+    from zoo.hyperparams import parse_kv
+
+    import_packages(args.gym_packages)
+    if not 0 < args.success_threshold <= 1:
+        raise UsageError(f"--success-threshold is a success rate in (0, 1], got {args.success_threshold}")
+    if args.backend == "ray" and importlib.util.find_spec("ray") is None:
+        raise UsageError(compare.RAY_MISSING)
+    seeds = list(range(args.seed_offset, args.seed_offset + args.seeds))
+    try:
+        runs = compare.plan(args.algos, args.envs, seeds, args.n_timesteps, args.eval_freq, args.eval_episodes,
+                            parse_kv(args.hyperparams, "--hyperparams"), parse_kv(args.env_kwargs, "--env-kwargs"))
+        budgets = sorted({(r.env, r.n_timesteps) for r in runs})
+        print(f"{len(runs)} runs: {', '.join(args.algos)} on {', '.join(e for e, _ in budgets)}, seeds {seeds}; budgets "
+              + ", ".join(f"{e}: {n} steps" for e, n in budgets) + f"; backend {args.backend}, {args.n_jobs} at once")
+        records = compare.run_all(runs, args.log_folder, args.backend, args.n_jobs, args.ray_address, not args.no_progress,
+                                  args.overwrite, args.num_threads)
+    except ValueError as error:
+        raise UsageError(str(error)) from error
+    failed = [r for r in records if r.get("status") != "finished"]
+    written = report.build(args.log_folder, algos=args.algos, envs=list(dict.fromkeys(r.env for r in runs)), seeds=seeds,
+                           threshold=args.success_threshold, reps=args.bootstrap_reps, seed=args.bootstrap_seed)
+    print(f"{len(records) - len(failed)} of {len(records)} runs finished" + (f", {len(failed)} failed (see the report)" if failed else ""))
+    print(f"report: {written['report']}")
+    return 1 if failed else 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from zoo import report
+
+    try:
+        written = report.build(args.log_folder, args.algos, args.envs, threshold=args.success_threshold, reps=args.bootstrap_reps,
+                               seed=args.bootstrap_seed, write_report=args.command == "report")
+    except ValueError as error:
+        raise UsageError(str(error)) from error
+    print(f"plots: {written['plots']}")
+    if "report" in written:
+        print(f"report: {written['report']}")
+    return 0
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    path = os.path.join(ROOT, "benchmarks", BENCHMARKS[args.which])
+    if not os.path.exists(path):
+        print(f"smc-zoo bench {args.which}: {path} does not exist"
+              + (" yet (it comes with the GP-MPC work)" if args.which == "gp" else "")
+              + "; the benchmarks run from a source checkout of smc-gym.", file=sys.stderr)
+        return 2
+    # import by name from benchmarks/ (on sys.path, which spawned worker processes inherit)
+    sys.path.insert(0, os.path.dirname(path))
+    module = importlib.import_module(os.path.splitext(BENCHMARKS[args.which])[0])
+    if not hasattr(module, "main"):
+        print(f"smc-zoo bench {args.which}: {path} has no main(argv)", file=sys.stderr)
+        return 2
+    status = module.main(args.args)
+    return int(status or 0)
+
+
+COMMANDS = {"list": cmd_list, "train": cmd_train, "evaluate": cmd_evaluate, "enjoy": cmd_evaluate, "compare": cmd_compare,
+            "report": cmd_report, "plot": cmd_report, "bench": cmd_bench}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = parser.parse_args(argv)
+    args.command_line = "smc-zoo " + shlex.join(argv)
+    try:
+        return COMMANDS[args.command](args)
+    except UsageError as error:
+        parser.exit(2, f"smc-zoo {args.command}: error: {error}\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,234 @@
+"""Every algorithm on every env for every seed: resumable, locally or on Ray.
+
+Runs live in `LOGDIR/ALGO/ENV_seed<S>/` (the train layout with the seed as run id). A run
+counts as done when its `run.json` says "finished" and was made with the same settings
+(`RunSpec.key()`); anything else (missing, failed, killed half-way) is redone from
+scratch. A crash is recorded in the run's `run.json` and `error.txt`; the others go on.
+"""
+
+from __future__ import annotations
+
+import io
+import multiprocessing
+import os
+import shutil
+import tarfile
+import tempfile
+import traceback
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict
+from typing import Any
+
+from zoo import registry
+from zoo.envs import check_env_id, env_name
+from zoo.hyperparams import get_hyperparams
+from zoo.train import RunSpec, read_run, resolve, train
+
+RAY_MISSING = "the ray backend needs Ray: pip install 'smc-gym[ray]'  (or: pip install 'ray>=2.9')"
+
+
+def run_dir_of(log_folder: str, run: RunSpec) -> str:
+    return os.path.join(log_folder, run.algo, f"{env_name(run.env)}_seed{run.seed}")
+
+
+def default_budget(algos: list[str], env_id: str, hyperparams: dict[str, Any]) -> int | None:
+    """The budget for an env when -n is not given: the largest n_timesteps of the algorithms' files."""
+    budgets = []
+    for algo in algos:
+        hp, _ = get_hyperparams(registry.get(algo).hyperparams_path(), env_id, hyperparams)
+        if hp.get("n_timesteps") is not None:
+            budgets.append(int(float(hp["n_timesteps"])))
+    return max(budgets) if budgets else None
+
+
+def plan(
+    algos: list[str], envs: list[str], seeds: list[int], n_timesteps: int | None = None, eval_freq: int | None = None,
+    eval_episodes: int = 5, hyperparams: dict[str, Any] | None = None, env_kwargs: dict[str, Any] | None = None,
+) -> list[RunSpec]:
+    """The run list (validated: unknown or unavailable algorithms and envs, bad budgets raise)."""
+    if not algos or not envs or not seeds:
+        raise ValueError("compare needs at least one algorithm (--algos), one env (--envs) and one seed (--seeds N)")
+    for algo in algos:
+        registry.get_available(algo)
+    envs = [check_env_id(env) for env in envs]
+    if n_timesteps is not None and n_timesteps <= 0:
+        raise ValueError(f"the budget must be a positive number of environment steps, got -n {n_timesteps}")
+    runs = []
+    for env in envs:
+        budget = n_timesteps if n_timesteps is not None else default_budget(algos, env, hyperparams or {})
+        for algo in algos:
+            for seed in seeds:
+                run = RunSpec(algo=algo, env=env, seed=seed, n_timesteps=budget, eval_freq=eval_freq, eval_episodes=eval_episodes,
+                              hyperparams=dict(hyperparams or {}), env_kwargs=dict(env_kwargs or {}))
+                resolve(run)  # fail at once on bad hyperparameters, budgets, frequencies
+                runs.append(run)
+    return runs
+
+
+def status(log_folder: str, run: RunSpec) -> str:
+    """'finished', 'failed', 'missing' or 'different' (finished with other settings)."""
+    record = read_run(run_dir_of(log_folder, run))
+    if record is None:
+        return "missing"
+    if record.get("status") != "finished":
+        return "failed"
+    return "finished" if record.get("run") == run.key() else "different"
+
+
+def execute(run: dict[str, Any], log_folder: str, progress_position: int | None = None, num_threads: int = 1) -> dict[str, Any]:
+    """Train one run from scratch into its folder; never raises for a crash of the run itself."""
+    spec = RunSpec(**run)
+    run_dir = run_dir_of(log_folder, spec)
+    if os.path.exists(run_dir):
+        shutil.rmtree(run_dir)
+    try:
+        return train(spec, log_folder=log_folder, run_dir=run_dir, progress=progress_position is not None,
+                     progress_position=progress_position or 0, num_threads=num_threads)
+    except Exception as error:  # noqa: BLE001 - recorded, the other runs go on
+        record = read_run(run_dir) or {}
+        if record.get("status") != "failed":  # failed before the run folder existed
+            os.makedirs(run_dir, exist_ok=True)
+            with open(os.path.join(run_dir, "error.txt"), "w") as handle:
+                handle.write(traceback.format_exc())
+        return {**record, "status": "failed", "run": spec.key(), "algo": spec.algo, "env": spec.env, "seed": spec.seed,
+                "error": record.get("error") or f"{type(error).__name__}: {error}"}
+
+
+_SLOT: int | None = None
+
+
+def _init_worker(slots: Any, progress: bool) -> None:
+    global _SLOT
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    _SLOT = slots.get() if progress else None
+
+
+def _pool_execute(run: dict[str, Any], log_folder: str, num_threads: int) -> dict[str, Any]:
+    return execute(run, log_folder, None if _SLOT is None else _SLOT, num_threads)
+
+
+def _ray_execute(run: dict[str, Any], num_threads: int) -> tuple[dict[str, Any], bytes]:
+    """On a Ray worker: train into a temporary folder and send the run folder back as a tar."""
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    with tempfile.TemporaryDirectory(prefix="smc-zoo-") as folder:
+        record = execute(run, folder, None, num_threads)
+        run_dir = run_dir_of(folder, RunSpec(**run))
+        buffer = io.BytesIO()
+        with tarfile.open(fileobj=buffer, mode="w:gz") as tar:
+            if os.path.isdir(run_dir):
+                tar.add(run_dir, arcname=".")
+        return record, buffer.getvalue()
+
+
+def _unpack(data: bytes, run_dir: str) -> None:
+    if os.path.exists(run_dir):
+        shutil.rmtree(run_dir)
+    os.makedirs(run_dir)
+    with tarfile.open(fileobj=io.BytesIO(data), mode="r:gz") as tar:
+        if hasattr(tarfile, "data_filter"):  # Python >= 3.10.12 / 3.11.4
+            tar.extractall(run_dir, filter="data")
+        else:
+            tar.extractall(run_dir)  # noqa: S202 - our own worker's archive
+
+
+def run_all(
+    runs: list[RunSpec], log_folder: str, backend: str = "local", n_jobs: int = 1, ray_address: str | None = None,
+    progress: bool = True, overwrite: bool = False, num_threads: int = 1,
+) -> list[dict[str, Any]]:
+    """Run what is not finished yet; return one record per run (finished, failed or skipped)."""
+    from tqdm import tqdm
+
+    if backend not in ("local", "ray"):
+        raise ValueError(f"unknown backend {backend!r}; accepted: local, ray")
+    if n_jobs < 1:
+        raise ValueError(f"--n-jobs must be >= 1, got {n_jobs}")
+    states = {id(run): status(log_folder, run) for run in runs}
+    different = [run for run in runs if states[id(run)] == "different"]
+    if different and not overwrite:
+        names = ", ".join(run_dir_of(log_folder, run) for run in different[:3])
+        raise ValueError(f"{len(different)} run folder(s) hold finished runs made with other settings ({names}, ...): "
+                         f"use another -f LOGDIR, or --overwrite to redo them")
+    records: dict[int, dict[str, Any]] = {id(run): read_run(run_dir_of(log_folder, run)) for run in runs if states[id(run)] == "finished"}
+    todo = [run for run in runs if states[id(run)] != "finished"]
+    if backend == "ray":
+        try:
+            import ray  # noqa: F401
+        except ImportError as error:
+            raise RuntimeError(RAY_MISSING) from error
+    bar = tqdm(total=len(runs), initial=len(runs) - len(todo), desc="runs", unit="run", position=0, disable=not progress,
+               dynamic_ncols=True)
+    if len(runs) > len(todo):
+        bar.write(f"skipping {len(runs) - len(todo)} finished run(s) in {log_folder}")
+
+    def done(run: RunSpec, record: dict[str, Any]) -> None:
+        records[id(run)] = record
+        if record.get("status") != "finished":
+            bar.write(f"run failed: {run.algo} on {run.env} seed {run.seed}: {record.get('error')}")
+        bar.update(1)
+
+    try:
+        if not todo:
+            pass
+        elif backend == "ray":
+            _run_ray(todo, log_folder, n_jobs, ray_address, num_threads, done)
+        elif n_jobs == 1:
+            for run in todo:
+                done(run, execute(asdict(run), log_folder, 1 if progress else None, num_threads))
+        else:
+            _run_pool(todo, log_folder, n_jobs, progress, num_threads, done)
+    finally:
+        bar.close()
+    return [records[id(run)] for run in runs]
+
+
+def _run_pool(todo: list[RunSpec], log_folder: str, n_jobs: int, progress: bool, num_threads: int, done) -> None:
+    """The runs in a pool of n_jobs spawned processes; each worker owns a progress-bar line."""
+    context = multiprocessing.get_context("spawn")
+    with context.Manager() as manager:
+        slots = manager.Queue()
+        for slot in range(1, n_jobs + 1):
+            slots.put(slot)
+        with ProcessPoolExecutor(max_workers=n_jobs, mp_context=context, initializer=_init_worker, initargs=(slots, progress)) as pool:
+            futures = {pool.submit(_pool_execute, asdict(run), log_folder, num_threads): run for run in todo}
+            for future in as_completed(futures):
+                run = futures[future]
+                try:
+                    record = future.result()
+                except Exception as error:  # noqa: BLE001 - a worker died (segfault, out of memory)
+                    record = {"status": "failed", "run": run.key(), "algo": run.algo, "env": run.env, "seed": run.seed,
+                              "error": f"worker died: {type(error).__name__}: {error}"}
+                done(run, record)
+
+
+def _run_ray(todo: list[RunSpec], log_folder: str, n_jobs: int, address: str | None, num_threads: int, done) -> None:
+    """The same runs as Ray tasks (1 CPU each, at most n_jobs in flight); results come back as tars."""
+    import ray
+
+    started = not ray.is_initialized()
+    if started:
+        kwargs: dict[str, Any] = {"address": address, "include_dashboard": False, "log_to_driver": False,
+                                  "runtime_env": {"env_vars": {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}}}
+        if address is None:
+            kwargs["num_cpus"] = n_jobs
+        ray.init(**kwargs)
+    try:
+        remote = ray.remote(num_cpus=1, max_retries=0)(_ray_execute)
+        pending: dict[Any, RunSpec] = {}
+        queue = list(todo)
+        while queue or pending:
+            while queue and len(pending) < n_jobs:
+                run = queue.pop(0)
+                pending[remote.remote(asdict(run), num_threads)] = run
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            for ref in ready:
+                run = pending.pop(ref)
+                try:
+                    record, data = ray.get(ref)
+                    _unpack(data, run_dir_of(log_folder, run))
+                except Exception as error:  # noqa: BLE001 - the worker or the node died
+                    record = {"status": "failed", "run": run.key(), "algo": run.algo, "env": run.env, "seed": run.seed,
+                              "error": f"ray task failed: {type(error).__name__}: {error}"}
+                done(run, record)
+    finally:
+        if started:
+            ray.shutdown()

@@ -1,0 +1,40 @@
+# PPO hyperparameters, keyed by env id; `default` is used for any other env.
+# Starting point: rl-baselines3-zoo's PPO MuJoCo settings (normalised observations and
+# rewards, Tanh 64x64 networks, linear learning-rate decay), with shorter rollouts.
+
+default: &ppo-default
+  n_timesteps: !!float 2e5
+  n_envs: 4
+  policy: MlpPolicy
+  normalize: true
+  n_steps: 512
+  batch_size: 64
+  gae_lambda: 0.95
+  gamma: 0.98
+  n_epochs: 10
+  ent_coef: 0.0
+  learning_rate: lin_3e-4
+  clip_range: 0.2
+  policy_kwargs: {log_std_init: -1.0, ortho_init: false, activation_fn: nn.Tanh, net_arch: {pi: [64, 64], vf: [64, 64]}}
+
+SMC/ArmDynamics-v0:
+  <<: *ppo-default
+
+SMC/BallBalance-v0:
+  <<: *ppo-default
+  n_timesteps: !!float 3e5
+  n_steps: 1024
+  gamma: 0.99
+
+# One decision per episode: short rollouts, no bootstrapping.
+SMC/ArmDynamicsBandit-v0: &ppo-bandit
+  <<: *ppo-default
+  n_timesteps: !!float 2e4
+  n_steps: 64
+  batch_size: 64
+  gamma: 0.0
+  gae_lambda: 1.0
+  normalize: {norm_obs: true, norm_reward: false}
+
+SMC/BallBalanceBandit-v0:
+  <<: *ppo-bandit

@@ -1,0 +1,43 @@
+# SAC hyperparameters, keyed by env id; `default` is used for any other env.
+# Zoo keys: n_timesteps, n_envs, normalize, env_kwargs, policy, noise_type, noise_std;
+# everything else goes to stable_baselines3.SAC. Schedules: lin_<initial value>.
+# Starting point: rl-baselines3-zoo's SAC settings for small continuous-control tasks
+# (Pendulum / Reacher), scaled to these tasks' episode lengths (see docs/zoo.md).
+
+default: &sac-default
+  n_timesteps: !!float 5e4
+  policy: MlpPolicy
+  learning_rate: !!float 1e-3
+  buffer_size: 100000
+  learning_starts: 200
+  batch_size: 256
+  gamma: 0.98
+  tau: 0.02
+  train_freq: 8
+  gradient_steps: 8
+  policy_kwargs: {net_arch: [256, 256]}
+
+# 3-joint arm, 100-step episodes, dense reward -|q - q*|.
+SMC/ArmDynamics-v0:
+  <<: *sac-default
+  n_timesteps: !!float 5e4
+
+# plank + ball, 300-step episodes, 1-D action.
+SMC/BallBalance-v0:
+  <<: *sac-default
+  n_timesteps: !!float 1e5
+  gamma: 0.99
+  learning_starts: 600
+
+# Bandit ids: one decision (a whole open-loop trajectory) per episode, so
+# there is nothing to bootstrap: learn from every decision.
+SMC/ArmDynamicsBandit-v0: &sac-bandit
+  <<: *sac-default
+  n_timesteps: !!float 2e4
+  learning_starts: 100
+  train_freq: 1
+  gradient_steps: 1
+  gamma: 0.0
+
+SMC/BallBalanceBandit-v0:
+  <<: *sac-bandit
