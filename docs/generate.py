@@ -133,6 +133,71 @@ def page_path(name: str) -> str:
     return os.path.join(ENV_DIR, f"{snake_case(name)}.md")
 
 
+# Agent pages: module docstring (the method), constructor table, logger keys, measured figures.
+AGENTS = {"gp_mpc": ("smc_agents.gp_mpc", "GPMPC", "bench-gp")}
+AGENT_DIR = os.path.join(DOCS_DIR, "agents")
+
+
+def benchmark_section(marker: str) -> str:
+    """The section of docs/benchmarks.md between the marker comments (empty if not measured yet)."""
+    path = os.path.join(DOCS_DIR, "benchmarks.md")
+    text = open(path).read() if os.path.exists(path) else ""
+    start, end = f"<!-- {marker}:start -->", f"<!-- {marker}:end -->"
+    if start not in text:
+        return "Not measured yet: run the benchmark script named in docs/benchmarks.md."
+    section = text[text.index(start) + len(start): text.index(end)].strip()
+    return section.replace("## ", "### ", 1)
+
+
+def agent_page(key: str) -> str:
+    import importlib
+
+    module_name, class_name, marker = AGENTS[key]
+    module = importlib.import_module(module_name)
+    cls = getattr(module, class_name)
+    log_rows = "\n".join(f"| `{name}` | {meaning} |" for name, meaning in module.LOG_KEYS.items())
+    return "\n".join([
+        f"# {class_name}",
+        "",
+        f"`from {module_name.rsplit('.', 1)[0]} import {class_name}` (also `smc-zoo train --algo {key}`)",
+        "",
+        "## Method",
+        inspect.cleandoc(module.__doc__),
+        "",
+        "## Usage",
+        "```python",
+        "import gymnasium as gym",
+        "import smc_envs",
+        f"from {module_name} import {class_name}",
+        "",
+        'env = gym.make("SMC/ArmDynamics-v0")',
+        f"agent = {class_name}(env, seed=0, verbose=1)",
+        "agent.learn(total_timesteps=2000)        # 20 episodes",
+        'agent.save("gp_mpc_arm")                 # gp_mpc_arm.npz: arrays + JSON, no pickle',
+        f'agent = {class_name}.load("gp_mpc_arm", env=env)',
+        "action, _ = agent.predict(env.reset(seed=1)[0])",
+        "```",
+        "",
+        "## Parameters",
+        arguments_table(cls),
+        "",
+        "## Log lines",
+        "Recorded with the SB3 logger (`verbose=1` prints them) at the end of every `log_interval` episodes.",
+        "",
+        "| Key | Meaning |",
+        "|---|---|",
+        log_rows,
+        "",
+        "## Measured",
+        benchmark_section(marker),
+        "",
+    ])
+
+
+def agent_path(key: str) -> str:
+    return os.path.join(AGENT_DIR, f"{key}.md")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--check", action="store_true", help="only check that every page is current")
@@ -151,6 +216,17 @@ def main(argv: list[str] | None = None) -> int:
             handle.write(text)
         os.makedirs(os.path.join(DOCS_DIR, "images"), exist_ok=True)
         render_picture(name, os.path.join(DOCS_DIR, "images", f"{snake_case(name)}.png"))
+        print(f"wrote {path}")
+    for key in AGENTS:
+        text, path = agent_page(key), agent_path(key)
+        current = open(path).read() if os.path.exists(path) else None
+        if args.check:
+            if current != text:
+                stale.append(path)
+            continue
+        os.makedirs(AGENT_DIR, exist_ok=True)
+        with open(path, "w") as handle:
+            handle.write(text)
         print(f"wrote {path}")
     if stale:
         print("stale pages (run python docs/generate.py):", *stale, sep="\n  ")

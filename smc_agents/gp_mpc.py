@@ -104,6 +104,8 @@ class GPMPC(BaseAlgorithm):
         smoothness: weight of the planner's penalty on squared action changes (anti-chattering).
         seed: seed of every random choice (numpy, torch, env).
         verbose: 0 silent, 1 episode logs.
+        device: torch device of the planner's tensors (the GP itself runs in numpy on the CPU).
+        _init_setup_model: SB3 convention: build the model in the constructor.
     """
 
     policy_aliases: dict[str, Any] = {}

@@ -44,3 +44,13 @@ def test_every_argument_is_documented():
         table = generator.arguments_table(smc_envs.bandit.load_task_class(entry_point))
         for row in table.splitlines()[2:]:
             assert not row.endswith("|  |"), f"{name}: undocumented argument in {row}"
+
+
+@pytest.mark.parametrize("key", ["gp_mpc"])
+def test_agent_page_is_current(key):
+    generator = load_generator()
+    path = generator.agent_path(key)
+    assert os.path.exists(path), f"{path} missing: run python docs/generate.py"
+    with open(path) as handle:
+        assert handle.read() == generator.agent_page(key), f"{path} is stale: run python docs/generate.py"
+    assert "| `horizon` |" in generator.agent_page(key)
