@@ -134,7 +134,7 @@ def page_path(name: str) -> str:
 
 
 # Agent pages: module docstring (the method), constructor table, logger keys, measured figures.
-AGENTS = {"gp_mpc": ("smc_agents.gp_mpc", "GPMPC", "bench-gp")}
+AGENTS = {"gp_mpc": ("smc_agents.gp_mpc", "GPMPC", ("bench-gp-mpc-learning", "bench-gp"))}
 AGENT_DIR = os.path.join(DOCS_DIR, "agents")
 
 
@@ -152,7 +152,7 @@ def benchmark_section(marker: str) -> str:
 def agent_page(key: str) -> str:
     import importlib
 
-    module_name, class_name, marker = AGENTS[key]
+    module_name, class_name, markers = AGENTS[key]
     module = importlib.import_module(module_name)
     cls = getattr(module, class_name)
     log_rows = "\n".join(f"| `{name}` | {meaning} |" for name, meaning in module.LOG_KEYS.items())
@@ -189,8 +189,7 @@ def agent_page(key: str) -> str:
         log_rows,
         "",
         "## Measured",
-        benchmark_section(marker),
-        "",
+        *(benchmark_section(marker) + "\n" for marker in markers),
     ])
 
 

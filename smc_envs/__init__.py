@@ -12,8 +12,9 @@ from smc_envs.arm_dynamics import ArmDynamicsEnv
 from smc_envs.ball_balance import BallBalanceEnv
 from smc_envs.bandit import BanditEnv
 from smc_envs.base import SMCMujocoEnv
+from smc_envs.wrappers import PersistentResetOptions
 
-__all__ = ["ArmDynamicsEnv", "BallBalanceEnv", "BanditEnv", "SMCMujocoEnv", "TASKS", "registered_ids"]
+__all__ = ["ArmDynamicsEnv", "BallBalanceEnv", "BanditEnv", "PersistentResetOptions", "SMCMujocoEnv", "TASKS", "registered_ids"]
 
 # name -> (entry point of the episodic class, episode length in control steps)
 TASKS = {

@@ -79,3 +79,32 @@ def test_same_seed_same_decisions():
         obs, _ = env.reset(seed=2)
         return agent.predict(obs, episode_start=np.array([True]))[0]
     np.testing.assert_array_equal(run(), run())
+
+
+def run_episodes(policy, seeds):
+    """Mean return and final task errors of `policy(obs, start)` on seeded ArmDynamics episodes."""
+    env = gym.make("SMC/ArmDynamics-v0")
+    returns, errors = [], []
+    for seed in seeds:
+        obs, _ = env.reset(seed=seed)
+        total, start, done = 0.0, True, False
+        while not done:
+            obs, reward, terminated, truncated, info = env.step(policy(obs, start))
+            total, start, done = total + reward, False, terminated or truncated
+        returns.append(total)
+        errors.append(info["task_error"])
+    return float(np.mean(returns)), errors
+
+
+def test_gp_mpc_learns_to_reach_better_than_holding_still():
+    """Seeded: after 3 episodes (1 babbling, 2 planned) GP-MPC beats zero torque by a wide margin."""
+    env = gym.make("SMC/ArmDynamics-v0")
+    agent = GPMPC(env, seed=0, use_rrt=False, max_points=300)
+    agent.set_logger(configure(None, []))
+    agent.learn(300)
+    seeds = [1000, 1001]
+    zero_return, _ = run_episodes(lambda obs, start: np.zeros(3), seeds)
+    gp_return, gp_errors = run_episodes(lambda obs, start: agent.predict(obs, episode_start=np.array([start]))[0], seeds)
+    assert zero_return < -30  # holding still leaves the arm hanging, far from the target
+    assert gp_return > zero_return + 20
+    assert max(gp_errors) < 0.1  # within 0.1 rad of the target at the end

@@ -235,3 +235,15 @@ def test_ball_leaving_the_plank_terminates():
         if terminated:
             break
     assert terminated and abs(obs[0]) > 0.5 and info["reward_alive"] == 0.0
+
+
+def test_persistent_reset_options_apply_on_every_reset():
+    from smc_envs import PersistentResetOptions
+
+    env = PersistentResetOptions(gym.make("SMC/ArmDynamics-v0"), {"payload_mass": 0.5})
+    payload = env.unwrapped.model.body("payload").id
+    for seed in (0, 1):
+        _, info = env.reset(seed=seed)
+        assert env.unwrapped.model.body_mass[payload] == pytest.approx(0.5) and info["perturbation_active"]
+    env.reset(options={"payload_mass": 0.2})
+    assert env.unwrapped.model.body_mass[payload] == pytest.approx(0.2)
