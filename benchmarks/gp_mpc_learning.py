@@ -1,6 +1,6 @@
 """What GP-MPC learns, measured: success, adaptation, ball balancing, and SAC for scale.
 
-    python benchmarks/gp_mpc_learning.py [--seed 0] [--sac-budget 30000] [--no-write]
+    python benchmarks/gp_mpc_learning.py [--seed 0] [--sac-budget 20000] [--no-write]
 
 In one run, on one machine, written into docs/benchmarks.md:
 1. SMC/ArmDynamics-v0: GP-MPC trains in chunks of 5 episodes up to 20; after each chunk,
@@ -134,7 +134,7 @@ def sac_steps_to_80(seed: int, budget: int, every: int = 5000) -> tuple[int | No
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--sac-budget", type=int, default=30000)
+    parser.add_argument("--sac-budget", type=int, default=20000)
     parser.add_argument("--no-write", action="store_true")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)

@@ -17,11 +17,12 @@ The first `exploration_episodes` episodes babble: random actions scaled by
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import time
 from collections import deque
-from typing import Any
+from typing import Any, Iterator
 
 import gymnasium as gym
 import numpy as np
@@ -29,6 +30,7 @@ import torch
 from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.type_aliases import MaybeCallback
+from threadpoolctl import threadpool_limits
 
 from smc_agents.gp.data_manager import RULES
 from smc_agents.gp.forward_model import GPForwardModel
@@ -54,6 +56,22 @@ LOG_KEYS = {
     "planner/rrt_path_length": "actions in the last RRT* plan",
     "planner/rrt_rewires": "rewirings in the last RRT* tree",
 }
+
+
+@contextlib.contextmanager
+def single_threaded() -> Iterator[None]:
+    """Run BLAS and torch on one thread inside, and restore them after.
+
+    The planner's matrices are small (a few hundred rows): threads only add synchronisation,
+    and on a 2-core machine shared with an env or another run they make decisions 2-3x slower.
+    """
+    torch_threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        with threadpool_limits(1, user_api="blas"):
+            yield
+    finally:
+        torch.set_num_threads(torch_threads)
 
 
 def model_based_contract(env: Any) -> tuple[Any, Any]:
@@ -97,7 +115,8 @@ class GPMPC(BaseAlgorithm):
         refit_every: refit hyperparameters every this many episodes.
         fit_points: hyperparameters are fitted on at most this many points.
         n_restarts: extra random starts of the hyperparameter fit (first fit).
-        use_rrt: plan globally with RRT* when the local optimiser stalls.
+        use_rrt: plan globally with RRT* when the local optimiser stalls (off by default: the
+            local planner solves ArmDynamics and BallBalance; turn it on for tasks with traps).
         rrt_iterations: RRT* tree expansions per global plan.
         stall_steps: steps without cost improvement that count as a stall.
         variance_steps: the trust region is checked on this many first steps of the horizon.
@@ -130,7 +149,7 @@ class GPMPC(BaseAlgorithm):
         refit_every: int = 1,
         fit_points: int = 200,
         n_restarts: int = 1,
-        use_rrt: bool = True,
+        use_rrt: bool = False,
         rrt_iterations: int = 120,
         stall_steps: int = 15,
         variance_steps: int = 2,
@@ -285,18 +304,20 @@ class GPMPC(BaseAlgorithm):
         obs = obs if batched else obs[None]
         if obs.shape[1:] != (self.state_dim,):
             raise ValueError(f"observation has shape {obs.shape[1:]}; expected ({self.state_dim},)")
-        actions = []
-        for index, single in enumerate(obs):
-            if episode_start is not None and episode_start[index]:
-                self._plans.pop(index, None)
-                self._queued.pop(index, None)
-                self._last_actions.pop(index, None)
-            if self.is_exploring:
-                actions.append(np.zeros(self.action_dim))
-            else:
-                actions.append(self._decide(single, index))
+        with single_threaded():
+            actions = [self._predict_one(single, index, episode_start) for index, single in enumerate(obs)]
         result = self._denormalise(np.array(actions)).astype(self.action_space.dtype)
         return (result if batched else result[0]), state
+
+    def _predict_one(self, obs: np.ndarray, index: int, episode_start: np.ndarray | None) -> np.ndarray:
+        """Planning-unit action for env `index`; a new episode forgets that env's plan."""
+        if episode_start is not None and episode_start[index]:
+            self._plans.pop(index, None)
+            self._queued.pop(index, None)
+            self._last_actions.pop(index, None)
+        if self.is_exploring:
+            return np.zeros(self.action_dim)
+        return self._decide(obs, index)
 
     # ---- learning --------------------------------------------------------------------------------
     def learn(
@@ -308,6 +329,10 @@ class GPMPC(BaseAlgorithm):
         reset_num_timesteps: bool = True,
         progress_bar: bool = False,
     ) -> "GPMPC":
+        with single_threaded():
+            return self._learn(total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, progress_bar)
+
+    def _learn(self, total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, progress_bar) -> "GPMPC":
         total_timesteps, callback = self._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
         callback.on_training_start(locals(), globals())
         obs = self._last_obs

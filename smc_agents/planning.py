@@ -9,7 +9,7 @@ the state-action space it has data for, and explores at its edge.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Protocol
+from typing import Any, Callable, Protocol
 
 import numpy as np
 import scipy.optimize
@@ -53,8 +53,69 @@ def rollout_cost(model: Model, cost_fn: CostFn, state: torch.Tensor, actions: to
     return cost, excess, torch.stack(ratios, dim=1)
 
 
+def rollout_with_gradient(
+    model: Any,
+    cost_fn: CostFn,
+    state: np.ndarray,
+    actions: np.ndarray,
+    variance_bound: float,
+    trust_penalty: float,
+    variance_steps: int | None,
+    previous_action: np.ndarray | None,
+    smoothness: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Loss of action sequences (B, H, A) and its exact gradient, by backpropagation in numpy.
+
+    The forward pass follows the model's mean with `model.step_with_jacobians`; the task cost
+    of all H x B transitions is one torch call (its gradient one backward pass); the chain
+    rule through the dynamics runs in numpy with the model's Jacobians. This is several times
+    faster than building a torch graph through the rollout. Returns (loss (B,), gradient,
+    cost (B,), variance ratios (B, H)).
+    """
+    batch, horizon, action_dim = actions.shape
+    checked = horizon if variance_steps is None else min(variance_steps, horizon)
+    states = [np.repeat(np.asarray(state, dtype=np.float64)[None], batch, axis=0)]
+    steps = []
+    for k in range(horizon):
+        step = model.step_with_jacobians(states[-1], actions[:, k], with_variance=k < checked)
+        steps.append(step)
+        states.append(step["next"])
+    current = torch.tensor(np.stack(states[:-1]), requires_grad=True)
+    taken = torch.tensor(actions.transpose(1, 0, 2).copy(), requires_grad=True)
+    following = torch.tensor(np.stack(states[1:]), requires_grad=True)
+    costs = cost_fn(current, taken, following)  # (H, B)
+    grads = torch.autograd.grad(costs.sum(), (current, taken, following), allow_unused=True)
+    d_current, d_taken, d_following = (np.zeros(x.shape) if g is None else g.numpy() for g, x in zip(grads, (current, taken, following)))
+    ratios = np.stack([step["ratio"] for step in steps], axis=1)
+    excess = np.zeros(batch)
+    gradient = np.zeros_like(actions)
+    later = np.zeros_like(states[0])  # dL/d s_{k+1} through the terms after transition k
+    for k in range(horizon - 1, -1, -1):
+        step = steps[k]
+        d_next = d_following[k] + later
+        gradient[:, k] = d_taken[k] + np.einsum("bs,bsa->ba", d_next, step["d_next_d_action"])
+        d_state = d_current[k] + np.einsum("bs,bst->bt", d_next, step["d_next_d_state"])
+        if k < checked:
+            over = np.maximum(step["ratio"] - variance_bound, 0.0)
+            excess += over**2
+            gradient[:, k] += trust_penalty * 2.0 * over[:, None] * step["d_ratio_d_action"]
+            d_state += trust_penalty * 2.0 * over[:, None] * step["d_ratio_d_state"]
+        later = d_state
+    cost = costs.detach().numpy().sum(axis=0)
+    loss = cost + trust_penalty * excess
+    if smoothness:
+        sequence = actions if previous_action is None else np.concatenate((np.repeat(previous_action[None, None], batch, 0), actions), axis=1)
+        change = sequence[:, 1:] - sequence[:, :-1]
+        loss = loss + smoothness * (change**2).sum(axis=(1, 2))
+        on_sequence = np.zeros_like(sequence)
+        on_sequence[:, 1:] += 2.0 * smoothness * change
+        on_sequence[:, :-1] -= 2.0 * smoothness * change
+        gradient += on_sequence[:, sequence.shape[1] - horizon:]
+    return loss, gradient, cost, ratios
+
+
 def optimise_actions(
-    model: Model,
+    model: Any,
     cost_fn: CostFn,
     state: np.ndarray,
     initial: np.ndarray,
@@ -69,37 +130,27 @@ def optimise_actions(
 
     `initial` is (batch, horizon, action_dim): warm start and restarts, optimised together
     (their losses are independent) by L-BFGS-B with the bounds, using at most `iterations`
-    evaluations of the loss and its exact gradient (through the model's analytic input
-    gradients). The loss is the predicted cost plus `trust_penalty` times the squared
-    excess of variance over the bound, plus `smoothness` times the squared change between
-    consecutive actions (from `previous_action`, the one just executed): an input-rate
-    penalty that keeps the controller from chattering around a kink of the cost.
+    evaluations of the loss and its exact gradient (`rollout_with_gradient`). The loss is
+    the predicted cost, plus `trust_penalty` times the squared excess of variance over the
+    bound, plus `smoothness` times the squared change between consecutive actions (from
+    `previous_action`, the one just executed): an input-rate penalty that keeps the
+    controller from chattering around a kink of the cost.
     """
-    state_t = torch.as_tensor(state, dtype=torch.float64)[None, :]
     shape = initial.shape
-    previous = None if previous_action is None else torch.as_tensor(previous_action, dtype=torch.float64)[None, None, :]
-
-    def rate_penalty(actions: torch.Tensor) -> torch.Tensor:
-        if smoothness == 0.0:
-            return torch.zeros(actions.shape[0], dtype=torch.float64)
-        sequence = actions if previous is None else torch.cat((previous.expand(actions.shape[0], 1, -1), actions), dim=1)
-        return smoothness * ((sequence[:, 1:] - sequence[:, :-1]) ** 2).sum(dim=(1, 2))
+    previous = None if previous_action is None else np.asarray(previous_action, dtype=np.float64)
+    options = (variance_bound, trust_penalty, variance_steps, previous, smoothness)
 
     def loss_and_grad(flat: np.ndarray) -> tuple[float, np.ndarray]:
-        actions = torch.tensor(flat.reshape(shape), dtype=torch.float64, requires_grad=True)
-        cost, excess, _ = rollout_cost(model, cost_fn, state_t, actions, variance_bound, variance_steps)
-        loss = (cost + trust_penalty * excess + rate_penalty(actions)).sum()
-        (grad,) = torch.autograd.grad(loss, actions)
-        return float(loss.detach()), grad.numpy().ravel()
+        loss, gradient, _, _ = rollout_with_gradient(model, cost_fn, state, flat.reshape(shape), *options)
+        return float(loss.sum()), gradient.ravel()
 
     start = np.clip(np.asarray(initial, dtype=np.float64), -1.0, 1.0).ravel()
     result = scipy.optimize.minimize(loss_and_grad, start, jac=True, method="L-BFGS-B", bounds=[(-1.0, 1.0)] * start.size,
                                      options={"maxfun": max(int(iterations), 1), "maxiter": max(int(iterations), 1)})
-    actions = torch.as_tensor(np.clip(result.x, -1.0, 1.0).reshape(shape))
-    with torch.no_grad():
-        cost, excess, ratios = rollout_cost(model, cost_fn, state_t, actions, variance_bound, variance_steps)
-        best = int(torch.argmin(cost + trust_penalty * excess + rate_penalty(actions)))
-    return LocalPlan(actions[best].numpy().copy(), float(cost[best]), ratios[best].numpy())
+    actions = np.clip(result.x, -1.0, 1.0).reshape(shape)
+    loss, _, cost, ratios = rollout_with_gradient(model, cost_fn, state, actions, *options)
+    best = int(np.argmin(loss))
+    return LocalPlan(actions[best].copy(), float(cost[best]), ratios[best])
 
 
 class ModelRRTStar:

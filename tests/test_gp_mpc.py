@@ -108,3 +108,19 @@ def test_gp_mpc_learns_to_reach_better_than_holding_still():
     assert zero_return < -30  # holding still leaves the arm hanging, far from the target
     assert gp_return > zero_return + 20
     assert max(gp_errors) < 0.1  # within 0.1 rad of the target at the end
+
+
+def test_a_stall_triggers_an_rrt_star_plan_that_is_executed(trained):
+    agent, env = trained
+    agent.use_rrt, agent.stall_steps, agent.rrt_iterations = True, 3, 40
+    obs, _ = env.reset(seed=9)
+    before = agent.rrt_plans
+    agent._recent_costs.clear()
+    for _ in range(6):  # the cost has not improved for 2 x stall_steps steps
+        agent._maybe_plan_globally(obs, 100.0)
+    assert agent.rrt_plans == before + 1
+    queued = list(agent._queued[0])
+    assert len(queued) >= 1 and all(np.all(np.abs(a) <= 1) for a in queued)
+    action = agent._decide(obs)
+    np.testing.assert_array_equal(action, queued[0])  # the plan is what gets executed
+    agent.use_rrt = False

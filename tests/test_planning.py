@@ -18,6 +18,18 @@ class PointModel:
         known = (next_states[:, 1].abs() <= 0.8).to(torch.float64)
         return next_states, 1.0 - known
 
+    def step_with_jacobians(self, states, actions, with_variance=True):
+        next_states = states + 0.1 * actions
+        batch = len(states)
+        return {
+            "next": next_states,
+            "ratio": (np.abs(next_states[:, 1]) > 0.8).astype(float),
+            "d_next_d_state": np.broadcast_to(np.eye(2), (batch, 2, 2)).copy(),
+            "d_next_d_action": np.broadcast_to(0.1 * np.eye(2), (batch, 2, 2)).copy(),
+            "d_ratio_d_state": np.zeros((batch, 2)),
+            "d_ratio_d_action": np.zeros((batch, 2)),
+        }
+
 
 def distance_cost(obs, action, next_obs):
     return ((next_obs - GOAL) ** 2).sum(-1) ** 0.5
@@ -45,3 +57,34 @@ def test_rrt_star_finds_a_path_to_the_goal_through_known_transitions():
     assert np.linalg.norm(state - GOAL.numpy()) == arrival or abs(np.linalg.norm(state - GOAL.numpy()) - arrival) < 1e-9
     assert arrival < 0.1
     assert planner.rewires > 0  # rewiring found cheaper parents
+
+
+def test_rollout_gradient_equals_finite_differences():
+    from smc_agents.planning import rollout_with_gradient
+
+    class Curved(PointModel):
+        """s' = s + 0.1 tanh(a) + 0.05 sin(s): a model with real Jacobians."""
+
+        def step_with_jacobians(self, states, actions, with_variance=True):
+            batch = len(states)
+            next_states = states + 0.1 * np.tanh(actions) + 0.05 * np.sin(states)
+            ratio = 0.5 * (next_states**2).sum(axis=1)
+            d_state = np.eye(2)[None] + 0.05 * np.cos(states)[:, :, None] * np.eye(2)[None]
+            d_action = 0.1 * (1 - np.tanh(actions) ** 2)[:, :, None] * np.eye(2)[None]
+            return {"next": next_states, "ratio": ratio, "d_next_d_state": d_state, "d_next_d_action": d_action,
+                    "d_ratio_d_state": np.einsum("bs,bst->bt", next_states, d_state),
+                    "d_ratio_d_action": np.einsum("bs,bsa->ba", next_states, d_action)}
+
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-1, 1, (2, 4, 2))
+    args = (0.01, 10.0, 3, np.array([0.2, -0.1]), 0.5)
+    start = np.array([0.3, 0.1])
+    loss, gradient, _, _ = rollout_with_gradient(Curved(), distance_cost, start, actions, *args)
+    numeric = np.zeros_like(actions)
+    for index in np.ndindex(actions.shape):
+        up, down = actions.copy(), actions.copy()
+        up[index] += 1e-6
+        down[index] -= 1e-6
+        numeric[index] = (rollout_with_gradient(Curved(), distance_cost, start, up, *args)[0].sum()
+                          - rollout_with_gradient(Curved(), distance_cost, start, down, *args)[0].sum()) / 2e-6
+    np.testing.assert_allclose(gradient, numeric, rtol=1e-5, atol=1e-7)

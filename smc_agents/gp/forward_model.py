@@ -254,6 +254,42 @@ class GPForwardModel:
         variance_ratio = (var / torch.from_numpy(gp.signal_var)).mean(dim=1)
         return next_states, variance_ratio
 
+    def step_with_jacobians(self, states: np.ndarray, actions: np.ndarray, with_variance: bool = True) -> dict[str, np.ndarray]:
+        """One batched prediction in numpy with the Jacobians a planner backpropagates through.
+
+        Returns `next` (B, S), `ratio` (B,) (nan without variance), `d_next_d_state` (B, S, S),
+        `d_next_d_action` (B, S, A), `d_ratio_d_state` (B, S), `d_ratio_d_action` (B, A).
+        """
+        self._require_data()
+        gp = self.data.gp
+        inputs = self.inputs(states, actions)
+        if with_variance:
+            mean, var, dmean, dvar = gp.predict_with_grad(inputs)
+        else:
+            mean, dmean = gp.predict_mean_with_grad(inputs)
+            var, dvar = None, None
+        batch, n_state = len(states), len(self.input_state_dims)
+        outputs = self.output_dims
+        next_states = states.copy()
+        next_states[:, outputs] += self._linear(inputs) + mean
+        d_delta = dmean + self.linear_weights[:-1].T[None]  # (B, O, X)
+        d_state = np.broadcast_to(np.eye(self.state_dim), (batch, self.state_dim, self.state_dim)).copy()
+        d_state[:, outputs[:, None], self.input_state_dims[None, :]] += d_delta[:, :, :n_state]
+        d_action = np.zeros((batch, self.state_dim, self.action_dim))
+        d_action[:, outputs[:, None], self.input_action_dims[None, :]] = d_delta[:, :, n_state:]
+        result = {"next": next_states, "d_next_d_state": d_state, "d_next_d_action": d_action}
+        if with_variance:
+            scale = 1.0 / (gp.signal_var * len(outputs))
+            d_ratio = np.einsum("box,o->bx", dvar, scale)
+            result["ratio"] = var @ scale
+            result["d_ratio_d_state"] = np.zeros((batch, self.state_dim))
+            result["d_ratio_d_state"][:, self.input_state_dims] = d_ratio[:, :n_state]
+            result["d_ratio_d_action"] = np.zeros((batch, self.action_dim))
+            result["d_ratio_d_action"][:, self.input_action_dims] = d_ratio[:, n_state:]
+        else:
+            result["ratio"] = np.full(batch, np.nan)
+        return result
+
     def predict(self, states: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """numpy version of step: next states and normalised variances."""
         with torch.no_grad():
