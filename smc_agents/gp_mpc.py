@@ -9,10 +9,10 @@ The loop, per environment step:
    over the model plans a longer path, which is executed and refines the model;
 2. act, observe the transition, and let the data manager decide what the model keeps
    (add / replace / adapt / forget);
-3. at the end of every `refit_every` episodes, refit hyperparameters and relevance.
+3. at episode ends, every `refit_every` steps, refit hyperparameters and relevance.
 
-The first `exploration_episodes` episodes babble: random actions scaled by
-`exploration_scale`, so the model has data to start from.
+The first `exploration_episodes` episodes (and at least `exploration_steps` steps) babble:
+random actions scaled by `exploration_scale`, so the model has data to start from.
 """
 
 from __future__ import annotations
@@ -112,7 +112,8 @@ class GPMPC(BaseAlgorithm):
         relevance_threshold: lengthscale / input spread above which an input is dropped.
         exploration_episodes: episodes of random babbling before planning starts.
         exploration_scale: amplitude of the babbling actions.
-        refit_every: refit hyperparameters every this many episodes.
+        exploration_steps: babbling also lasts until this many transitions are collected.
+        refit_every: refit hyperparameters at the first episode end at least this many steps after the last refit.
         fit_points: hyperparameters are fitted on at most this many points.
         n_restarts: extra random starts of the hyperparameter fit (first fit).
         use_rrt: plan globally with RRT* when the local optimiser stalls (off by default: the
@@ -146,7 +147,8 @@ class GPMPC(BaseAlgorithm):
         relevance_threshold: float = 10.0,
         exploration_episodes: int = 1,
         exploration_scale: float = 0.6,
-        refit_every: int = 1,
+        exploration_steps: int = 100,
+        refit_every: int = 100,
         fit_points: int = 200,
         n_restarts: int = 1,
         use_rrt: bool = False,
@@ -176,7 +178,8 @@ class GPMPC(BaseAlgorithm):
             variance_bound=variance_bound, trust_penalty=trust_penalty, max_points=max_points,
             variance_threshold=variance_threshold, adapt_threshold=adapt_threshold,
             noise_threshold=noise_threshold, neighbour_correlation=neighbour_correlation, replace=replace, relevance_threshold=relevance_threshold,
-            exploration_episodes=exploration_episodes, exploration_scale=exploration_scale, refit_every=refit_every,
+            exploration_episodes=exploration_episodes, exploration_scale=exploration_scale,
+            exploration_steps=exploration_steps, refit_every=refit_every,
             fit_points=fit_points, n_restarts=n_restarts, use_rrt=use_rrt, rrt_iterations=rrt_iterations,
             stall_steps=stall_steps, variance_steps=variance_steps, smoothness=smoothness,
         )
@@ -210,6 +213,7 @@ class GPMPC(BaseAlgorithm):
         self.prediction_errors: list[float] = []
         self.decision_latencies: list[float] = []
         self.rrt_plans = 0
+        self._last_refit = 0
 
     def _normalise(self, action: np.ndarray) -> np.ndarray:
         """Env action -> [-1, 1] planning units."""
@@ -338,7 +342,7 @@ class GPMPC(BaseAlgorithm):
         obs = self._last_obs
         while self.num_timesteps < total_timesteps:
             state = np.asarray(obs[0], dtype=np.float64)
-            if self._episode_num < self.exploration_episodes or self.is_exploring:
+            if self.is_exploring:
                 action = self.rng.uniform(-self.exploration_scale, self.exploration_scale, self.action_dim)
             else:
                 action = self._decide(state)
@@ -377,13 +381,16 @@ class GPMPC(BaseAlgorithm):
         self._queued.clear()
         self._last_actions.clear()
         self._recent_costs.clear()
-        if self.is_exploring and self._episode_num >= self.exploration_episodes and self._babble:
+        babbled = self._episode_num >= self.exploration_episodes and len(self._babble) >= self.exploration_steps
+        if self.is_exploring and babbled:
             states, actions, next_states = (np.array(x) for x in zip(*self._babble))
             self.model.fit(states, actions, next_states, self._cost, self.rng, n_restarts=self.n_restarts,
                            max_fit_points=self.fit_points)
             self._babble = []
-        elif not self.is_exploring and self._episode_num % self.refit_every == 0:
+            self._last_refit = self.num_timesteps
+        elif not self.is_exploring and self.num_timesteps - self._last_refit >= self.refit_every:
             self.model.refit(self._cost, self.rng, n_restarts=0, max_fit_points=self.fit_points)
+            self._last_refit = self.num_timesteps
 
     def _dump_logs(self) -> None:
         """SB3 logger records: episode stats, dataset, rule counts, prediction error, latency."""

@@ -11,7 +11,8 @@ from stable_baselines3.common.logger import configure
 import smc_envs  # noqa: F401
 from smc_agents.gp_mpc import GPMPC
 
-FAST = dict(horizon=3, n_candidates=2, optimizer_steps=3, use_rrt=False, max_points=200, fit_points=100, n_restarts=0)
+FAST = dict(horizon=3, n_candidates=2, optimizer_steps=3, use_rrt=False, max_points=200, fit_points=100, n_restarts=0,
+            exploration_steps=40)
 
 
 @pytest.fixture(scope="module")
