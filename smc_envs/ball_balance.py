@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections import deque
 from typing import Any
 
 import numpy as np
@@ -92,7 +93,7 @@ class BallBalanceEnv(SMCMujocoEnv):
     Both ends at rest height (1 m), the plank level, the ball at rest uniform in +-0.2 m of
     the centre, the set-point uniform in +-0.3 m; a new set-point every `setpoint_interval`
     steps (100; 50 for the noisy human). `reset_noise_scale` (0.0) adds uniform noise to the
-    ball velocity. `dt = frame_skip * timestep = 10 * 0.01 s`.
+    ball velocity. `dt = frame_skip * timestep = 5 * 0.02 s`.
 
     Perturbations (`reset(options={...})`; a number from the start, or
     `{"value": v, "start_step": k}` from the k-th step on):
@@ -133,7 +134,7 @@ class BallBalanceEnv(SMCMujocoEnv):
     def __init__(
         self,
         xml_file: str = "ball_balance.xml",
-        frame_skip: int = 10,
+        frame_skip: int = 5,
         obs_mode: str = "state",
         reward_mode: str = "dense",
         episode_steps: int = 300,
@@ -159,7 +160,7 @@ class BallBalanceEnv(SMCMujocoEnv):
 
         Args:
             xml_file: MJCF model; a bare name is looked up in `smc_envs/assets/`.
-            frame_skip: MuJoCo steps (0.01 s each) per control step.
+            frame_skip: MuJoCo steps (0.02 s each) per control step.
             obs_mode: `"state"`, `"pixels"` or `"dict"`.
             reward_mode: `"dense"`, `"terminal"` or `"qualitative"`.
             episode_steps: control steps per episode, for the terminal reward (match `max_episode_steps`).
@@ -250,6 +251,12 @@ class BallBalanceEnv(SMCMujocoEnv):
         sensor = model.sensor("wrist_force")
         self._force_adr = slice(sensor.adr[0], sensor.adr[0] + 3)
         self._height_limit = float(model.actuator_actrange[self._robot_act, 1])
+        self._control_dt = self.dt  # cached: the property reads the model on every call
+        # Views of mjData's buffers (they live as long as self.data): one attribute access per step each.
+        data = self.data
+        self._qpos, self._qvel, self._act, self._ctrl = data.qpos, data.qvel, data.act, data.ctrl
+        self._xmat, self._sensors = data.site_xmat, data.sensordata
+        self._actuator_force, self._actuator_length = data.actuator_force, data.actuator_length
         # The height difference between the ends at which the plank reaches max_angle.
         self._max_height_gap = PLANK_LENGTH * np.sin(self.max_angle)
         self._setpoint = 0.0
@@ -258,7 +265,7 @@ class BallBalanceEnv(SMCMujocoEnv):
         self._human_intent = 0.0
         self._tremor = 0.0
         self._human_hold: float | None = None
-        self._seen: list[tuple[float, float]] = []
+        self._seen: deque[tuple[float, float]] = deque(maxlen=self.reaction_delay + 1)
         self._safety = {"safety_accel": 0, "safety_angle": 0, "safety_height": 0}
 
     def reset_model(self) -> None:
@@ -273,7 +280,7 @@ class BallBalanceEnv(SMCMujocoEnv):
         self._human_intent = 0.0
         self._tremor = 0.0
         self._human_hold = None
-        self._seen = []
+        self._seen = deque(maxlen=self.reaction_delay + 1)
         self._safety = {key: 0 for key in self._safety}
         self.data.ctrl[:] = 0.0
 
@@ -312,10 +319,8 @@ class BallBalanceEnv(SMCMujocoEnv):
         """Advance the human model one control step and set its servo target."""
         rng = self.np_random
         self._tremor = 0.9 * self._tremor + self.tremor_std * rng.standard_normal()
-        ball, ball_velocity = float(self.data.qpos[self._ball_q]), float(self.data.qvel[self._ball_v])
-        self._seen.append((ball - self._setpoint, ball_velocity))
-        if len(self._seen) > self.reaction_delay + 1:
-            self._seen.pop(0)
+        ball, ball_velocity = float(self._qpos[self._ball_q]), float(self._qvel[self._ball_v])
+        self._seen.append((ball - self._setpoint, ball_velocity))  # a deque of reaction_delay + 1
         if self._human_hold is not None:
             desired = self._human_hold
         elif self.human == "cooperative":
@@ -328,9 +333,9 @@ class BallBalanceEnv(SMCMujocoEnv):
         else:
             desired = 0.0
         desired = min(max(desired + self._tremor, -HUMAN_RANGE), HUMAN_RANGE)
-        step = HUMAN_MAX_SPEED * self.dt
+        step = HUMAN_MAX_SPEED * self._control_dt
         self._human_target += min(max(desired - self._human_target, -step), step)
-        self.data.ctrl[self._human_act] = self._human_target
+        self._ctrl[self._human_act] = self._human_target
 
     def _safe_velocity(self, requested: float) -> float:
         """Limit the requested velocity: acceleration and speed, then height and angle with braking room.
@@ -339,7 +344,7 @@ class BallBalanceEnv(SMCMujocoEnv):
         this step, braking at `max_accel` still stops it inside after, even while the human's
         end moves toward it at the human's top speed. So the limits hold together.
         """
-        dt, accel = self.dt, self.max_accel
+        dt, accel = self._control_dt, self.max_accel
         previous = self._velocity_command
         low = max(previous - accel * dt, -self.max_speed)
         high = min(previous + accel * dt, self.max_speed)
@@ -353,7 +358,7 @@ class BallBalanceEnv(SMCMujocoEnv):
                 return 0.0
             return accel * (-1.5 * dt + math.sqrt(2.25 * dt**2 + 2.0 * room / accel))
 
-        target = float(self.data.act[self._robot_actadr])
+        target = float(self._act[self._robot_actadr])
         human, gap, limit = self._human_target, self._max_height_gap, self._height_limit
         angle_up = fastest(human + gap - target) - HUMAN_MAX_SPEED
         angle_down = fastest(target - (human - gap)) - HUMAN_MAX_SPEED
@@ -368,8 +373,8 @@ class BallBalanceEnv(SMCMujocoEnv):
         self._human_step()
         velocity = self._safe_velocity(float(action[0]) * self.max_speed)
         self._velocity_command = velocity
-        self.data.ctrl[self._robot_act] = velocity  # the servo integrates m/s into its target
-        self.do_simulation(self.data.ctrl, self.frame_skip)
+        self._ctrl[self._robot_act] = velocity  # the servo integrates m/s into its target
+        self.do_simulation(self._ctrl, self.frame_skip)
 
     def _after_simulation(self) -> None:
         if self._step_count % self.setpoint_interval == 0:
@@ -383,15 +388,15 @@ class BallBalanceEnv(SMCMujocoEnv):
         from the subtree's motion and external forces; the human's hand acts through an
         actuator (a generalised force), which the sensor does not see, so it is subtracted.
         """
-        rotation = self.data.site_xmat[self._wrist_site].reshape(3, 3)
-        supported = rotation[2] @ self.data.sensordata[self._force_adr]
-        return float(supported - self.data.actuator_force[self._human_act])
+        vertical = self._xmat[self._wrist_site, 6:9]  # the site frame's axes, world z components
+        supported = vertical @ self._sensors[self._force_adr]
+        return float(supported - self._actuator_force[self._human_act])
 
     def _state_obs(self) -> np.ndarray:
-        qpos, qvel = self.data.qpos, self.data.qvel
+        qpos, qvel = self._qpos, self._qvel
         return np.array([
             qpos[self._ball_q], qvel[self._ball_v], qpos[self._pitch_q], qvel[self._pitch_v],
-            qpos[self._robot_q], self.data.actuator_length[self._human_act], self._wrist_force(), self._setpoint, self._velocity_command,
+            qpos[self._robot_q], self._actuator_length[self._human_act], self._wrist_force(), self._setpoint, self._velocity_command,
         ])
 
     def dense_reward_terms(self, obs: Any, action: Any, next_obs: Any) -> dict[str, Any]:

@@ -19,6 +19,7 @@ A task subclass supplies the physics-specific pieces (see the "task hooks" secti
 from __future__ import annotations
 
 import inspect
+import math
 import os
 from typing import Any, ClassVar
 
@@ -35,7 +36,8 @@ ASSETS_DIR = os.path.join(os.path.dirname(__file__), "assets")
 OBS_MODES_ALL = ("state", "features", "pixels", "dict")
 REWARD_MODES = ("dense", "terminal", "qualitative")
 QUALITATIVE_LABELS = ("bad", "fair", "good", "excellent")
-_INSTABILITY_WARNINGS = np.array([int(mujoco.mjtWarning.mjWARN_BADQACC), int(mujoco.mjtWarning.mjWARN_BADQPOS), int(mujoco.mjtWarning.mjWARN_BADQVEL)])
+# Warnings MuJoCo counts when the integration blows up (it then resets mjData itself).
+_BADQACC, _BADQPOS, _BADQVEL = (int(w) for w in (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL))
 
 # Rendering arguments passed through to Gymnasium's MujocoEnv.
 RENDER_KWARGS = ("camera_id", "camera_name", "default_camera_config", "max_geom", "visual_options")
@@ -276,9 +278,9 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
             raise ValueError(f"action must be numeric with shape {self.action_space.shape}, got {action!r}") from error
         if action.shape != self.action_space.shape:
             raise ValueError(f"action has shape {action.shape}; expected shape {self.action_space.shape}")
-        if not np.isfinite(action).all():
+        if not math.isfinite(action.sum()) and not np.isfinite(action).all():  # the sum is the fast check
             raise ValueError(f"action contains NaN or infinite values: {action}; expected finite values in [-1, 1]")
-        return action.clip(-1.0, 1.0)
+        return np.minimum(np.maximum(action, -1.0), 1.0)
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         action = self._check_action(action)
@@ -288,7 +290,8 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
 
         # MuJoCo resets mjData itself when the integration blows up (bad qacc/qpos/qvel) and
         # counts a warning; mj_resetData clears the counters, so any count means this episode.
-        unstable = bool(self.data.warning.number[_INSTABILITY_WARNINGS].any())
+        counts = self.data.warning.number
+        unstable = bool(counts[_BADQACC] or counts[_BADQPOS] or counts[_BADQVEL])
         if unstable:
             state = self._last_state.copy()
             obs = {k: v.copy() for k, v in self._last_obs.items()} if isinstance(self._last_obs, dict) else self._last_obs.copy()

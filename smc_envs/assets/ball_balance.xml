@@ -12,7 +12,7 @@
 <mujoco model="ball_balance">
   <include file="common_visual.xml"/>
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="0.01" integrator="implicitfast" gravity="0 0 -9.81"/>
+  <option timestep="0.02" integrator="implicitfast" gravity="0 0 -9.81"/>
   <default>
     <geom contype="0" conaffinity="0"/>
   </default>

@@ -1,5 +1,5 @@
 # GP-MPC (smc_agents.gp_mpc.GPMPC) hyperparameters, keyed by env id; `default` for any other env.
-# Zoo keys only so far (n_timesteps); add GPMPC constructor arguments beside them.
+# Besides the zoo's n_timesteps, every key is a GPMPC constructor argument (see docs/agents/gp_mpc.md).
 # GP-MPC trains on one plain env: n_envs must be 1 and normalize is not supported.
 
 default:
@@ -8,5 +8,10 @@ default:
 SMC/ArmDynamics-v0:
   n_timesteps: 2000
 
+# The ball is a triple integrator of the robot's velocity command: plan 1.5 s ahead, and
+# babble gently (the ball stays on the plank longer) for at least 200 steps.
 SMC/BallBalance-v0:
   n_timesteps: 3000
+  horizon: 15
+  exploration_scale: 0.3
+  exploration_steps: 200
