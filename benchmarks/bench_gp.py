@@ -126,7 +126,7 @@ def sklearn_latency(n: int, repeats: int) -> float:
     return best_time(lambda: [model.predict(query, return_std=True) for model in models], repeats)
 
 
-def arm_agent(points: int, seed: int = 0):
+def arm_agent(points: int, seed: int = 0, max_points: int | None = None):
     """A GP-MPC agent on SMC/ArmDynamics-v0 whose model holds `points` babbling transitions."""
     import gymnasium as gym
     from stable_baselines3.common.logger import configure
@@ -135,7 +135,7 @@ def arm_agent(points: int, seed: int = 0):
     from smc_agents.gp_mpc import GPMPC
 
     env = gym.make("SMC/ArmDynamics-v0")
-    agent = GPMPC(env, seed=seed, max_points=points, use_rrt=False)
+    agent = GPMPC(env, seed=seed, max_points=max_points or points)
     agent.set_logger(configure(None, []))
     rng = np.random.default_rng(seed)
     states, actions, next_states = [], [], []
@@ -164,7 +164,7 @@ def decision_latency(points: int, decisions: int) -> tuple[float, float]:
 
 def memory_probe(cap: int, extra: int, queue) -> None:
     """Fill a GP-MPC model to its cap, then run `extra` more observe + decide steps; report peak RSS."""
-    agent, env = arm_agent(min(cap, 200))
+    agent, env = arm_agent(min(cap, 200), max_points=cap)
     agent.model.data.variance_threshold = -1.0  # every point "lacks data": the set grows to the cap
     obs, _ = env.reset(seed=2)
     sizes = []
@@ -216,7 +216,7 @@ def run(repeats: int) -> str:
         "|---:|---:|---:|---:|---:|---:|---:|---:|",
         *rows,
         "",
-        f"GP-MPC decision latency, 500-point model on SMC/ArmDynamics-v0 (horizon 8, 3 candidates, 8 iterations): "
+        f"GP-MPC decision latency, 500-point model on SMC/ArmDynamics-v0 (default settings: horizon 8, 10 L-BFGS-B evaluations): "
         f"median **{median * 1e3:.1f} ms**, 95th percentile {p95 * 1e3:.1f} ms (goal: under 50 ms).",
         "",
         f"GP-MPC peak resident memory with the dataset held at its cap of 1,000 points (300 steps past the cap): "

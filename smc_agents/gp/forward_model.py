@@ -273,7 +273,9 @@ class GPForwardModel:
         next_states = states.copy()
         next_states[:, outputs] += self._linear(inputs) + mean
         d_delta = dmean + self.linear_weights[:-1].T[None]  # (B, O, X)
-        d_state = np.broadcast_to(np.eye(self.state_dim), (batch, self.state_dim, self.state_dim)).copy()
+        d_state = np.zeros((batch, self.state_dim, self.state_dim))
+        diagonal = np.arange(self.state_dim)
+        d_state[:, diagonal, diagonal] = 1.0
         d_state[:, outputs[:, None], self.input_state_dims[None, :]] += d_delta[:, :, :n_state]
         d_action = np.zeros((batch, self.state_dim, self.action_dim))
         d_action[:, outputs[:, None], self.input_action_dims[None, :]] = d_delta[:, :, n_state:]
