@@ -230,6 +230,17 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
         """The current goal (target configuration, set-point) the task error is measured against."""
         raise NotImplementedError
 
+    def do_simulation(self, ctrl: np.ndarray, n_frames: int) -> None:
+        """Set the controls and advance `n_frames` MuJoCo steps.
+
+        Unlike Gymnasium's MujocoEnv this skips the extra `mj_rnePostConstraint` after the step:
+        no SMC observation reads `cacc`/`cfrc_*`, and force sensors are computed inside `mj_step`.
+        """
+        if np.shape(ctrl) != (self.model.nu,):
+            raise ValueError(f"ctrl has shape {np.shape(ctrl)}; expected ({self.model.nu},)")
+        self.data.ctrl[:] = ctrl
+        mujoco.mj_step(self.model, self.data, nstep=n_frames)
+
     # ---- observation ---------------------------------------------------------------------
     def _build_observation_space(self) -> spaces.Space:
         state_space = spaces.Box(-np.inf, np.inf, shape=(self.state_dim,), dtype=np.float64)
