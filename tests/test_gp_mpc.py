@@ -97,8 +97,9 @@ def run_episodes(policy, seeds):
     return float(np.mean(returns)), errors
 
 
-def test_gp_mpc_learns_to_reach_better_than_holding_still():
-    """Seeded: after 3 episodes (1 babbling, 2 planned) GP-MPC beats zero torque by a wide margin."""
+def test_gp_mpc_learns_to_reach_better_than_holding_still(tmp_path):
+    """Seeded: after 3 episodes (1 babbling, 2 planned) GP-MPC beats zero torque by a wide margin,
+    and a payload at the hand makes the adapt rule fire far more than the nominal arm does."""
     env = gym.make("SMC/ArmDynamics-v0")
     agent = GPMPC(env, seed=0, use_rrt=False, max_points=300)
     agent.set_logger(configure(None, []))
@@ -109,6 +110,18 @@ def test_gp_mpc_learns_to_reach_better_than_holding_still():
     assert zero_return < -30  # holding still leaves the arm hanging, far from the target
     assert gp_return > zero_return + 20
     assert max(gp_errors) < 0.1  # within 0.1 rad of the target at the end
+
+    from smc_envs import PersistentResetOptions
+
+    agent.save(tmp_path / "trained")
+    adapted = {}
+    for name, options in (("nominal", {}), ("payload", {"payload_mass": 0.5})):
+        copy = GPMPC.load(tmp_path / "trained", env=PersistentResetOptions(gym.make("SMC/ArmDynamics-v0"), options))
+        copy.set_logger(configure(None, []))
+        before = copy.total_rules["adapt"]
+        copy.learn(100)
+        adapted[name] = copy.total_rules["adapt"] - before
+    assert adapted["payload"] >= adapted["nominal"] + 3, adapted
 
 
 def test_a_stall_triggers_an_rrt_star_plan_that_is_executed(trained):
