@@ -1,6 +1,6 @@
 """The README's main job: GP-MPC against SAC on SMC/ArmDynamics-v0, 2 seeds, with a report.
 
-    python -m zoo.main_job [-f logs/main_job] [-n 600] [--eval-freq 200] [--eval-episodes 2] [--seeds 2] [--n-jobs 2]
+    python -m zoo.main_job [-f logs/main_job] [-n 1000] [--eval-freq 250] [--eval-episodes 3] [--seeds 2] [--n-jobs 2]
 
 It is `smc-zoo compare` with a small budget that finishes in minutes on 2 cores, and it is
 resumable the same way (rerun to redo only what is missing). An algorithm that cannot be
@@ -26,9 +26,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--algos", nargs="+", default=["gp_mpc", "sac"])
     parser.add_argument("--env", default="SMC/ArmDynamics-v0")
     parser.add_argument("--seeds", type=int, default=2)
-    parser.add_argument("-n", "--n-timesteps", type=int, default=600, help="budget in environment steps (default 600 = 6 episodes)")
-    parser.add_argument("--eval-freq", type=int, default=200)
-    parser.add_argument("--eval-episodes", type=int, default=2)
+    parser.add_argument("-n", "--n-timesteps", type=int, default=1000, help="budget in environment steps (default 1000 = 10 episodes)")
+    parser.add_argument("--eval-freq", type=int, default=250)
+    parser.add_argument("--eval-episodes", type=int, default=3)
     parser.add_argument("--n-jobs", type=int, default=2)
     parser.add_argument("--backend", choices=("local", "ray"), default="local")
     parser.add_argument("--no-progress", action="store_true")
