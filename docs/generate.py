@@ -201,31 +201,21 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--check", action="store_true", help="only check that every page is current")
     args = parser.parse_args(argv)
+    pages = [(page_path(name), env_page(name), name) for name in smc_envs.TASKS]
+    pages += [(agent_path(key), agent_page(key), None) for key in AGENTS]
     stale = []
-    for name in smc_envs.TASKS:
-        text = env_page(name)
-        path = page_path(name)
-        current = open(path).read() if os.path.exists(path) else None
+    for path, text, task in pages:
         if args.check:
+            current = open(path).read() if os.path.exists(path) else None
             if current != text:
                 stale.append(path)
             continue
-        os.makedirs(ENV_DIR, exist_ok=True)
+        os.makedirs(os.path.dirname(path), exist_ok=True)
         with open(path, "w") as handle:
             handle.write(text)
-        os.makedirs(os.path.join(DOCS_DIR, "images"), exist_ok=True)
-        render_picture(name, os.path.join(DOCS_DIR, "images", f"{snake_case(name)}.png"))
-        print(f"wrote {path}")
-    for key in AGENTS:
-        text, path = agent_page(key), agent_path(key)
-        current = open(path).read() if os.path.exists(path) else None
-        if args.check:
-            if current != text:
-                stale.append(path)
-            continue
-        os.makedirs(AGENT_DIR, exist_ok=True)
-        with open(path, "w") as handle:
-            handle.write(text)
+        if task is not None:  # env pages come with a rendered picture
+            os.makedirs(os.path.join(DOCS_DIR, "images"), exist_ok=True)
+            render_picture(task, os.path.join(DOCS_DIR, "images", f"{snake_case(task)}.png"))
         print(f"wrote {path}")
     if stale:
         print("stale pages (run python docs/generate.py):", *stale, sep="\n  ")

@@ -29,30 +29,6 @@ class LocalPlan:
     variance_ratios: np.ndarray  # (horizon,) normalised predictive variance along it (nan: not checked)
 
 
-def rollout_cost(model: Model, cost_fn: CostFn, state: torch.Tensor, actions: torch.Tensor, variance_bound: float,
-                 variance_steps: int | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Predicted cost, trust-region excess and per-step variance of action sequences.
-
-    `actions` is (batch, horizon, action_dim); the rollout follows the model's mean. The
-    trust region is checked on the first `variance_steps` steps (all if None): the variance
-    costs O(n^2) a prediction, the mean O(n), and the near steps are the ones acted on.
-    """
-    batch, horizon, _ = actions.shape
-    states = state.expand(batch, -1)
-    cost = torch.zeros(batch, dtype=torch.float64)
-    excess = torch.zeros(batch, dtype=torch.float64)
-    ratios = []
-    checked = horizon if variance_steps is None else min(variance_steps, horizon)
-    for k in range(horizon):
-        next_states, ratio = model.step(states, actions[:, k], with_variance=k < checked)
-        cost = cost + cost_fn(states, actions[:, k], next_states)
-        if k < checked:
-            excess = excess + torch.relu(ratio - variance_bound) ** 2
-        ratios.append(ratio)
-        states = next_states
-    return cost, excess, torch.stack(ratios, dim=1)
-
-
 def rollout_with_gradient(
     model: Any,
     cost_fn: CostFn,
