@@ -154,7 +154,7 @@ class GPMPC(BaseAlgorithm):
         use_rrt: bool = False,
         rrt_iterations: int = 120,
         stall_steps: int = 15,
-        variance_steps: int = 2,
+        variance_steps: int = 1,
         smoothness: float = 1.0,
         seed: int | None = None,
         verbose: int = 0,
@@ -215,11 +215,8 @@ class GPMPC(BaseAlgorithm):
         self.rrt_plans = 0
         self._last_refit = 0
 
-    def _normalise(self, action: np.ndarray) -> np.ndarray:
-        """Env action -> [-1, 1] planning units."""
-        return 2.0 * (action - self.action_low) / (self.action_high - self.action_low) - 1.0
-
     def _denormalise(self, action: np.ndarray) -> np.ndarray:
+        """[-1, 1] planning units -> env action."""
         return self.action_low + (action + 1.0) * 0.5 * (self.action_high - self.action_low)
 
     def _cost(self, obs: torch.Tensor, action: torch.Tensor, next_obs: torch.Tensor) -> torch.Tensor:
@@ -277,9 +274,11 @@ class GPMPC(BaseAlgorithm):
 
     def _maybe_plan_globally(self, obs: np.ndarray, cost: float, env_index: int = 0) -> None:
         """Run RRT* when the cost has not improved for `stall_steps` steps."""
+        if not self.use_rrt:
+            return
         history = self._recent_costs.setdefault(env_index, deque(maxlen=2 * self.stall_steps))
         history.append(cost)
-        if not self.use_rrt or len(history) < history.maxlen or self._queued.get(env_index):
+        if len(history) < history.maxlen or self._queued.get(env_index):
             return
         recent, earlier = list(history)[self.stall_steps:], list(history)[: self.stall_steps]
         if np.mean(recent) < 0.95 * np.mean(earlier) or np.mean(recent) < 1e-3 + 0.2 * min(history):

@@ -66,7 +66,6 @@ def test_rollout_gradient_equals_finite_differences():
         """s' = s + 0.1 tanh(a) + 0.05 sin(s): a model with real Jacobians."""
 
         def step_with_jacobians(self, states, actions, with_variance=True):
-            batch = len(states)
             next_states = states + 0.1 * np.tanh(actions) + 0.05 * np.sin(states)
             ratio = 0.5 * (next_states**2).sum(axis=1)
             d_state = np.eye(2)[None] + 0.05 * np.cos(states)[:, :, None] * np.eye(2)[None]
