@@ -11,20 +11,11 @@ import yaml
 
 import smc_envs
 from zoo import cli, registry
+from conftest import run_cli
 from zoo.hyperparams import HyperparamsError, check_algo_kwargs, load_file, parse_kv, preprocess, safe_literal
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BASELINES = ("a2c", "ppo", "sac", "td3")
-
-
-def run_cli(capsys, *argv):
-    """cli.main in-process: (exit status, stdout, stderr)."""
-    try:
-        status = cli.main(list(argv))
-    except SystemExit as error:
-        status = error.code
-    out, err = capsys.readouterr()
-    return status, out, err
 
 
 def test_list_shows_envs_algorithms_and_availability(capsys):

@@ -13,20 +13,12 @@ import pytest
 
 from zoo import cli, registry, report
 from zoo.report import Run, analyse
+from conftest import run_cli
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ENV = "SMC/ArmDynamics-v0"
 ENV_DIR = "SMC-ArmDynamics-v0"
 TINY = ["-n", "400", "--eval-freq", "100", "--eval-episodes", "2"]
-
-
-def run_cli(capsys, *argv):
-    try:
-        status = cli.main(list(argv))
-    except SystemExit as error:
-        status = error.code
-    out, err = capsys.readouterr()
-    return status, out, err
 
 
 def load_npz(path):
