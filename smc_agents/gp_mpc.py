@@ -109,6 +109,7 @@ class GPMPC(BaseAlgorithm):
         noise_threshold: data manager: error (in predictive sd) up to which a point is noise level.
         neighbour_correlation: data manager: kernel correlation that makes a neighbour.
         replace: data manager: neighbour a noise-level point replaces, "closest" or "oldest".
+        adapt_max_remove: data manager: most neighbours one surprising point removes (adapt rule).
         relevance_threshold: lengthscale / input spread above which an input is dropped.
         exploration_episodes: episodes of random babbling before planning starts.
         exploration_scale: amplitude of the babbling actions.
@@ -144,6 +145,7 @@ class GPMPC(BaseAlgorithm):
         noise_threshold: float = 1.0,
         neighbour_correlation: float = 0.8,
         replace: str = "closest",
+        adapt_max_remove: int | None = 10,
         relevance_threshold: float = 10.0,
         exploration_episodes: int = 1,
         exploration_scale: float = 0.6,
@@ -177,7 +179,8 @@ class GPMPC(BaseAlgorithm):
             horizon=horizon, n_candidates=n_candidates, optimizer_steps=optimizer_steps,
             variance_bound=variance_bound, trust_penalty=trust_penalty, max_points=max_points,
             variance_threshold=variance_threshold, adapt_threshold=adapt_threshold,
-            noise_threshold=noise_threshold, neighbour_correlation=neighbour_correlation, replace=replace, relevance_threshold=relevance_threshold,
+            noise_threshold=noise_threshold, neighbour_correlation=neighbour_correlation, replace=replace,
+            adapt_max_remove=adapt_max_remove, relevance_threshold=relevance_threshold,
             exploration_episodes=exploration_episodes, exploration_scale=exploration_scale,
             exploration_steps=exploration_steps, refit_every=refit_every,
             fit_points=fit_points, n_restarts=n_restarts, use_rrt=use_rrt, rrt_iterations=rrt_iterations,
@@ -201,7 +204,7 @@ class GPMPC(BaseAlgorithm):
             self.state_dim, self.action_dim, max_points=self.max_points, variance_threshold=self.variance_threshold,
             adapt_threshold=self.adapt_threshold, noise_threshold=self.noise_threshold,
             neighbour_correlation=self.neighbour_correlation,
-            replace=self.replace, relevance_threshold=self.relevance_threshold,
+            replace=self.replace, adapt_max_remove=self.adapt_max_remove, relevance_threshold=self.relevance_threshold,
         )
         self._babble: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self._plans: dict[int, np.ndarray] = {}
@@ -353,9 +356,8 @@ class GPMPC(BaseAlgorithm):
             self.num_timesteps += 1
             self._update_info_buffer(infos, dones)
             callback.update_locals(locals())
-            if not callback.on_step():
-                break
-            if dones[0]:
+            keep_going = callback.on_step()
+            if dones[0]:  # the episode's bookkeeping happens even when a callback stops training here
                 self._episode_num += 1
                 self._end_episode()
                 if log_interval and self._episode_num % log_interval == 0:
@@ -363,6 +365,8 @@ class GPMPC(BaseAlgorithm):
             obs = new_obs
             self._last_obs = obs
             self._update_current_progress_remaining(self.num_timesteps, total_timesteps)
+            if not keep_going:
+                break
         callback.on_training_end()
         return self
 
@@ -370,9 +374,10 @@ class GPMPC(BaseAlgorithm):
         if self.is_exploring:
             self._babble.append((state, action, next_state))
             return
-        rule, error = self.model.observe(state, action, next_state)
-        self.episode_rules[rule] += 1
-        self.total_rules[rule] += 1
+        decision, error = self.model.observe(state, action, next_state)
+        for rule, count in ((decision.rule, 1), ("forget", decision.forgotten)):
+            self.episode_rules[rule] += count
+            self.total_rules[rule] += count
         self.prediction_errors.append(float(np.mean(error)))
 
     def _end_episode(self) -> None:

@@ -48,7 +48,7 @@ def test_replace_the_oldest_neighbour_when_asked():
 
 
 def test_adapt_removes_interfering_neighbours_when_a_confident_prediction_is_wrong():
-    data = sine_dataset()
+    data = sine_dataset(adapt_max_remove=None)
     neighbours = set(int(i) for i in data.ids[data.neighbours(np.array([1.5]))])
     assert len(neighbours) >= 2
     decision = data.update(np.array([1.5]), np.array([np.sin(1.5) + 2.0]))  # the system changed
@@ -56,6 +56,19 @@ def test_adapt_removes_interfering_neighbours_when_a_confident_prediction_is_wro
     assert len(data) == 30 - len(neighbours) + 1
     mean, _ = data.gp.predict(np.array([[1.5]]))
     assert mean[0, 0] == pytest.approx(np.sin(1.5) + 2.0, abs=0.05)  # it now predicts the new system
+
+
+def test_one_adapt_removes_at_most_the_cap_keeping_the_closest_first():
+    data = sine_dataset(adapt_max_remove=3)
+    x = np.array([1.5])
+    neighbours = data.neighbours(x)
+    assert len(neighbours) > 3
+    closest = data.ids[neighbours[np.argsort(-data.correlations(x)[neighbours])[:3]]]
+    decision = data.update(x, np.array([np.sin(1.5) + 2.0]))
+    assert decision.rule == "adapt" and sorted(decision.removed) == sorted(int(i) for i in closest)
+    assert len(data) == 30 - 3 + 1
+    with pytest.raises(ValueError, match="adapt_max_remove"):
+        sine_dataset(adapt_max_remove=0)
 
 
 def test_add_when_the_error_is_above_noise_but_not_a_change():

@@ -20,9 +20,23 @@ def trained():
     """One babbling episode and 60 planned steps on a short ArmDynamics episode."""
     env = gym.make("SMC/ArmDynamics-v0", episode_steps=40, max_episode_steps=40)
     agent = GPMPC(env, seed=3, **FAST)
-    agent.set_logger(configure(None, ["csv"]) if False else configure(None, []))
+    agent.set_logger(configure(None, []))
     agent.learn(100)
     return agent, env
+
+
+def test_a_callback_that_stops_at_an_episode_end_still_closes_the_episode():
+    from stable_baselines3.common.callbacks import StopTrainingOnMaxEpisodes
+
+    env = gym.make("SMC/ArmDynamics-v0", episode_steps=40, max_episode_steps=40)
+    agent = GPMPC(env, seed=3, **FAST)
+    agent.set_logger(configure(None, []))
+    agent.learn(10_000, callback=StopTrainingOnMaxEpisodes(1))
+    assert (agent._episode_num, agent.num_timesteps) == (1, 40)
+    assert agent.model.n_points == 40  # the babble was fitted at that episode end
+    agent.learn(10_000, callback=StopTrainingOnMaxEpisodes(1), reset_num_timesteps=False)
+    assert (agent._episode_num, agent.num_timesteps) == (2, 80)  # the next call ran one whole, fresh episode
+    assert sum(agent.total_rules.values()) >= 40
 
 
 def test_env_without_the_model_based_contract_is_refused():

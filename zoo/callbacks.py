@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import os
 import time
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
@@ -56,6 +56,9 @@ class CheckpointEvalCallback(BaseCallback):
     (`timesteps`, `results`, `ep_lengths`, `successes`, each (checkpoints, episodes)) plus
     `checkpoints` (the nominal grid), `episodes` (training episodes finished),
     `task_errors`, `wall_time` (s since training start) and `eval_time` (s spent evaluating).
+
+    `on_evaluation(timesteps, mean_return)`, if given, is called after every evaluation;
+    returning False stops training there (`stopped_early`; used by `smc-zoo tune` to prune).
     """
 
     def __init__(
@@ -70,6 +73,7 @@ class CheckpointEvalCallback(BaseCallback):
         save_best: Any = None,
         deterministic: bool = True,
         verbose: int = 0,
+        on_evaluation: Callable[[int, float], bool] | None = None,
     ) -> None:
         super().__init__(verbose)
         self.eval_env = eval_env
@@ -81,6 +85,8 @@ class CheckpointEvalCallback(BaseCallback):
         self.log_path = log_path
         self.save_best = save_best
         self.deterministic = deterministic
+        self.on_evaluation = on_evaluation
+        self.stopped_early = False
         self.records: dict[str, list[Any]] = {k: [] for k in ("checkpoints", "timesteps", "episodes", "results", "ep_lengths",
                                                               "successes", "task_errors", "wall_time", "eval_time")}
         self.best_mean = -np.inf
@@ -115,6 +121,8 @@ class CheckpointEvalCallback(BaseCallback):
             self.best_mean = mean
             if self.save_best is not None:
                 self.save_best(self.model)
+        if self.on_evaluation is not None and not self.on_evaluation(int(self.num_timesteps), mean):
+            self.stopped_early = True
 
     def save(self) -> None:
         """Write evaluations.npz (atomically)."""
@@ -129,7 +137,7 @@ class CheckpointEvalCallback(BaseCallback):
 
     def _catch_up(self) -> None:
         self.num_timesteps = self.model.num_timesteps
-        while self._next < len(self.grid) and self.grid[self._next] <= self.num_timesteps:
+        while not self.stopped_early and self._next < len(self.grid) and self.grid[self._next] <= self.num_timesteps:
             checkpoint = self.grid[self._next]
             self._next += 1
             # several checkpoints passed at once (n_envs > eval_freq): evaluate the last one only
@@ -139,12 +147,12 @@ class CheckpointEvalCallback(BaseCallback):
 
     def _on_step(self) -> bool:
         self._catch_up()
-        return self.num_timesteps < self.n_timesteps
+        return not self.stopped_early and self.num_timesteps < self.n_timesteps
 
     def _on_training_end(self) -> None:
         self._catch_up()  # also refreshes num_timesteps
         done = self.records["timesteps"]
-        if not done or done[-1] < self.num_timesteps:  # stopped before the last checkpoint
+        if not self.stopped_early and (not done or done[-1] < self.num_timesteps):  # stopped before the last checkpoint
             self._evaluate(self.num_timesteps)
 
 

@@ -1,10 +1,11 @@
-"""`smc-zoo` (also `python -m zoo`): list, train, evaluate, compare, plot, report, bench.
+"""`smc-zoo` (also `python -m zoo`): list, train, evaluate, compare, plot, report, tune, bench.
 
     smc-zoo list
     smc-zoo train --algo sac --env SMC/ArmDynamics-v0 -n 20000 --seed 0 -f logs
     smc-zoo evaluate --algo sac --env SMC/ArmDynamics-v0 -f logs
     smc-zoo compare --algos gp_mpc sac --envs SMC/ArmDynamics-v0 --seeds 2 -n 2000 -f logs/compare
     smc-zoo report -f logs/compare
+    smc-zoo tune --algo sac --env SMC/ArmDynamics-v0 --n-trials 20 -n 5000
     smc-zoo bench envs --no-write
 
 See docs/zoo.md.
@@ -101,6 +102,22 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--algos", nargs="+", default=None)
         p.add_argument("--envs", nargs="+", default=None)
         _add_report_options(p)
+
+    p = sub.add_parser("tune", help="hyperparameter search with Optuna (resumable; writes best.yml)")
+    p.add_argument("--algo", required=True)
+    p.add_argument("--env", required=True)
+    p.add_argument("--n-trials", type=_positive_int, default=20, help="trials in the study, resumed ones included (default 20)")
+    p.add_argument("--seed", type=int, default=0, help="seed of every trial's run and of the sampler")
+    p.add_argument("--sampler", choices=("tpe", "random"), default="tpe")
+    p.add_argument("--pruner", choices=("median", "none"), default="median")
+    p.add_argument("--n-startup-trials", type=int, default=5, help="random trials before TPE, and unpruned trials (default 5)")
+    p.add_argument("-n", "--n-timesteps", type=_positive_int, default=None, help="budget of each trial (default: the file's n_timesteps)")
+    p.add_argument("-f", "--log-folder", default="logs", help="the study goes to LOGDIR/tune/ALGO/ENV (default: logs)")
+    p.add_argument("--env-kwargs", nargs="+", default=None, metavar="KEY:VALUE")
+    p.add_argument("--eval-freq", type=_positive_int, default=None, help="evaluate every N steps (default: budget / 10)")
+    p.add_argument("--eval-episodes", type=_positive_int, default=5)
+    p.add_argument("--gym-packages", nargs="+", default=[])
+    p.add_argument("--num-threads", type=int, default=1)
 
     p = sub.add_parser("bench", help="benchmarks: envs (throughput, memory) or gp (GP latency)")
     p.add_argument("which", choices=sorted(BENCHMARKS))
@@ -236,6 +253,25 @@ def cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_tune(args: argparse.Namespace) -> int:
+    from zoo.envs import import_packages
+    from zoo.hyperparams import parse_kv
+    from zoo.tune import tune
+
+    import_packages(args.gym_packages)
+    try:
+        summary = tune(args.algo, args.env, args.n_trials, args.log_folder, args.n_timesteps, args.eval_freq, args.eval_episodes,
+                       args.seed, args.sampler, args.pruner, args.n_startup_trials, parse_kv(args.env_kwargs, "--env-kwargs"),
+                       args.num_threads)
+    except ValueError as error:
+        raise UsageError(str(error)) from error
+    print(f"{summary['trials']} trials: {summary['complete']} finished, {summary['pruned']} pruned, {summary['failed']} failed")
+    if "best_score" in summary:
+        print(f"best: trial {summary['best_number']}, score {summary['best_score']:.2f}, {summary['best_params']}")
+        print(f"entry to paste into the hyperparameter file: {os.path.join(summary['folder'], 'best.yml')}")
+    return 0 if "best_score" in summary else 1
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     path = os.path.join(ROOT, "benchmarks", BENCHMARKS[args.which])
     if not os.path.exists(path):
@@ -254,7 +290,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 
 COMMANDS = {"list": cmd_list, "train": cmd_train, "evaluate": cmd_evaluate, "enjoy": cmd_evaluate, "compare": cmd_compare,
-            "report": cmd_report, "plot": cmd_report, "bench": cmd_bench}
+            "report": cmd_report, "plot": cmd_report, "tune": cmd_tune, "bench": cmd_bench}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -25,7 +25,7 @@ import shlex
 import time
 import traceback
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import Any, Callable
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -171,9 +171,13 @@ def train(
     num_threads: int = 1,
     command: str | None = None,
     resolved: Resolved | None = None,
+    on_evaluation: Callable[[int, float], bool] | None = None,
 ) -> dict[str, Any]:
     """Train one run and return its run.json contents. Raises on bad arguments or a crash
-    (a crash after the run folder exists is recorded there as status "failed" first)."""
+    (a crash after the run folder exists is recorded there as status "failed" first).
+
+    `on_evaluation(timesteps, mean_return)` is called after each evaluation; returning False
+    stops the run there (run.json: `stopped_early`; `smc-zoo tune` prunes trials this way)."""
     import torch
     from stable_baselines3.common.callbacks import CallbackList
 
@@ -210,7 +214,7 @@ def train(
         evaluation = CheckpointEvalCallback(
             eval_env, resolved.n_timesteps, resolved.eval_freq, run.eval_episodes, run.seed + EVAL_SEED_OFFSET, counters,
             log_path=os.path.join(run_dir, "evaluations.npz"), save_best=lambda m: m.save(os.path.join(run_dir, "best_model")),
-            verbose=verbose,
+            verbose=verbose, on_evaluation=on_evaluation,
         )
         callbacks = [evaluation]
         if progress:
@@ -232,6 +236,7 @@ def train(
         status="finished",
         timesteps=int(model.num_timesteps),
         episodes=evaluation.episodes,
+        stopped_early=evaluation.stopped_early,
         wall_time_s=wall,
         eval_time_s=evaluation._eval_seconds,
         train_time_s=wall - evaluation._eval_seconds,

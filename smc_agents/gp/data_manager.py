@@ -10,7 +10,11 @@ decides what happens to it (thesis section 3.2, "Incremental learning"):
    above noise level but short of rule 3 adds the point: the model is not yet accurate);
 3. adapt: the model is confident here but wrong (the error is many predictive standard
    deviations): the system has changed, so the neighbours that interfere with the new
-   point are removed and the point is inserted;
+   point are removed and the point is inserted. One surprise removes at most
+   `adapt_max_remove` neighbours, the most correlated first: the thesis removes "the
+   training data interfering with the recent observations", and a real change keeps
+   surprising the model (each surprise removes more), while a single outlier (a contact,
+   a bounce) must not wipe a whole well-learnt region;
 4. forget: beyond `max_points`, the oldest points are dropped.
 
 Neighbours are measured with the GP's own covariance: x_i is a neighbour of x when
@@ -40,7 +44,8 @@ class Decision:
     rule: str
     variance_ratio: float  # predictive variance / prior variance (max over outputs)
     error_score: float  # max over outputs of |y - mean| / predictive std (noise included)
-    removed: list[int] = field(default_factory=list)  # ids of the points removed
+    removed: list[int] = field(default_factory=list)  # ids of the points removed (by the rule, then by forgetting)
+    forgotten: int = 0  # how many of them the size cap forgot (rule 4)
 
 
 class IncrementalGPDataset:
@@ -56,6 +61,8 @@ class IncrementalGPDataset:
         neighbour_correlation: kernel correlation above which a point is a neighbour.
         noise_threshold: an error up to this many predictive standard deviations is noise level.
         replace: which neighbour a noise-level point replaces, "closest" or "oldest".
+        adapt_max_remove: most neighbours one adapt decision removes (the most correlated);
+            None removes every neighbour.
     """
 
     def __init__(
@@ -67,11 +74,14 @@ class IncrementalGPDataset:
         neighbour_correlation: float = 0.6,
         replace: str = "closest",
         noise_threshold: float = 2.0,
+        adapt_max_remove: int | None = 10,
     ) -> None:
         if replace not in ("closest", "oldest"):
             raise ValueError(f"replace={replace!r} is not accepted; accepted values: ('closest', 'oldest')")
         if max_points < 1:
             raise ValueError(f"max_points must be >= 1, got {max_points}")
+        if adapt_max_remove is not None and adapt_max_remove < 1:
+            raise ValueError(f"adapt_max_remove must be >= 1 or None, got {adapt_max_remove}")
         self.gp = gp
         self.max_points = int(max_points)
         self.variance_threshold = float(variance_threshold)
@@ -79,6 +89,7 @@ class IncrementalGPDataset:
         self.noise_threshold = float(noise_threshold)
         self.neighbour_correlation = float(neighbour_correlation)
         self.replace = replace
+        self.adapt_max_remove = None if adapt_max_remove is None else int(adapt_max_remove)
         self.ids = np.empty(0, dtype=np.int64)  # insertion order of every stored point
         self._next_id = 0
         self.counts = {rule: 0 for rule in RULES}
@@ -101,13 +112,16 @@ class IncrementalGPDataset:
         error_score = float(np.max(np.abs(y - mean) / np.sqrt(var + noise)))
         if variance_ratio > self.variance_threshold:
             return Decision("add", variance_ratio, error_score)
-        neighbours = self.neighbours(x)
+        correlations = self.correlations(x)
+        neighbours = np.flatnonzero(correlations > self.neighbour_correlation)
         if error_score > self.adapt_threshold:
-            return Decision("adapt", variance_ratio, error_score, removed=[int(self.ids[i]) for i in neighbours])
+            closest_first = neighbours[np.argsort(-correlations[neighbours], kind="stable")]
+            interfering = closest_first[: self.adapt_max_remove]
+            return Decision("adapt", variance_ratio, error_score, removed=[int(self.ids[i]) for i in interfering])
         if len(neighbours) == 0 or error_score > self.noise_threshold:
             return Decision("add", variance_ratio, error_score)
         if self.replace == "closest":
-            victim = neighbours[np.argmax(self.correlations(x)[neighbours])]
+            victim = neighbours[np.argmax(correlations[neighbours])]
         else:
             victim = neighbours[np.argmin(self.ids[neighbours])]
         return Decision("replace", variance_ratio, error_score, removed=[int(self.ids[victim])])
@@ -134,6 +148,7 @@ class IncrementalGPDataset:
         forgotten = self.forget()
         if forgotten:
             decision.removed += forgotten
+            decision.forgotten = len(forgotten)
         logger.debug("data manager: %s (variance ratio %.3g, error %.3g sd, removed %s)",
                      decision.rule, decision.variance_ratio, decision.error_score, decision.removed)
         return decision

@@ -21,7 +21,7 @@ from typing import Any, Callable
 import numpy as np
 import torch
 
-from smc_agents.gp.data_manager import IncrementalGPDataset
+from smc_agents.gp.data_manager import Decision, IncrementalGPDataset
 from smc_agents.gp.exact import ExactGP
 
 CostFn = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
@@ -62,7 +62,8 @@ class GPForwardModel:
     Args:
         state_dim, action_dim: sizes of the state observation and of the action.
         max_points: dataset cap of the data manager.
-        variance_threshold, adapt_threshold, neighbour_correlation, replace, noise_threshold: data manager rules.
+        variance_threshold, adapt_threshold, neighbour_correlation, replace, noise_threshold,
+            adapt_max_remove: data manager rules (see IncrementalGPDataset).
         relevance_threshold: an input is irrelevant when its lengthscale exceeds this many
             times its spread in the data, for every modelled output.
         ridge: regularisation of the linear mean.
@@ -78,6 +79,7 @@ class GPForwardModel:
         neighbour_correlation: float = 0.6,
         replace: str = "closest",
         noise_threshold: float = 2.0,
+        adapt_max_remove: int | None = 10,
         relevance_threshold: float = 10.0,
         ridge: float = 1e-3,
     ) -> None:
@@ -87,7 +89,7 @@ class GPForwardModel:
         self.ridge = float(ridge)
         self.manager_kwargs = dict(max_points=max_points, variance_threshold=variance_threshold,
                                    adapt_threshold=adapt_threshold, neighbour_correlation=neighbour_correlation, replace=replace,
-                                   noise_threshold=noise_threshold)
+                                   noise_threshold=noise_threshold, adapt_max_remove=adapt_max_remove)
         # Filled by fit():
         self.output_dims = np.arange(self.state_dim)  # modelled state dimensions
         self.input_state_dims = np.arange(self.state_dim)  # state dimensions used as inputs
@@ -220,8 +222,8 @@ class GPForwardModel:
             self._transitions.pop(int(i), None)
 
     # ---- incremental learning -----------------------------------------------------------------
-    def observe(self, state: np.ndarray, action: np.ndarray, next_state: np.ndarray) -> tuple[str, np.ndarray]:
-        """Show the model one transition; returns the data manager's rule and the prediction error."""
+    def observe(self, state: np.ndarray, action: np.ndarray, next_state: np.ndarray) -> tuple[Decision, np.ndarray]:
+        """Show the model one transition; returns the data manager's decision and the prediction error."""
         self._require_data()
         x = self.inputs(state, action)
         target = (next_state - state)[self.output_dims] - self._linear(x)
@@ -229,7 +231,7 @@ class GPForwardModel:
         self._transitions[self.data._next_id] = (state.copy(), action.copy(), next_state.copy())
         decision = self.data.update(x, target)
         self._drop_forgotten(decision.removed)
-        return decision.rule, error
+        return decision, error
 
     def _require_data(self) -> None:
         if self.data is None:
