@@ -123,3 +123,24 @@ def test_relevance_determination_drops_distractors_and_keeps_the_arm():
     error = np.abs(predicted[:, :6] - next_states[200:, :6]).mean()
     baseline = np.abs(states[200:, :6] - next_states[200:, :6]).mean()  # "nothing changes"
     assert error < 0.2 * baseline
+
+
+def test_a_refit_keeps_the_dimensions_chosen_before_even_when_the_data_stops_exciting_them():
+    """A balanced system's data no longer shows what its motion depends on; a refit must not forget it."""
+    rng = np.random.default_rng(0)
+
+    def transitions(n, velocity_spread):
+        states = np.column_stack((rng.uniform(-1, 1, n), velocity_spread * rng.uniform(-1, 1, n)))
+        actions = rng.uniform(-1, 1, (n, 1))
+        next_states = states + np.column_stack((0.1 * states[:, 1], 0.1 * actions[:, 0]))
+        return states, actions, next_states
+
+    def cost(obs, action, next_obs):  # only the position matters
+        return next_obs[..., 0] ** 2
+
+    model = GPForwardModel(2, 1)
+    model.fit(*transitions(120, 1.0), cost, rng, n_restarts=0)
+    assert list(model.output_dims) == [0, 1] and list(model.input_state_dims) == [1]  # x' - x = 0.1 v: v matters
+    # Then it was held at v = 0 (each step starts at rest): the position never moves in this data.
+    model.fit(*transitions(120, 0.0), cost, rng, n_restarts=0, warm_start=True)
+    assert list(model.output_dims) == [0, 1] and list(model.input_state_dims) == [1]

@@ -134,6 +134,11 @@ class GPForwardModel:
 
         Hyperparameters are fitted on at most `max_fit_points` points (a random subset, to
         keep refits fast), then the GP is conditioned on every point.
+
+        With `warm_start` (a refit), the choice of outputs and inputs only grows: a refit
+        keeps every dimension chosen before. Data from a well-controlled system (a balanced
+        ball) stops exciting the dimensions its motion depends on, and a model that dropped
+        them would no longer know how to recover from a disturbance.
         """
         deltas = next_states - states
         # A dimension that stays put in most transitions (a goal, a set-point that jumps now
@@ -142,6 +147,13 @@ class GPForwardModel:
         outputs = cost_relevant_dims(cost_fn, states, actions) & changing
         subset = rng.permutation(len(states))[:max_fit_points]
         previous = self.data.gp if (warm_start and self.data is not None) else None
+        kept_state = np.zeros(self.state_dim, dtype=bool)
+        kept_action = np.zeros(self.action_dim, dtype=bool)
+        if previous is not None:
+            outputs[self.output_dims] = True
+            kept_state[self.input_state_dims] = True
+            kept_action[self.input_action_dims] = True
+            changing |= outputs | kept_state
 
         inputs_state = np.arange(self.state_dim)[changing]
         inputs_action = np.arange(self.action_dim)
@@ -158,7 +170,8 @@ class GPForwardModel:
                 break
             outputs = grown
         # Keep only the relevant inputs, refit on them.
-        keep_state, keep_action = relevant[:n_state], relevant[n_state:]
+        keep_state = relevant[:n_state] | kept_state[inputs_state]
+        keep_action = relevant[n_state:] | kept_action[inputs_action]
         if not keep_action.any():
             keep_action[:] = True  # the model must respond to actions
         if not (keep_state.all() and keep_action.all()):
