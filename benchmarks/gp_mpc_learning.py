@@ -1,26 +1,33 @@
-"""What GP-MPC learns, measured: success, adaptation, ball balancing, and SAC for scale.
+"""What GP-MPC learns, measured over seeds: success, adaptation, ball balancing, and SAC for scale.
 
-    python benchmarks/gp_mpc_learning.py [--seed 0] [--sac-budget 20000] [--no-write]
+    python benchmarks/gp_mpc_learning.py [--seeds 0 1 2] [--jobs 2] [--sac-budget 20000] [--no-write]
 
-In one run, on one machine, written into docs/benchmarks.md:
-1. SMC/ArmDynamics-v0: GP-MPC trains in chunks of 5 episodes up to 20; after each chunk,
-   10 evaluation episodes (seeds 1000-1009) give the success rate (goal: >= 80% after at
-   most 20 training episodes).
-2. Adaptation: the trained agent then meets a 0.5 kg payload at the hand on every episode;
-   episodes until an episode succeeds again (goal: within 3), and how many points the
-   adapt rule handled.
-3. SMC/BallBalance-v0 with the passive human: 3,000 training steps, then 3 evaluation
-   episodes: fraction of the last 100 steps with the ball within 5 cm of the set-point.
-4. SB3 SAC with default settings on ArmDynamics, evaluated every 5,000 steps on the same
-   10 episodes, up to `--sac-budget` steps: environment steps to 80% success, for the ratio.
+In one run, on one machine, written into docs/benchmarks.md (each seed is a separate,
+single-threaded task; `--jobs` run at once):
+1. SMC/ArmDynamics-v0: GP-MPC (default settings) trains in chunks of 5 episodes up to 20;
+   after each chunk, 10 evaluation episodes (seeds 1000-1009, no learning) give the success
+   rate (goal: >= 80% after at most 20 training episodes).
+2. Adaptation: the trained agent then meets a 0.5 kg payload at the hand on every episode,
+   6 episodes with new goals, in three variants from the same saved agent and the same
+   episode seeds: "online" (GP-MPC as it is: it learns while it acts), "no adapt rule"
+   (the same, with the adapt rule switched off) and "frozen" (no learning). Goal: success
+   again within 3 episodes, with the adapt rule firing.
+3. SMC/BallBalance-v0 with the passive human and the settings of zoo/hyperparams/gp_mpc.yml:
+   training episode by episode; after 6, 8 and 10 episodes, 3 evaluation episodes (seeds
+   500-502): an episode holds the ball when it lasts the full 300 steps with the ball within
+   5 cm of the set-point for at least 80% of the last 100 (goal: held after at most 10 episodes).
+4. SB3 SAC with default settings on ArmDynamics (first seed), evaluated every 5,000 steps on
+   the same 10 episodes, up to `--sac-budget` steps: environment steps to 80% success.
 """
 
 from __future__ import annotations
 
 import argparse
 import datetime
+import multiprocessing
 import os
 import sys
+import tempfile
 import time
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -28,160 +35,246 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
+from stable_baselines3.common.callbacks import StopTrainingOnMaxEpisodes  # noqa: E402
 from stable_baselines3.common.logger import configure  # noqa: E402
 
 import smc_envs  # noqa: E402
 from smc_agents.gp_mpc import GPMPC  # noqa: E402
 
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
 from bench_envs import REPORT, write_section  # noqa: E402
 
 START, END = "<!-- bench-gp-mpc-learning:start -->", "<!-- bench-gp-mpc-learning:end -->"
+ARM, BALL = "SMC/ArmDynamics-v0", "SMC/BallBalance-v0"
 EVAL_SEEDS = range(1000, 1010)
+BALL_EVAL_SEEDS = range(500, 503)
+BALL_CHECKPOINTS = (6, 8, 10)
+PAYLOAD = {"payload_mass": 0.5}
+ADAPT_EPISODES = 6
+VARIANTS = ("online", "no adapt rule", "frozen")
+
+
+def run_episode(agent, env, seed: int | None) -> dict:
+    """One episode with the agent's deterministic actions, no learning."""
+    obs, _ = env.reset(seed=seed)
+    start, done, errors = True, False, []
+    while not done:
+        action, _ = agent.predict(obs, episode_start=np.array([start]), deterministic=True)
+        start = False
+        obs, _, terminated, truncated, info = env.step(action)
+        errors.append(info["task_error"])
+        done = terminated or truncated
+    return {"success": bool(info["is_success"]), "error": float(info["task_error"]), "errors": errors}
 
 
 def success_rate(agent, env_id: str, seeds=EVAL_SEEDS, **env_kwargs) -> tuple[float, float]:
     """Fraction of seeded evaluation episodes that end with is_success, and their mean final error."""
     env = gym.make(env_id, **env_kwargs)
-    successes, errors = [], []
-    for seed in seeds:
-        obs, _ = env.reset(seed=seed)
-        start, done = True, False
-        while not done:
-            action, _ = agent.predict(obs, episode_start=np.array([start]), deterministic=True)
-            start = False
-            obs, _, terminated, truncated, info = env.step(action)
-            done = terminated or truncated
-        successes.append(info["is_success"])
-        errors.append(info["task_error"])
-    return float(np.mean(successes)), float(np.mean(errors))
+    episodes = [run_episode(agent, env, seed) for seed in seeds]
+    return float(np.mean([e["success"] for e in episodes])), float(np.mean([e["error"] for e in episodes]))
 
 
-def arm_learning(seed: int) -> tuple[list[str], GPMPC, int | None]:
-    env = gym.make("SMC/ArmDynamics-v0")
-    agent = GPMPC(env, seed=seed, use_rrt=False)
+def _agent(env, seed: int, **kwargs) -> GPMPC:
+    agent = GPMPC(env, seed=seed, **kwargs)
     agent.set_logger(configure(None, []))
-    rows, steps_to_80 = [], None
+    return agent
+
+
+def arm_task(seed: int) -> dict:
+    """Learning on ArmDynamics, then the three adaptation variants from the trained agent."""
+    torch.set_num_threads(1)
+    agent = _agent(gym.make(ARM), seed)
+    chunks = []
     for chunk in range(4):
         start = time.perf_counter()
         agent.learn(500, reset_num_timesteps=chunk == 0)
         train_time = time.perf_counter() - start
-        rate, error = success_rate(agent, "SMC/ArmDynamics-v0")
-        episodes = agent._episode_num
-        print(f"ArmDynamics: {episodes} training episodes ({agent.num_timesteps} steps): success {rate:.0%}, "
-              f"final error {error:.3f} rad, dataset {agent.model.n_points}, rules {agent.total_rules}", flush=True)
-        rows.append(f"| {episodes} | {agent.num_timesteps} | {rate:.0%} | {error:.3f} | {agent.model.n_points} | {train_time:.0f} |")
-        if steps_to_80 is None and rate >= 0.8:
-            steps_to_80 = agent.num_timesteps
-    return rows, agent, steps_to_80
+        rate, error = success_rate(agent, ARM)
+        chunks.append({"episodes": agent._episode_num, "steps": agent.num_timesteps, "success": rate, "error": error,
+                       "dataset": agent.model.n_points, "train_s": train_time})
+        print(f"seed {seed} ArmDynamics: {agent._episode_num} episodes, success {rate:.0%}, error {error:.3f}", flush=True)
+    with tempfile.TemporaryDirectory() as folder:
+        path = os.path.join(folder, "arm")
+        agent.save(path)
+        adaptation = {variant: adapt_variant(path, seed, variant) for variant in VARIANTS}
+    return {"seed": seed, "chunks": chunks, "adaptation": adaptation}
 
 
-def adaptation(agent: GPMPC, max_episodes: int = 5) -> tuple[list[str], int | None]:
-    env = smc_envs.PersistentResetOptions(gym.make("SMC/ArmDynamics-v0"), {"payload_mass": 0.5})
-    agent.set_env(env)
-    rows, recovered = [], None
-    for episode in range(1, max_episodes + 1):
-        adapt_before = agent.total_rules["adapt"]
-        agent.learn(100, reset_num_timesteps=False)
-        success = bool(agent.ep_success_buffer[-1])
-        adapted = agent.total_rules["adapt"] - adapt_before
-        print(f"payload 0.5 kg, episode {episode}: success {success}, adapt rule fired {adapted} times", flush=True)
-        rows.append(f"| {episode} | {'yes' if success else 'no'} | {adapted} |")
-        if success and recovered is None:
-            recovered = episode
-    return rows, recovered
-
-
-def ball_balance(seed: int) -> tuple[str, float]:
-    env = gym.make("SMC/BallBalance-v0", human="passive")
-    agent = GPMPC(env, seed=seed, horizon=15, exploration_scale=0.3, exploration_steps=200)  # zoo/hyperparams/gp_mpc.yml
+def adapt_variant(path: str, seed: int, variant: str) -> dict:
+    """ADAPT_EPISODES payload episodes from the saved agent; the env's episode seeds are the same in every variant."""
+    env = smc_envs.PersistentResetOptions(gym.make(ARM), PAYLOAD)
+    agent = GPMPC.load(path, env=env)  # seeds the env: its first reset uses `seed`, the next ones follow
     agent.set_logger(configure(None, []))
-    agent.learn(3000)
-    episodes = agent._episode_num
-    evaluation = gym.make("SMC/BallBalance-v0", human="passive")
-    fractions, lengths = [], []
-    for episode_seed in range(500, 503):
-        obs, _ = evaluation.reset(seed=episode_seed)
-        start, errors = True, []
-        for _ in range(300):
-            action, _ = agent.predict(obs, episode_start=np.array([start]))
-            start = False
-            obs, _, terminated, truncated, info = evaluation.step(action)
-            errors.append(info["task_error"])
-            if terminated or truncated:
-                break
-        lengths.append(len(errors))
-        fractions.append(float(np.mean(np.array(errors[-100:]) < 0.05)))
-    print(f"BallBalance passive: {episodes} training episodes, episode lengths {lengths}, fraction of the last 100 steps within 5 cm {fractions}", flush=True)
-    return (f"After 3,000 training steps ({episodes} episodes: the early ones end within seconds, when the ball rolls off; "
-            "10 full episodes' worth of steps), horizon 15. "
-            f"Evaluation episode lengths {lengths} (300 = the ball stayed on the plank); fraction of the last 100 steps with the "
-            f"ball within 5 cm of the set-point: {', '.join(f'{f:.0%}' for f in fractions)}."), float(np.mean(fractions))
+    if variant == "no adapt rule":
+        agent.model.manager_kwargs["adapt_threshold"] = np.inf
+        agent.model.data.adapt_threshold = np.inf
+    successes, adapts = [], []
+    if variant == "frozen":
+        probe = smc_envs.PersistentResetOptions(gym.make(ARM), PAYLOAD)
+        for episode in range(ADAPT_EPISODES):
+            successes.append(run_episode(agent, probe, seed if episode == 0 else None)["success"])
+            adapts.append(0)
+    else:
+        for episode in range(ADAPT_EPISODES):
+            before = agent.total_rules["adapt"]
+            agent.learn(10**6, callback=StopTrainingOnMaxEpisodes(1), reset_num_timesteps=episode == 0)
+            successes.append(bool(agent.ep_success_buffer[-1]))
+            adapts.append(agent.total_rules["adapt"] - before)
+    print(f"seed {seed} payload, {variant}: successes {successes}, adapt rule {adapts}", flush=True)
+    return {"successes": successes, "adapts": adapts}
 
 
-def sac_steps_to_80(seed: int, budget: int, every: int = 5000) -> tuple[int | None, list[str]]:
+def ball_hyperparams() -> dict:
+    """GP-MPC's BallBalance entry of zoo/hyperparams/gp_mpc.yml, without the zoo's own keys."""
+    from zoo.hyperparams import get_hyperparams, preprocess
+    from zoo.registry import get
+
+    hyperparams, _ = get_hyperparams(get("gp_mpc").hyperparams_path(), BALL)
+    return preprocess(hyperparams).algo_kwargs
+
+
+def held(episode: dict) -> bool:
+    errors = np.array(episode["errors"])
+    return len(errors) >= 300 and float(np.mean(errors[-100:] < 0.05)) >= 0.8
+
+
+def ball_task(seed: int) -> dict:
+    """BallBalance, passive human: train episode by episode, evaluate at BALL_CHECKPOINTS."""
+    torch.set_num_threads(1)
+    agent = _agent(gym.make(BALL, human="passive"), seed, **ball_hyperparams())
+    evaluation = gym.make(BALL, human="passive")
+    checkpoints = []
+    for episode in range(1, max(BALL_CHECKPOINTS) + 1):
+        agent.learn(10**6, callback=StopTrainingOnMaxEpisodes(1), reset_num_timesteps=episode == 1)
+        if episode in BALL_CHECKPOINTS:
+            episodes = [run_episode(agent, evaluation, s) for s in BALL_EVAL_SEEDS]
+            fractions = [float(np.mean(np.array(e["errors"][-100:]) < 0.05)) for e in episodes]
+            checkpoints.append({"episodes": episode, "steps": agent.num_timesteps, "held": [held(e) for e in episodes],
+                                "lengths": [len(e["errors"]) for e in episodes], "fractions": fractions,
+                                "dataset": agent.model.n_points})
+            print(f"seed {seed} BallBalance: {episode} episodes, lengths {checkpoints[-1]['lengths']}, "
+                  f"within 5 cm {['%.0f%%' % (100 * f) for f in fractions]}", flush=True)
+    return {"seed": seed, "checkpoints": checkpoints}
+
+
+def sac_task(seed: int, budget: int, every: int = 5000) -> dict:
+    """SB3 SAC, default settings, on ArmDynamics: success every `every` steps until 80% or the budget."""
     from stable_baselines3 import SAC
 
-    model = SAC("MlpPolicy", gym.make("SMC/ArmDynamics-v0"), seed=seed, verbose=0)
-    rows = []
+    torch.set_num_threads(1)
+    model = SAC("MlpPolicy", gym.make(ARM), seed=seed, verbose=0)
+    rates = []
     for steps in range(every, budget + 1, every):
         model.learn(every, reset_num_timesteps=False)
-        rate, error = success_rate(model, "SMC/ArmDynamics-v0")
+        rate, error = success_rate(model, ARM)
         print(f"SAC {steps} steps: success {rate:.0%}, final error {error:.3f}", flush=True)
-        rows.append(f"{steps}: {rate:.0%}")
+        rates.append((steps, rate))
         if rate >= 0.8:
-            return steps, rows
-    return None, rows
+            break
+    return {"seed": seed, "rates": rates, "steps_to_80": next((s for s, r in rates if r >= 0.8), None)}
+
+
+def _run(task: tuple) -> dict:
+    name, args = task
+    return {"arm": arm_task, "ball": ball_task, "sac": sac_task}[name](*args)
+
+
+def arm_section(arms: list[dict], sac: dict, budget: int) -> tuple[list[str], int | None]:
+    lines = ["### SMC/ArmDynamics-v0: success after training episodes (goal: >= 80% within 20)", "",
+             "Success rate on the 10 evaluation episodes, per seed, and the mean final error (rad) over seeds.", "",
+             "| training episodes | env steps | " + " | ".join(f"seed {a['seed']}" for a in arms) + " | mean final error | dataset (mean) |",
+             "|---:|---:|" + "---:|" * len(arms) + "---:|---:|"]
+    for i, chunk in enumerate(arms[0]["chunks"]):
+        rates = " | ".join(f"{a['chunks'][i]['success']:.0%}" for a in arms)
+        error = np.mean([a["chunks"][i]["error"] for a in arms])
+        dataset = np.mean([a["chunks"][i]["dataset"] for a in arms])
+        lines.append(f"| {chunk['episodes']} | {chunk['steps']} | {rates} | {error:.3f} | {dataset:.0f} |")
+    reached = [next((c["steps"] for c in a["chunks"] if c["success"] >= 0.8), None) for a in arms]
+    worst = None if None in reached else max(reached)
+    lines += ["", f"Environment steps to 80% success, per seed: {', '.join(str(r) if r else 'not reached' for r in reached)}."]
+    sac_rates = "; ".join(f"{steps}: {rate:.0%}" for steps, rate in sac["rates"])
+    if worst and sac["steps_to_80"]:
+        lines.append(f"SAC (seed {sac['seed']}) needed {sac['steps_to_80']:,} steps: **{sac['steps_to_80'] / worst:.0f}x** "
+                     f"GP-MPC's slowest seed ({worst:,}).")
+    elif worst:
+        lines.append(f"SAC (seed {sac['seed']}) did not reach 80% within {budget:,} steps (success by steps: {sac_rates}), "
+                     f"so the ratio against GP-MPC's slowest seed ({worst:,} steps) is more than **{budget / worst:.0f}x**.")
+    else:
+        lines.append(f"Not every seed reached 80% within 20 episodes. SAC (seed {sac['seed']}) by steps: {sac_rates}.")
+    return lines, worst
+
+
+def adaptation_section(arms: list[dict]) -> list[str]:
+    lines = ["### Adaptation: a 0.5 kg payload at the hand from then on (goal: success again within 3 episodes)", "",
+             f"{ADAPT_EPISODES} payload episodes (new goals each) after the 20 training episodes, from the same saved agent "
+             "with the same episode seeds: *online* is GP-MPC as it is (it learns while it acts); *no adapt rule* "
+             "switches rule 3 off (surprising points are only added); *frozen* does not learn. Cells: success per episode "
+             "(1/0) and, in brackets, how often the adapt rule fired in it.", "",
+             "| seed | " + " | ".join(VARIANTS) + " | first success (online) |", "|---:|" + ":---|" * len(VARIANTS) + "---:|"]
+    totals = {v: 0 for v in VARIANTS}
+    for arm in arms:
+        cells = []
+        for variant in VARIANTS:
+            result = arm["adaptation"][variant]
+            totals[variant] += sum(result["successes"])
+            cells.append(" ".join(f"{int(s)}" + (f"({a})" if variant != "frozen" else "")
+                                  for s, a in zip(result["successes"], result["adapts"])))
+        online = arm["adaptation"]["online"]["successes"]
+        first = next((i + 1 for i, s in enumerate(online) if s), None)
+        lines.append(f"| {arm['seed']} | " + " | ".join(cells) + f" | {first if first else 'none'} |")
+    n = ADAPT_EPISODES * len(arms)
+    lines += ["", "Successes over all seeds: " + ", ".join(f"{v} {totals[v]}/{n}" for v in VARIANTS) + "."]
+    return lines
+
+
+def ball_section(balls: list[dict]) -> list[str]:
+    lines = ["### SMC/BallBalance-v0, passive human (goal: ball held within 5 cm after at most 10 episodes)", "",
+             "Settings of `zoo/hyperparams/gp_mpc.yml`. Cells: evaluation episodes (seeds 500-502) that held the ball "
+             "(all 300 steps on the plank, within 5 cm of the set-point in >= 80% of the last 100), then each episode's "
+             "fraction of the last 100 steps within 5 cm (a short episode: the ball rolled off).", "",
+             "| training episodes | " + " | ".join(f"seed {b['seed']}" for b in balls) + " |", "|---:|" + ":---|" * len(balls)]
+    for i, episodes in enumerate(BALL_CHECKPOINTS):
+        cells = []
+        for ball in balls:
+            c = ball["checkpoints"][i]
+            detail = ", ".join(f"{f:.0%}" if n >= 300 else f"off at {n}" for f, n in zip(c["fractions"], c["lengths"]))
+            cells.append(f"{sum(c['held'])}/{len(c['held'])} ({detail})")
+        lines.append(f"| {episodes} | " + " | ".join(cells) + " |")
+    return lines
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--jobs", type=int, default=2, help="tasks at once (each single-threaded)")
     parser.add_argument("--sac-budget", type=int, default=20000)
     parser.add_argument("--no-write", action="store_true")
     args = parser.parse_args(argv)
-    torch.set_num_threads(1)
     start = time.perf_counter()
-    arm_rows, agent, gp_steps = arm_learning(args.seed)
-    adapt_rows, recovered = adaptation(agent)
-    ball_text, _ = ball_balance(args.seed)
-    sac_steps, sac_rows = sac_steps_to_80(args.seed, args.sac_budget)
-    if gp_steps and sac_steps:
-        ratio = f"SAC needed **{sac_steps / gp_steps:.0f}x** the environment steps ({sac_steps:,} against {gp_steps:,})."
-    elif gp_steps:
-        ratio = (f"SAC did not reach 80% within {args.sac_budget:,} steps (its success by steps: {'; '.join(sac_rows)}), "
-                 f"so the ratio is more than **{args.sac_budget / gp_steps:.0f}x** ({args.sac_budget:,} against {gp_steps:,}).")
-    else:
-        ratio = "GP-MPC did not reach 80% in 20 episodes in this run."
+    tasks = [("sac", (args.seeds[0], args.sac_budget))] + [("ball", (s,)) for s in args.seeds] + [("arm", (s,)) for s in args.seeds]
+    with multiprocessing.get_context("spawn").Pool(args.jobs, maxtasksperchild=1) as pool:
+        results = pool.map(_run, tasks, chunksize=1)
+    sac, balls, arms = results[0], results[1: 1 + len(args.seeds)], results[1 + len(args.seeds):]
+    arm_lines, _ = arm_section(arms, sac, args.sac_budget)
     section = "\n".join([
         START,
         "## GP-MPC learning",
         "",
-        f"Measured {datetime.date.today().isoformat()} by `python benchmarks/gp_mpc_learning.py --seed {args.seed}` "
-        f"({(time.perf_counter() - start) / 60:.0f} min). Default GPMPC settings (RRT* off) on ArmDynamics, one seed. "
-        "Evaluation: 10 episodes with seeds 1000-1009, success = `info['is_success']` at the end.",
+        f"Measured {datetime.date.today().isoformat()} by `python benchmarks/gp_mpc_learning.py --seeds "
+        f"{' '.join(map(str, args.seeds))}` ({(time.perf_counter() - start) / 60:.0f} min, {args.jobs} tasks at once, "
+        "one thread each). Default GPMPC settings (RRT* off) on ArmDynamics. Evaluation: 10 episodes with seeds "
+        "1000-1009, success = `info['is_success']` at the end.",
         "",
-        "### SMC/ArmDynamics-v0: success after training episodes (goal: >= 80% within 20)",
+        *arm_lines,
         "",
-        "| training episodes | env steps | success (10 episodes) | mean final error (rad) | dataset | train s |",
-        "|---:|---:|---:|---:|---:|---:|",
-        *arm_rows,
+        *adaptation_section(arms),
         "",
-        f"Environment steps to 80% success: GP-MPC {gp_steps if gp_steps else 'not reached'}. {ratio}",
-        "",
-        "### Adaptation: a 0.5 kg payload at the hand from then on (goal: success again within 3 episodes)",
-        "",
-        "| episode with payload | success | adapt rule fired |",
-        "|---:|:---:|---:|",
-        *adapt_rows,
-        "",
-        f"Success returned in episode {recovered if recovered else 'none of 5'}.",
-        "",
-        "### SMC/BallBalance-v0, passive human (goal: ball held within 5 cm after at most 10 episodes)",
-        "",
-        ball_text,
+        *ball_section(balls),
         END,
     ])
+    print(section)
     if not args.no_write:
         write_section(section, START, END)
         print(f"wrote {REPORT}")

@@ -8,8 +8,12 @@ The loop, per environment step:
    bound (the trust region). When the local optimiser stalls far from the goal, an RRT*
    over the model plans a longer path, which is executed and refines the model;
 2. act, observe the transition, and let the data manager decide what the model keeps
-   (add / replace / adapt / forget);
-3. at episode ends, every `refit_every` steps, refit hyperparameters and relevance.
+   (add / replace / adapt / forget; one surprising point removes at most
+   `adapt_max_remove` interfering neighbours, so a real change, which keeps surprising the
+   model, clears its region while a lone outlier cannot wipe a well-learnt one);
+3. at episode ends, every `refit_every` steps, refit hyperparameters and relevance (a
+   refit may add model inputs and outputs, never drop ones chosen before: well-controlled
+   data stops exciting the dimensions recovery depends on).
 
 The first `exploration_episodes` episodes (and at least `exploration_steps` steps) babble:
 random actions scaled by `exploration_scale`, so the model has data to start from.

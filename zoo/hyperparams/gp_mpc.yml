@@ -8,10 +8,16 @@ default:
 SMC/ArmDynamics-v0:
   n_timesteps: 2000
 
-# The ball is a triple integrator of the robot's velocity command: plan 1.5 s ahead, and
-# babble gently (the ball stays on the plank longer) for at least 200 steps.
+# The ball is a triple integrator of the robot's velocity command: plan 1.5 s ahead, keep
+# the first 2 planned steps in the trust region, and babble gently (the ball stays on the
+# plank longer) for at least 200 steps. A balancing episode adds ~150 points, and the data
+# about recovering from large deviations is the oldest: a cap of 1,500 keeps 10 episodes'
+# worth (benchmarks/gp_mpc_learning.py: with the default 500, balancing was lost once the
+# cap began to forget).
 SMC/BallBalance-v0:
   n_timesteps: 3000
   horizon: 15
+  variance_steps: 2
+  max_points: 1500
   exploration_scale: 0.3
   exploration_steps: 200
