@@ -208,7 +208,9 @@ def test_config_yml_is_plain_yaml(tmp_path, capsys):
     config_dir = tmp_path / "ppo" / "SMC-ArmDynamics-v0_1" / "SMC-ArmDynamics-v0"
     config = yaml.safe_load((config_dir / "config.yml").read_text())
     assert config["n_steps"] == 16 and config["policy_kwargs"] == {"net_arch": [16]} and config["env_kwargs"] == {"distractor_dims": 2}
-    assert config["n_envs"] == 4 and config["normalize"] is True and config["learning_rate"] == "lin_3e-4"
+    entry = load_file(registry.get("ppo").hyperparams_path())["SMC/ArmDynamics-v0"]  # the rest comes from the file
+    assert config["n_envs"] == entry["n_envs"] == 4 and config["normalize"] is True
+    assert config["learning_rate"] == entry["learning_rate"] and str(config["learning_rate"]).startswith("lin_")
     args = yaml.safe_load((config_dir / "args.yml").read_text())
     assert args["algo"] == "ppo" and args["n_timesteps"] == 64 and args["hyperparams_entry"] == "SMC/ArmDynamics-v0"
     assert (config_dir / "command.txt").read_text().startswith("smc-zoo train")

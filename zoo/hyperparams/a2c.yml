@@ -17,13 +17,29 @@ default: &a2c-default
   normalize_advantage: false
   policy_kwargs: {log_std_init: -2.0, ortho_init: false}
 
+# Tuned by `smc-zoo tune --algo a2c --env SMC/ArmDynamics-v0` on 2026-12-14: best of 8 trials (trial 6, learning-curve score -176.33, 20000 steps per trial);
+# The keys it changed come last (scripts/tune_baselines.sh reproduces the search).
 SMC/ArmDynamics-v0:
   <<: *a2c-default
+  ent_coef: 0.002109153542745259
+  gae_lambda: 0.95
+  gamma: 0.99
+  learning_rate: lin_0.000126
+  n_steps: 16
+  policy_kwargs: {log_std_init: -1.581000640246165, net_arch: {pi: [64, 64], vf: [64, 64]}, ortho_init: false}
+  vf_coef: 0.4267122227029524
 
+# Tuned by `smc-zoo tune --algo a2c --env SMC/BallBalance-v0` on 2026-12-14: best of 8 trials (trial 5, learning-curve score 202.44, 20000 steps per trial);
+# The keys it changed come last (scripts/tune_baselines.sh reproduces the search).
 SMC/BallBalance-v0:
   <<: *a2c-default
   n_timesteps: !!float 3e5
   gamma: 0.99
+  ent_coef: 6.675193748607232e-06
+  gae_lambda: 0.95
+  learning_rate: lin_0.00261
+  policy_kwargs: {log_std_init: -0.12332565602727683, net_arch: {pi: [64, 64], vf: [64, 64]}, ortho_init: false}
+  vf_coef: 0.6218519331500914
 
 SMC/ArmDynamicsBandit-v0: &a2c-bandit
   <<: *a2c-default

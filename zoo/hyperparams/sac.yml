@@ -18,16 +18,28 @@ default: &sac-default
   policy_kwargs: {net_arch: [256, 256]}
 
 # 3-joint arm, 100-step episodes, dense reward -|q - q*|.
+# Tuned by `smc-zoo tune --algo sac --env SMC/ArmDynamics-v0` on 2026-12-14: best of 8 trials (trial 6, learning-curve score -27.51, 5000 steps per trial);
+# The keys it changed come last (scripts/tune_baselines.sh reproduces the search).
 SMC/ArmDynamics-v0:
   <<: *sac-default
   n_timesteps: !!float 5e4
+  gradient_steps: 4
+  learning_rate: 0.0022726571960272383
+  train_freq: 4
 
 # plank + ball, 300-step episodes, 1-D action.
+# Tuned by `smc-zoo tune --algo sac --env SMC/BallBalance-v0` on 2026-12-14: best of 8 trials (trial 5, learning-curve score 188.68, 5000 steps per trial);
+# The keys it changed come last (scripts/tune_baselines.sh reproduces the search).
 SMC/BallBalance-v0:
   <<: *sac-default
   n_timesteps: !!float 1e5
-  gamma: 0.99
-  learning_starts: 600
+  batch_size: 128
+  gamma: 0.95
+  gradient_steps: 1
+  learning_rate: 0.002538405512114287
+  learning_starts: 1000
+  tau: 0.05
+  train_freq: 1
 
 # Bandit ids: one decision (a whole open-loop trajectory) per episode, so
 # there is nothing to bootstrap: learn from every decision.

@@ -16,14 +16,29 @@ default: &td3-default
   noise_std: 0.1
   policy_kwargs: {net_arch: [256, 256]}
 
+# Tuned by `smc-zoo tune --algo td3 --env SMC/ArmDynamics-v0` on 2026-12-14: best of 8 trials (trial 4, learning-curve score -35.72, 5000 steps per trial);
+# The keys it changed come last (scripts/tune_baselines.sh reproduces the search).
 SMC/ArmDynamics-v0:
   <<: *td3-default
+  batch_size: 64
+  gamma: 0.95
+  learning_rate: 0.002475336379113737
+  learning_starts: 500
+  noise_std: 0.21717098700141932
+  tau: 0.05
 
+# Tuned by `smc-zoo tune --algo td3 --env SMC/BallBalance-v0` on 2026-12-14: best of 8 trials (trial 4, learning-curve score 106.79, 5000 steps per trial);
+# The keys it changed come last (scripts/tune_baselines.sh reproduces the search).
 SMC/BallBalance-v0:
   <<: *td3-default
   n_timesteps: !!float 1e5
-  gamma: 0.99
-  learning_starts: 600
+  gamma: 0.98
+  gradient_steps: 4
+  learning_rate: 0.0006027008719756257
+  learning_starts: 1000
+  noise_std: 0.27093313354194215
+  tau: 0.01
+  train_freq: 4
 
 SMC/ArmDynamicsBandit-v0: &td3-bandit
   <<: *td3-default
