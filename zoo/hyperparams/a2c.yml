@@ -18,7 +18,7 @@ default: &a2c-default
   policy_kwargs: {log_std_init: -2.0, ortho_init: false}
 
 # Tuned by `smc-zoo tune --algo a2c --env SMC/ArmDynamics-v0` on 2026-12-14: best of 8 trials (trial 6, learning-curve score -176.33, 20000 steps per trial);
-# The keys it changed come last (scripts/tune_baselines.sh reproduces the search).
+# the keys it changed come last (scripts/tune_baselines.sh reproduces the search).
 SMC/ArmDynamics-v0:
   <<: *a2c-default
   ent_coef: 0.002109153542745259
@@ -30,7 +30,7 @@ SMC/ArmDynamics-v0:
   vf_coef: 0.4267122227029524
 
 # Tuned by `smc-zoo tune --algo a2c --env SMC/BallBalance-v0` on 2026-12-14: best of 8 trials (trial 5, learning-curve score 202.44, 20000 steps per trial);
-# The keys it changed come last (scripts/tune_baselines.sh reproduces the search).
+# the keys it changed come last (scripts/tune_baselines.sh reproduces the search).
 SMC/BallBalance-v0:
   <<: *a2c-default
   n_timesteps: !!float 3e5

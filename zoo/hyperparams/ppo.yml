@@ -18,7 +18,7 @@ default: &ppo-default
   policy_kwargs: {log_std_init: -1.0, ortho_init: false, activation_fn: nn.Tanh, net_arch: {pi: [64, 64], vf: [64, 64]}}
 
 # Tuned by `smc-zoo tune --algo ppo --env SMC/ArmDynamics-v0` on 2026-12-14: best of 8 trials (trial 0, learning-curve score -115.28, 20000 steps per trial);
-# The keys it changed come last (scripts/tune_baselines.sh reproduces the search).
+# the keys it changed come last (scripts/tune_baselines.sh reproduces the search).
 SMC/ArmDynamics-v0:
   <<: *ppo-default
   ent_coef: 0.006053082080079027
@@ -27,7 +27,7 @@ SMC/ArmDynamics-v0:
   policy_kwargs: {activation_fn: nn.Tanh, log_std_init: -1.2331169623484446, net_arch: {pi: [64, 64], vf: [64, 64]}, ortho_init: false}
 
 # Tuned by `smc-zoo tune --algo ppo --env SMC/BallBalance-v0` on 2026-12-14: best of 8 trials (trial 5, learning-curve score 207.39, 20000 steps per trial);
-# The keys it changed come last (scripts/tune_baselines.sh reproduces the search).
+# the keys it changed come last (scripts/tune_baselines.sh reproduces the search).
 SMC/BallBalance-v0:
   <<: *ppo-default
   n_timesteps: !!float 3e5

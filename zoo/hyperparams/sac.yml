@@ -19,7 +19,7 @@ default: &sac-default
 
 # 3-joint arm, 100-step episodes, dense reward -|q - q*|.
 # Tuned by `smc-zoo tune --algo sac --env SMC/ArmDynamics-v0` on 2026-12-14: best of 8 trials (trial 6, learning-curve score -27.51, 5000 steps per trial);
-# The keys it changed come last (scripts/tune_baselines.sh reproduces the search).
+# the keys it changed come last (scripts/tune_baselines.sh reproduces the search).
 SMC/ArmDynamics-v0:
   <<: *sac-default
   n_timesteps: !!float 5e4
@@ -29,7 +29,7 @@ SMC/ArmDynamics-v0:
 
 # plank + ball, 300-step episodes, 1-D action.
 # Tuned by `smc-zoo tune --algo sac --env SMC/BallBalance-v0` on 2026-12-14: best of 8 trials (trial 5, learning-curve score 188.68, 5000 steps per trial);
-# The keys it changed come last (scripts/tune_baselines.sh reproduces the search).
+# the keys it changed come last (scripts/tune_baselines.sh reproduces the search).
 SMC/BallBalance-v0:
   <<: *sac-default
   n_timesteps: !!float 1e5

@@ -17,7 +17,7 @@ default: &td3-default
   policy_kwargs: {net_arch: [256, 256]}
 
 # Tuned by `smc-zoo tune --algo td3 --env SMC/ArmDynamics-v0` on 2026-12-14: best of 8 trials (trial 4, learning-curve score -35.72, 5000 steps per trial);
-# The keys it changed come last (scripts/tune_baselines.sh reproduces the search).
+# the keys it changed come last (scripts/tune_baselines.sh reproduces the search).
 SMC/ArmDynamics-v0:
   <<: *td3-default
   batch_size: 64
@@ -28,7 +28,7 @@ SMC/ArmDynamics-v0:
   tau: 0.05
 
 # Tuned by `smc-zoo tune --algo td3 --env SMC/BallBalance-v0` on 2026-12-14: best of 8 trials (trial 4, learning-curve score 106.79, 5000 steps per trial);
-# The keys it changed come last (scripts/tune_baselines.sh reproduces the search).
+# the keys it changed come last (scripts/tune_baselines.sh reproduces the search).
 SMC/BallBalance-v0:
   <<: *td3-default
   n_timesteps: !!float 1e5
