@@ -41,13 +41,28 @@ SMC/BallBalance-v0:
   policy_kwargs: {log_std_init: -0.12332565602727683, net_arch: {pi: [64, 64], vf: [64, 64]}, ortho_init: false}
   vf_coef: 0.6218519331500914
 
+# Tuned by `smc-zoo tune --algo a2c --env SMC/ArmDynamicsBandit-v0` on 2026-12-14: best of 6 trials (trial 3, learning-curve score -0.49, 4000 steps per trial);
+# the keys it changed come last (scripts/tune_baselines.sh reproduces the search).
 SMC/ArmDynamicsBandit-v0: &a2c-bandit
   <<: *a2c-default
   n_timesteps: !!float 2e4
-  n_steps: 16
-  gamma: 0.0
-  gae_lambda: 1.0
   normalize: {norm_obs: true, norm_reward: false}
+  ent_coef: 2.927881880543106e-07
+  gae_lambda: 0.95
+  gamma: 0.98
+  learning_rate: lin_0.000488
+  n_steps: 32
+  policy_kwargs: {log_std_init: -1.6820608327089606, net_arch: {pi: [256, 256], vf: [256, 256]}, ortho_init: false}
+  vf_coef: 0.27768102063444905
 
+# Tuned by `smc-zoo tune --algo a2c --env SMC/BallBalanceBandit-v0` on 2026-12-14: best of 6 trials (trial 2, learning-curve score -0.43, 4000 steps per trial);
+# the keys it changed come last (scripts/tune_baselines.sh reproduces the search).
 SMC/BallBalanceBandit-v0:
   <<: *a2c-bandit
+  ent_coef: 0.00015338651335458604
+  gae_lambda: 0.9
+  gamma: 0.98
+  learning_rate: lin_0.000442
+  n_steps: 32
+  policy_kwargs: {log_std_init: -1.8795490567414603, net_arch: {pi: [256, 256], vf: [256, 256]}, ortho_init: false}
+  vf_coef: 0.6561574163343038

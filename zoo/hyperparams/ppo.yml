@@ -40,14 +40,31 @@ SMC/BallBalance-v0:
   policy_kwargs: {activation_fn: nn.Tanh, log_std_init: -0.21015583038158803, net_arch: {pi: [64, 64], vf: [64, 64]}, ortho_init: false}
 
 # One decision per episode: short rollouts, no bootstrapping.
+# Tuned by `smc-zoo tune --algo ppo --env SMC/ArmDynamicsBandit-v0` on 2026-12-14: best of 6 trials (trial 1, learning-curve score -0.56, 4000 steps per trial);
+# the keys it changed come last (scripts/tune_baselines.sh reproduces the search).
 SMC/ArmDynamicsBandit-v0: &ppo-bandit
   <<: *ppo-default
   n_timesteps: !!float 2e4
-  n_steps: 64
   batch_size: 64
-  gamma: 0.0
-  gae_lambda: 1.0
   normalize: {norm_obs: true, norm_reward: false}
+  clip_range: 0.3
+  ent_coef: 2.5739712587324903e-05
+  gae_lambda: 0.98
+  gamma: 0.99
+  learning_rate: lin_0.000472
+  n_steps: 256
+  policy_kwargs: {activation_fn: nn.Tanh, log_std_init: -1.9624203991272897, net_arch: {pi: [64, 64], vf: [64, 64]}, ortho_init: false}
 
+# Tuned by `smc-zoo tune --algo ppo --env SMC/BallBalanceBandit-v0` on 2026-12-14: best of 6 trials (trial 3, learning-curve score -0.45, 4000 steps per trial);
+# the keys it changed come last (scripts/tune_baselines.sh reproduces the search).
 SMC/BallBalanceBandit-v0:
   <<: *ppo-bandit
+  clip_range: 0.2
+  batch_size: 128
+  ent_coef: 0.00014283436757818837
+  gae_lambda: 0.98
+  gamma: 0.98
+  learning_rate: lin_0.000124
+  n_epochs: 20
+  n_steps: 512
+  policy_kwargs: {activation_fn: nn.Tanh, log_std_init: -0.8667970915868497, net_arch: {pi: [256, 256], vf: [256, 256]}, ortho_init: false}

@@ -43,13 +43,28 @@ SMC/BallBalance-v0:
 
 # Bandit ids: one decision (a whole open-loop trajectory) per episode, so
 # there is nothing to bootstrap: learn from every decision.
+# Tuned by `smc-zoo tune --algo sac --env SMC/ArmDynamicsBandit-v0` on 2026-12-14: best of 6 trials (trial 3, learning-curve score -0.68, 2000 steps per trial);
+# the keys it changed come last (scripts/tune_baselines.sh reproduces the search).
 SMC/ArmDynamicsBandit-v0: &sac-bandit
   <<: *sac-default
   n_timesteps: !!float 2e4
-  learning_starts: 100
-  train_freq: 1
-  gradient_steps: 1
-  gamma: 0.0
+  batch_size: 128
+  gamma: 0.99
+  gradient_steps: 16
+  learning_rate: 0.0001391330668927705
+  learning_starts: 1000
+  tau: 0.005
+  train_freq: 16
 
+# Tuned by `smc-zoo tune --algo sac --env SMC/BallBalanceBandit-v0` on 2026-12-14: best of 6 trials (trial 5, learning-curve score -0.46, 2000 steps per trial);
+# the keys it changed come last (scripts/tune_baselines.sh reproduces the search).
 SMC/BallBalanceBandit-v0:
   <<: *sac-bandit
+  tau: 0.02
+  batch_size: 64
+  gamma: 0.99
+  gradient_steps: 8
+  learning_rate: 0.00023229833933570735
+  learning_starts: 500
+  policy_kwargs: {net_arch: [64, 64]}
+  train_freq: 8

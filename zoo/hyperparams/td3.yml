@@ -40,14 +40,29 @@ SMC/BallBalance-v0:
   tau: 0.01
   train_freq: 4
 
+# Tuned by `smc-zoo tune --algo td3 --env SMC/ArmDynamicsBandit-v0` on 2026-12-14: best of 6 trials (trial 1, learning-curve score -0.58, 2000 steps per trial);
+# the keys it changed come last (scripts/tune_baselines.sh reproduces the search).
 SMC/ArmDynamicsBandit-v0: &td3-bandit
   <<: *td3-default
   n_timesteps: !!float 2e4
-  learning_starts: 100
-  train_freq: 1
-  gradient_steps: 1
-  gamma: 0.0
-  noise_std: 0.2
+  batch_size: 128
+  gamma: 0.95
+  gradient_steps: 4
+  learning_rate: 0.00016283591083632567
+  learning_starts: 200
+  noise_std: 0.07107891507024444
+  tau: 0.02
+  train_freq: 4
 
+# Tuned by `smc-zoo tune --algo td3 --env SMC/BallBalanceBandit-v0` on 2026-12-14: best of 6 trials (trial 5, learning-curve score -0.48, 2000 steps per trial);
+# the keys it changed come last (scripts/tune_baselines.sh reproduces the search).
 SMC/BallBalanceBandit-v0:
   <<: *td3-bandit
+  batch_size: 64
+  gamma: 0.98
+  gradient_steps: 16
+  learning_rate: 0.0022983133387341134
+  learning_starts: 500
+  noise_std: 0.06009909309173292
+  policy_kwargs: {net_arch: [64, 64]}
+  train_freq: 16
