@@ -105,11 +105,9 @@ def arm_task(seed: int) -> dict:
 def adapt_variant(path: str, seed: int, variant: str) -> dict:
     """ADAPT_EPISODES payload episodes from the saved agent; the env's episode seeds are the same in every variant."""
     env = smc_envs.PersistentResetOptions(gym.make(ARM), PAYLOAD)
-    agent = GPMPC.load(path, env=env)  # seeds the env: its first reset uses `seed`, the next ones follow
+    switched_off = {"adapt_threshold": float("inf")} if variant == "no adapt rule" else {}
+    agent = GPMPC.load(path, env=env, **switched_off)  # seeds the env: its first reset uses `seed`, the next ones follow
     agent.set_logger(configure(None, []))
-    if variant == "no adapt rule":
-        agent.model.manager_kwargs["adapt_threshold"] = np.inf
-        agent.model.data.adapt_threshold = np.inf
     successes, adapts = [], []
     if variant == "frozen":
         probe = smc_envs.PersistentResetOptions(gym.make(ARM), PAYLOAD)

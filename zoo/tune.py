@@ -53,10 +53,6 @@ def _off_policy(trial: Any) -> dict[str, Any]:
     }
 
 
-def _sac(trial: Any) -> dict[str, Any]:
-    return _off_policy(trial)
-
-
 def _td3(trial: Any) -> dict[str, Any]:
     return {**_off_policy(trial), "noise_std": trial.suggest_float("noise_std", 0.05, 0.4)}
 
@@ -100,7 +96,7 @@ def _gp_mpc(trial: Any) -> dict[str, Any]:
 
 
 SEARCH_SPACES: dict[str, Callable[[Any], dict[str, Any]]] = {
-    "sac": _sac, "td3": _td3, "ppo": _ppo, "a2c": _a2c, "gp_mpc": _gp_mpc,
+    "sac": _off_policy, "td3": _td3, "ppo": _ppo, "a2c": _a2c, "gp_mpc": _gp_mpc,
 }
 NET_ARCH = {  # named sizes, so that the sampler sees categories, not lists
     "small": {"sac": [64, 64], "td3": [64, 64], "ppo": {"pi": [64, 64], "vf": [64, 64]}, "a2c": {"pi": [64, 64], "vf": [64, 64]}},
@@ -224,11 +220,7 @@ def write_results(study: Any, folder: str, algo: str, env_id: str, entry: str, b
     if complete:
         best = study.best_trial
 
-        class _Fixed:  # replays the best trial's parameters through the same search space
-            def __getattr__(self, _name: str) -> Callable[..., Any]:
-                return lambda name, *args, **kwargs: best.params[name]
-
-        params = sample_hyperparams(algo, _Fixed(), base)
+        params = sample_hyperparams(algo, optuna.trial.FixedTrial(best.params), base)  # replays the best trial
         record_path = os.path.join(folder, best.user_attrs.get("run_dir", ""), env_name(env_id), "args.yml")
         n_timesteps = None
         if os.path.exists(record_path):
