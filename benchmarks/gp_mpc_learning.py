@@ -59,14 +59,15 @@ VARIANTS = ("online", "no adapt rule", "frozen")
 def run_episode(agent, env, seed: int | None) -> dict:
     """One episode with the agent's deterministic actions, no learning."""
     obs, _ = env.reset(seed=seed)
-    start, done, errors = True, False, []
+    start, done, errors, episode_return = True, False, [], 0.0
     while not done:
         action, _ = agent.predict(obs, episode_start=np.array([start]), deterministic=True)
         start = False
-        obs, _, terminated, truncated, info = env.step(action)
+        obs, reward, terminated, truncated, info = env.step(action)
         errors.append(info["task_error"])
+        episode_return += float(reward)
         done = terminated or truncated
-    return {"success": bool(info["is_success"]), "error": float(info["task_error"]), "errors": errors}
+    return {"success": bool(info["is_success"]), "error": float(info["task_error"]), "errors": errors, "return": episode_return}
 
 
 def success_rate(agent, env_id: str, seeds=EVAL_SEEDS, **env_kwargs) -> tuple[float, float]:
@@ -108,20 +109,23 @@ def adapt_variant(path: str, seed: int, variant: str) -> dict:
     switched_off = {"adapt_threshold": float("inf")} if variant == "no adapt rule" else {}
     agent = GPMPC.load(path, env=env, **switched_off)  # seeds the env: its first reset uses `seed`, the next ones follow
     agent.set_logger(configure(None, []))
-    successes, adapts = [], []
+    successes, adapts, returns = [], [], []
     if variant == "frozen":
         probe = smc_envs.PersistentResetOptions(gym.make(ARM), PAYLOAD)
         for episode in range(ADAPT_EPISODES):
-            successes.append(run_episode(agent, probe, seed if episode == 0 else None)["success"])
+            result = run_episode(agent, probe, seed if episode == 0 else None)
+            successes.append(result["success"])
+            returns.append(result["return"])
             adapts.append(0)
     else:
         for episode in range(ADAPT_EPISODES):
             before = agent.total_rules["adapt"]
             agent.learn(10**6, callback=StopTrainingOnMaxEpisodes(1), reset_num_timesteps=episode == 0)
             successes.append(bool(agent.ep_success_buffer[-1]))
+            returns.append(float(agent.ep_info_buffer[-1]["r"]))
             adapts.append(agent.total_rules["adapt"] - before)
-    print(f"seed {seed} payload, {variant}: successes {successes}, adapt rule {adapts}", flush=True)
-    return {"successes": successes, "adapts": adapts}
+    print(f"seed {seed} payload, {variant}: successes {successes}, adapt rule {adapts}, returns {np.round(returns, 1)}", flush=True)
+    return {"successes": successes, "adapts": adapts, "returns": returns}
 
 
 def ball_hyperparams() -> dict:
@@ -209,21 +213,26 @@ def adaptation_section(arms: list[dict]) -> list[str]:
              f"{ADAPT_EPISODES} payload episodes (new goals each) after the 20 training episodes, from the same saved agent "
              "with the same episode seeds: *online* is GP-MPC as it is (it learns while it acts); *no adapt rule* "
              "switches rule 3 off (surprising points are only added); *frozen* does not learn. Cells: success per episode "
-             "(1/0) and, in brackets, how often the adapt rule fired in it.", "",
+             "(1/0) and, in brackets, how often the adapt rule fired in it. Success needs the arm within 0.05 rad and "
+             "still at the end, so the episode returns (dense reward, -|q - q*| summed) are given too.", "",
              "| seed | " + " | ".join(VARIANTS) + " | first success (online) |", "|---:|" + ":---|" * len(VARIANTS) + "---:|"]
     totals = {v: 0 for v in VARIANTS}
+    returns = {v: [] for v in VARIANTS}
     for arm in arms:
         cells = []
         for variant in VARIANTS:
             result = arm["adaptation"][variant]
             totals[variant] += sum(result["successes"])
+            returns[variant] += result["returns"]
             cells.append(" ".join(f"{int(s)}" + (f"({a})" if variant != "frozen" else "")
                                   for s, a in zip(result["successes"], result["adapts"])))
         online = arm["adaptation"]["online"]["successes"]
         first = next((i + 1 for i, s in enumerate(online) if s), None)
         lines.append(f"| {arm['seed']} | " + " | ".join(cells) + f" | {first if first else 'none'} |")
     n = ADAPT_EPISODES * len(arms)
-    lines += ["", "Successes over all seeds: " + ", ".join(f"{v} {totals[v]}/{n}" for v in VARIANTS) + "."]
+    lines += ["", "Over all seeds: successes " + ", ".join(f"{v} {totals[v]}/{n}" for v in VARIANTS)
+              + "; mean episode return (worst episode) " + ", ".join(f"{v} {np.mean(returns[v]):.1f} ({min(returns[v]):.1f})"
+                                                           for v in VARIANTS) + "."]
     return lines
 
 
