@@ -1,12 +1,12 @@
 """Does the RRT* global planner help where the local optimiser stalls? A swing-up, measured.
 
-    python benchmarks/gp_mpc_rrt.py [--seeds 0 1] [--episodes 12] [--jobs 2] [--no-write]
+    python benchmarks/gp_mpc_rrt.py [--seeds 0 1] [--episodes 8] [--jobs 2] [--no-write]
 
-SMC/ArmDynamics-v0 with every motor at 45% of its torque (`motor_gain=0.45`) and the
+SMC/ArmDynamics-v0 with every motor at 35% of its torque (`motor_gain=0.35`) and the
 target [2.6, 0, 0] rad: the straight arm raised to 150 degrees. Holding it there needs
-about 2.8 N m at the shoulder, which the weak motor has (4.5 N m), but passing the
-horizontal needs 5.5 N m, which it has not: the arm must swing to get there, and a
-planner that only looks `horizon` steps ahead pushes up and stalls below the horizontal.
+about 2.8 N m at the shoulder, which the weak motor has (3.5 N m), but passing the
+horizontal needs 5.5 N m, which it has not: the arm must swing to get there. (At 45% the
+local planner alone swings it up within two episodes; at 35% it stalls about 1.9 rad short.)
 GPMPC trains with `use_rrt=True` and `use_rrt=False` (otherwise the same settings and
 seeds) for `--episodes` episodes of 200 steps; reported: each variant's final error per
 episode, the best error reached, and the RRT* plans made. Written into docs/benchmarks.md.
@@ -35,7 +35,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_envs import REPORT, write_section  # noqa: E402
 
 START, END = "<!-- bench-gp-mpc-rrt:start -->", "<!-- bench-gp-mpc-rrt:end -->"
-SWING_UP = {"motor_gain": 0.45, "target": [2.6, 0.0, 0.0]}
+SWING_UP = {"motor_gain": 0.35, "target": [2.6, 0.0, 0.0]}
 EPISODE_STEPS = 200
 
 
@@ -81,7 +81,7 @@ def train(task: tuple[int, bool, int]) -> dict:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
-    parser.add_argument("--episodes", type=int, default=12)
+    parser.add_argument("--episodes", type=int, default=8)
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--no-write", action="store_true")
     args = parser.parse_args(argv)
@@ -102,6 +102,8 @@ def main(argv: list[str] | None = None) -> int:
         f"{' '.join(map(str, args.seeds))} --episodes {args.episodes}` ({(time.perf_counter() - start) / 60:.0f} min). "
         f"SMC/ArmDynamics-v0, `motor_gain` {SWING_UP['motor_gain']}, target {SWING_UP['target']} rad (the arm raised to "
         f"150 degrees: reachable only by swinging), {EPISODE_STEPS}-step episodes; default GPMPC settings but `use_rrt`.",
+        "",
+        "RRT* plans counts the global plans accepted (a tree path ending cheaper than the stalled cost) and executed.",
         "",
         "| seed | RRT* | final error per training episode (rad) | best error reached | successes | RRT* plans |",
         "|---:|:---:|:---|---:|---:|---:|",

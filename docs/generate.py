@@ -134,7 +134,7 @@ def page_path(name: str) -> str:
 
 
 # Agent pages: module docstring (the method), constructor table, logger keys, measured figures.
-AGENTS = {"gp_mpc": ("smc_agents.gp_mpc", "GPMPC", ("bench-gp-mpc-learning", "bench-gp"))}
+AGENTS = {"gp_mpc": ("smc_agents.gp_mpc", "GPMPC", ("bench-gp-mpc-learning", "bench-gp-mpc-rrt", "bench-gp"))}
 AGENT_DIR = os.path.join(DOCS_DIR, "agents")
 
 
