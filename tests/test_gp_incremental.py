@@ -71,6 +71,27 @@ def test_one_adapt_removes_at_most_the_cap_keeping_the_closest_first():
         sine_dataset(adapt_max_remove=0)
 
 
+def test_adapt_removes_the_neighbours_of_the_output_that_was_wrong():
+    """Two outputs on shared inputs: a local one (short lengthscale) and a smooth one (long).
+
+    A surprise in the smooth output must clear that output's neighbourhood, which is wider
+    than the local output's; the local output's kernel would leave the interfering points in.
+    """
+    gp = ExactGP(1, 2)
+    gp.set_hyperparameters(np.log([[0.1], [1.0]]), np.log([1.0, 1.0]), np.log([1e-4, 1e-4]))
+    data = IncrementalGPDataset(gp, adapt_max_remove=None)
+    x = np.linspace(0.0, 3.0, 30)[:, None]
+    data.extend(x, np.hstack((np.sin(5 * x), np.cos(x))))
+    query = np.array([1.5])
+    local = set(int(i) for i in data.ids[data.neighbours(query)])  # default: the most local output
+    smooth = set(int(i) for i in data.ids[np.flatnonzero(data.correlations(query, output=1) > data.neighbour_correlation)])
+    assert local < smooth
+    decision = data.update(query, np.array([np.sin(7.5), np.cos(1.5) + 1.0]))  # only the smooth output changed
+    assert decision.rule == "adapt" and set(decision.removed) == smooth
+    mean, _ = data.gp.predict(query[None])
+    assert mean[0, 1] == pytest.approx(np.cos(1.5) + 1.0, abs=0.05)
+
+
 def test_add_when_the_error_is_above_noise_but_not_a_change():
     data = sine_dataset(noise_threshold=2.0, adapt_threshold=1e9)
     decision = data.update(np.array([1.5]), np.array([np.sin(1.5) + 0.5]))

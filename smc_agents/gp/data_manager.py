@@ -18,8 +18,9 @@ decides what happens to it (thesis section 3.2, "Incremental learning"):
 4. forget: beyond `max_points`, the oldest points are dropped.
 
 Neighbours are measured with the GP's own covariance: x_i is a neighbour of x when
-k(x, x_i) / sf^2 exceeds `neighbour_correlation` (for the output whose lengthscales are
-shortest on average, i.e. the most local).
+k(x, x_i) / sf^2 exceeds `neighbour_correlation`. Rule 2 uses the output whose
+lengthscales are shortest on average (the most local); rule 3 uses the output whose
+prediction was the most wrong, because its points are the ones that interfere.
 """
 
 from __future__ import annotations
@@ -112,12 +113,18 @@ class IncrementalGPDataset:
         error_score = float(np.max(np.abs(y - mean) / np.sqrt(var + noise)))
         if variance_ratio > self.variance_threshold:
             return Decision("add", variance_ratio, error_score)
-        correlations = self.correlations(x)
-        neighbours = np.flatnonzero(correlations > self.neighbour_correlation)
         if error_score > self.adapt_threshold:
+            # The interfering points are the neighbours under the kernel of the output that was
+            # wrong: an output with long lengthscales is predicted from far-away points, which a
+            # neighbourhood measured with another output's short lengthscales would leave in place.
+            scores = np.abs(y - mean) / np.sqrt(var + noise)
+            correlations = self.correlations(x, output=int(np.argmax(scores)))
+            neighbours = np.flatnonzero(correlations > self.neighbour_correlation)
             closest_first = neighbours[np.argsort(-correlations[neighbours], kind="stable")]
             interfering = closest_first[: self.adapt_max_remove]
             return Decision("adapt", variance_ratio, error_score, removed=[int(self.ids[i]) for i in interfering])
+        correlations = self.correlations(x)
+        neighbours = np.flatnonzero(correlations > self.neighbour_correlation)
         if len(neighbours) == 0 or error_score > self.noise_threshold:
             return Decision("add", variance_ratio, error_score)
         if self.replace == "closest":
@@ -126,9 +133,10 @@ class IncrementalGPDataset:
             victim = neighbours[np.argmin(self.ids[neighbours])]
         return Decision("replace", variance_ratio, error_score, removed=[int(self.ids[victim])])
 
-    def correlations(self, x: np.ndarray) -> np.ndarray:
-        """k(x, x_i) / sf^2 for every stored point, with the most local output's lengthscales."""
-        output = int(np.argmin(self.gp.log_lengthscales.mean(axis=1)))
+    def correlations(self, x: np.ndarray, output: int | None = None) -> np.ndarray:
+        """k(x, x_i) / sf^2 for every stored point, with `output`'s lengthscales (default: the most local output's)."""
+        if output is None:
+            output = int(np.argmin(self.gp.log_lengthscales.mean(axis=1)))
         k = se_kernel(self.gp.X, x[None, :], self.gp.log_lengthscales[output : output + 1], np.zeros(1))
         return k[0, :, 0]
 
