@@ -1,15 +1,22 @@
 """Does the RRT* global planner help where the local optimiser stalls? A swing-up, measured.
 
-    python benchmarks/gp_mpc_rrt.py [--seeds 0 1] [--episodes 8] [--jobs 2] [--no-write]
+    python benchmarks/gp_mpc_rrt.py [--seeds 0 1 2] [--episodes 8] [--jobs 2] [--no-write]
 
 SMC/ArmDynamics-v0 with every motor at 35% of its torque (`motor_gain=0.35`) and the
 target [2.6, 0, 0] rad: the straight arm raised to 150 degrees. Holding it there needs
 about 2.8 N m at the shoulder, which the weak motor has (3.5 N m), but passing the
 horizontal needs 5.5 N m, which it has not: the arm must swing to get there. (At 45% the
 local planner alone swings it up within two episodes; at 35% it stalls about 1.9 rad short.)
-GPMPC trains with `use_rrt=True` and `use_rrt=False` (otherwise the same settings and
-seeds) for `--episodes` episodes of 200 steps; reported: each variant's final error per
-episode, the best error reached, and the RRT* plans made. Written into docs/benchmarks.md.
+GPMPC trains in three variants, otherwise with the same settings and seeds, for
+`--episodes` episodes of 200 steps:
+- local: `use_rrt=False`, the gradient planner alone;
+- RRT*: `use_rrt=True, rrt_explore=False`, a tree path is executed only when it ends
+  cheaper than the stall;
+- RRT* + edge: `use_rrt=True` (the default `rrt_explore=True`), otherwise the tree's path
+  to the edge of the known region is executed.
+Reported: each variant's final error per episode, the best error reached, the global plans
+and explorations executed; a plot of the final errors. Written into docs/benchmarks.md and
+docs/images/bench_gp_mpc_rrt.png.
 """
 
 from __future__ import annotations
@@ -24,6 +31,7 @@ import time
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import gymnasium as gym  # noqa: E402
+import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from stable_baselines3.common.callbacks import StopTrainingOnMaxEpisodes  # noqa: E402
 from stable_baselines3.common.logger import configure  # noqa: E402
@@ -35,6 +43,12 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_envs import REPORT, write_section  # noqa: E402
 
 START, END = "<!-- bench-gp-mpc-rrt:start -->", "<!-- bench-gp-mpc-rrt:end -->"
+PLOT = os.path.join(os.path.dirname(REPORT), "images", "bench_gp_mpc_rrt.png")
+VARIANTS = {  # name -> GPMPC settings
+    "local": {"use_rrt": False},
+    "RRT*": {"use_rrt": True, "rrt_explore": False},
+    "RRT* + edge": {"use_rrt": True, "rrt_explore": True},
+}
 SWING_UP = {"motor_gain": 0.35, "target": [2.6, 0.0, 0.0]}
 EPISODE_STEPS = 200
 
@@ -56,12 +70,12 @@ class OneEpisodeErrors(StopTrainingOnMaxEpisodes):
         return super()._on_step()
 
 
-def train(task: tuple[int, bool, int]) -> dict:
+def train(task: tuple[int, str, int]) -> dict:
     """One variant on one seed: final and best task error per training episode."""
-    seed, use_rrt, episodes = task
+    seed, variant, episodes = task
     torch.set_num_threads(1)
     env = swing_up_env()
-    agent = GPMPC(env, seed=seed, use_rrt=use_rrt)
+    agent = GPMPC(env, seed=seed, **VARIANTS[variant])
     agent.set_logger(configure(None, []))
     final, best, successes = [], [], []
     start = time.perf_counter()
@@ -72,28 +86,61 @@ def train(task: tuple[int, bool, int]) -> dict:
         final.append(errors[-1])
         best.append(min(errors))
         successes.append(bool(agent.ep_success_buffer[-1]))
-        print(f"seed {seed} use_rrt={use_rrt} episode {episode + 1}: final error {errors[-1]:.2f} rad, best {min(errors):.2f}, "
-              f"RRT* plans so far {agent.rrt_plans}", flush=True)
-    return {"seed": seed, "use_rrt": use_rrt, "final": final, "best": best, "successes": successes,
-            "rrt_plans": agent.rrt_plans, "wall_s": time.perf_counter() - start}
+        print(f"seed {seed} {variant}: episode {episode + 1}: final error {errors[-1]:.2f} rad, best {min(errors):.2f}, "
+              f"RRT* plans {agent.rrt_plans}, explorations {agent.rrt_explorations}", flush=True)
+    return {"seed": seed, "variant": variant, "final": final, "best": best, "successes": successes,
+            "rrt_plans": agent.rrt_plans, "rrt_explorations": agent.rrt_explorations, "wall_s": time.perf_counter() - start}
+
+
+def plot(results: list[dict], path: str) -> None:
+    """Final error per training episode, one line per seed, one colour per variant."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, axis = plt.subplots(figsize=(6.4, 3.6))
+    colours = dict(zip(VARIANTS, ("tab:grey", "tab:blue", "tab:orange")))
+    for result in results:
+        episodes = range(1, len(result["final"]) + 1)
+        label = result["variant"] if result["seed"] == min(r["seed"] for r in results) else None
+        style = "--" if result["variant"] == "local" else "-"  # local and RRT* overlap: dashed shows both
+        axis.plot(episodes, result["final"], marker="o", linestyle=style, color=colours[result["variant"]], alpha=0.8, label=label)
+    axis.axhline(0.05, color="black", linewidth=0.8, linestyle=":")
+    axis.set(xlabel="training episode", ylabel="final error (rad)", title="GP-MPC swing-up, motor_gain 0.35")
+    axis.legend()
+    figure.tight_layout()
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    figure.savefig(path, dpi=100)
+    plt.close(figure)
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--episodes", type=int, default=8)
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--no-write", action="store_true")
     args = parser.parse_args(argv)
     start = time.perf_counter()
-    tasks = [(seed, use_rrt, args.episodes) for seed in args.seeds for use_rrt in (True, False)]
+    tasks = [(seed, variant, args.episodes) for seed in args.seeds for variant in VARIANTS]
     with multiprocessing.get_context("spawn").Pool(args.jobs, maxtasksperchild=1) as pool:
         results = pool.map(train, tasks, chunksize=1)
     rows = []
     for r in results:
         finals = " ".join(f"{e:.2f}" for e in r["final"])
-        rows.append(f"| {r['seed']} | {'on' if r['use_rrt'] else 'off'} | {finals} | {min(r['best']):.2f} | "
-                    f"{sum(r['successes'])}/{len(r['successes'])} | {r['rrt_plans']} |")
+        rows.append(f"| {r['seed']} | {r['variant']} | {finals} | {min(r['best']):.2f} | "
+                    f"{sum(r['successes'])}/{len(r['successes'])} | {r['rrt_plans']} | {r['rrt_explorations']} |")
+    totals = []
+    for variant in VARIANTS:
+        mine = [r for r in results if r["variant"] == variant]
+        reached = sum(min(r["final"]) < 0.05 for r in mine)
+        last = np.mean([r["final"][-1] for r in mine])
+        totals.append(f"- {variant}: final error under 0.05 rad in some episode on {reached}/{len(mine)} seeds, "
+                      f"successes {sum(sum(r['successes']) for r in mine)}/{sum(len(r['successes']) for r in mine)}, "
+                      f"mean final error of the last episode {last:.2f} rad")
+    if not args.no_write:
+        plot(results, PLOT)
     section = "\n".join([
         START,
         "## GP-MPC global planning: RRT* on a swing-up",
@@ -101,13 +148,21 @@ def main(argv: list[str] | None = None) -> int:
         f"Measured {datetime.date.today().isoformat()} by `python benchmarks/gp_mpc_rrt.py --seeds "
         f"{' '.join(map(str, args.seeds))} --episodes {args.episodes}` ({(time.perf_counter() - start) / 60:.0f} min). "
         f"SMC/ArmDynamics-v0, `motor_gain` {SWING_UP['motor_gain']}, target {SWING_UP['target']} rad (the arm raised to "
-        f"150 degrees: reachable only by swinging), {EPISODE_STEPS}-step episodes; default GPMPC settings but `use_rrt`.",
+        f"150 degrees: reachable only by swinging), {EPISODE_STEPS}-step episodes; default GPMPC settings but: "
+        "*local* `use_rrt=False`; *RRT\\** `use_rrt=True, rrt_explore=False` (a tree path is executed only when it ends "
+        "cheaper than the stall); *RRT\\* + edge* `use_rrt=True` (otherwise the tree's path to its farthest node, "
+        "the edge of what the model knows, is executed).",
         "",
-        "RRT* plans counts the global plans accepted (a tree path ending cheaper than the stalled cost) and executed.",
+        "RRT* plans counts the tree paths executed because they ended cheaper than the stall; explorations the paths "
+        "to the edge executed because nothing cheaper was known.",
         "",
-        "| seed | RRT* | final error per training episode (rad) | best error reached | successes | RRT* plans |",
-        "|---:|:---:|:---|---:|---:|---:|",
+        "| seed | variant | final error per training episode (rad) | best error reached | successes | RRT* plans | explorations |",
+        "|---:|:---|:---|---:|---:|---:|---:|",
         *rows,
+        "",
+        *totals,
+        "",
+        "![final error per training episode](images/bench_gp_mpc_rrt.png)",
         END,
     ])
     print(section)

@@ -146,7 +146,8 @@ def benchmark_section(marker: str) -> str:
     if start not in text:
         return "Not measured yet: run the benchmark script named in docs/benchmarks.md."
     section = text[text.index(start) + len(start): text.index(end)].strip()
-    return section.replace("## ", "### ", 1)
+    # The agent pages live one folder down from benchmarks.md: pictures are linked from there.
+    return section.replace("## ", "### ", 1).replace("](images/", "](../images/")
 
 
 def agent_page(key: str) -> str:

@@ -6,7 +6,9 @@ The loop, per environment step:
    gradients, warm-started from the previous plan; transitions the model is unsure of are
    penalised, and the first action is only taken where the model's variance is under the
    bound (the trust region). When the local optimiser stalls far from the goal, an RRT*
-   over the model plans a longer path, which is executed and refines the model;
+   over the model plans a longer path, which is executed and refines the model; when the
+   tree knows nothing cheaper than the stall, its path to the edge of the known region is
+   executed instead, so the next tree reaches further;
 2. act, observe the transition, and let the data manager decide what the model keeps
    (add / replace / adapt / forget; one surprising point removes at most
    `adapt_max_remove` interfering neighbours, so a real change, which keeps surprising the
@@ -56,7 +58,8 @@ LOG_KEYS = {
     "gp/rule_forget": "oldest points dropped beyond max_points",
     "gp/prediction_error": "mean absolute one-step error of the model on the transitions just seen (state units)",
     "time/decision_latency_ms": "mean planning time per action (ms)",
-    "planner/rrt_plans": "global RRT* plans made so far (the local optimiser had stalled)",
+    "planner/rrt_plans": "global RRT* plans executed so far (the local optimiser had stalled; the tree found a cheaper state)",
+    "planner/rrt_explorations": "RRT* paths to the edge of the known region executed so far (the tree found nothing cheaper)",
     "planner/rrt_path_length": "actions in the last RRT* plan",
     "planner/rrt_rewires": "rewirings in the last RRT* tree",
 }
@@ -124,7 +127,11 @@ class GPMPC(BaseAlgorithm):
         use_rrt: plan globally with RRT* when the local optimiser stalls (off by default: the
             local planner solves ArmDynamics and BallBalance; turn it on for tasks with traps).
         rrt_iterations: RRT* tree expansions per global plan.
+        rrt_explore: when the tree finds no state cheaper than the stall, execute its path to
+            the edge of the known region instead (exploration; the next tree reaches further).
         stall_steps: steps without cost improvement that count as a stall.
+        stall_fraction: a stall only counts while the cost is above this fraction of the
+            episode's first cost (far from the goal).
         variance_steps: the trust region is checked on this many first steps of the horizon.
         smoothness: weight of the planner's penalty on squared action changes (anti-chattering).
         seed: seed of every random choice (numpy, torch, env).
@@ -159,7 +166,9 @@ class GPMPC(BaseAlgorithm):
         n_restarts: int = 1,
         use_rrt: bool = False,
         rrt_iterations: int = 120,
+        rrt_explore: bool = True,
         stall_steps: int = 15,
+        stall_fraction: float = 0.2,
         variance_steps: int = 1,
         smoothness: float = 1.0,
         seed: int | None = None,
@@ -187,8 +196,8 @@ class GPMPC(BaseAlgorithm):
             adapt_max_remove=adapt_max_remove, relevance_threshold=relevance_threshold,
             exploration_episodes=exploration_episodes, exploration_scale=exploration_scale,
             exploration_steps=exploration_steps, refit_every=refit_every,
-            fit_points=fit_points, n_restarts=n_restarts, use_rrt=use_rrt, rrt_iterations=rrt_iterations,
-            stall_steps=stall_steps, variance_steps=variance_steps, smoothness=smoothness,
+            fit_points=fit_points, n_restarts=n_restarts, use_rrt=use_rrt, rrt_iterations=rrt_iterations, rrt_explore=rrt_explore,
+            stall_steps=stall_steps, stall_fraction=stall_fraction, variance_steps=variance_steps, smoothness=smoothness,
         )
         for name, value in self.hyperparameters.items():
             setattr(self, name, value)
@@ -215,11 +224,13 @@ class GPMPC(BaseAlgorithm):
         self._queued: dict[int, list[np.ndarray]] = {}
         self._last_actions: dict[int, np.ndarray] = {}
         self._recent_costs: dict[int, deque] = {}
+        self._first_costs: dict[int, float] = {}
         self.episode_rules = {rule: 0 for rule in RULES}
         self.total_rules = {rule: 0 for rule in RULES}
         self.prediction_errors: list[float] = []
         self.decision_latencies: list[float] = []
         self.rrt_plans = 0
+        self.rrt_explorations = 0
         self._last_refit = 0
 
     def _denormalise(self, action: np.ndarray) -> np.ndarray:
@@ -280,23 +291,37 @@ class GPMPC(BaseAlgorithm):
         return candidates[int(np.argmin(ratios))]
 
     def _maybe_plan_globally(self, obs: np.ndarray, cost: float, env_index: int = 0) -> None:
-        """Run RRT* when the cost has not improved for `stall_steps` steps."""
+        """Run RRT* when the cost has not improved for `stall_steps` steps, far from the goal.
+
+        Far means the cost is still above `stall_fraction` of the episode's first cost: a
+        robot holding still at its goal also stops improving, and must not be sent exploring.
+        """
         if not self.use_rrt:
             return
+        first_cost = self._first_costs.setdefault(env_index, cost)
         history = self._recent_costs.setdefault(env_index, deque(maxlen=2 * self.stall_steps))
         history.append(cost)
         if len(history) < history.maxlen or self._queued.get(env_index):
             return
         recent, earlier = list(history)[self.stall_steps:], list(history)[: self.stall_steps]
-        if np.mean(recent) < 0.95 * np.mean(earlier) or np.mean(recent) < 1e-3 + 0.2 * min(history):
+        if np.mean(recent) < 0.95 * np.mean(earlier) or np.mean(recent) < self.stall_fraction * first_cost:
             return
         states, _, _ = self.model.stored_transitions()
         planner = ModelRRTStar(self.model, self._cost, self.action_dim, states.min(axis=0), states.max(axis=0),
                                variance_bound=self.variance_bound, iterations=self.rrt_iterations, rng=self.rng)
-        path, arrival = planner.plan(obs)
-        if len(path) and arrival < np.mean(recent):
-            self._queued[env_index] = list(path)
+        tree = planner.plan(obs)
+        if len(tree.actions) and tree.arrival < np.mean(recent):
+            path = tree.actions
             self.rrt_plans += 1
+        elif self.rrt_explore and len(tree.frontier_actions):
+            # Nothing the model knows is better than where the robot is stuck: go to the edge
+            # of the known region, so the data there lets the next tree reach further.
+            path = tree.frontier_actions
+            self.rrt_explorations += 1
+        else:
+            path = np.zeros((0, self.action_dim))
+        if len(path):
+            self._queued[env_index] = list(path)
             self.logger.record("planner/rrt_path_length", len(path))
             self.logger.record("planner/rrt_rewires", planner.rewires)
         history.clear()
@@ -389,6 +414,7 @@ class GPMPC(BaseAlgorithm):
         self._queued.clear()
         self._last_actions.clear()
         self._recent_costs.clear()
+        self._first_costs.clear()
         babbled = self._episode_num >= self.exploration_episodes and len(self._babble) >= self.exploration_steps
         if self.is_exploring and babbled:
             states, actions, next_states = (np.array(x) for x in zip(*self._babble))
@@ -418,6 +444,7 @@ class GPMPC(BaseAlgorithm):
         if self.decision_latencies:
             self.logger.record("time/decision_latency_ms", 1e3 * float(np.mean(self.decision_latencies)))
         self.logger.record("planner/rrt_plans", self.rrt_plans)
+        self.logger.record("planner/rrt_explorations", self.rrt_explorations)
         self.logger.dump(step=self.num_timesteps)
         self.episode_rules = {rule: 0 for rule in RULES}
         self.prediction_errors, self.decision_latencies = [], []

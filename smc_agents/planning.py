@@ -129,6 +129,17 @@ def optimise_actions(
     return LocalPlan(actions[best].copy(), float(cost[best]), ratios[best])
 
 
+@dataclass
+class TreePlan:
+    """What one RRT* tree offers: a path to its cheapest node and a path to its edge."""
+
+    actions: np.ndarray  # (k, action_dim) to the node of lowest arrival cost
+    arrival: float  # that node's arrival cost (inf when the tree did not grow)
+    frontier_actions: np.ndarray  # (k, action_dim) to the node farthest from the start
+    reach: float  # that node's distance from the start, in units of the data's spread
+    nodes: int
+
+
 class ModelRRTStar:
     """RRT* over a learned model: a tree of predicted states grown by sampled actions.
 
@@ -137,8 +148,15 @@ class ModelRRTStar:
     the best of `actions_per_expansion` sampled actions, propagated with the model's mean,
     and rejects transitions whose variance exceeds the bound. New nodes are rewired: a
     neighbour is re-parented to the new node when the model predicts the new node can reach
-    it (within `steer_tolerance`) at a lower cost-to-come. The plan is the action path to the
-    node whose arrival cost is lowest.
+    it (within `steer_tolerance`) at a lower cost-to-come.
+
+    `plan` returns two paths of the same tree: to the node whose arrival cost is lowest
+    (exploitation), and to the node the tree reached farthest from the start (exploration:
+    the edge of what the model knows). Random targets are drawn from the data's box widened
+    by `sample_margin` of its size on each side, so the tree is pulled to that edge. When
+    no node is cheaper than where the robot is stuck, executing the frontier path yields
+    data past the edge, and the next tree reaches further: the model and the tree are
+    updated in turns (thesis 3.2, "Action planning").
     """
 
     def __init__(
@@ -155,11 +173,13 @@ class ModelRRTStar:
         rewire_radius: float = 0.3,
         steer_tolerance: float = 0.05,
         max_depth: int = 30,
+        sample_margin: float = 0.25,
         rng: np.random.Generator | None = None,
     ) -> None:
         self.model, self.cost_fn, self.action_dim = model, cost_fn, action_dim
-        self.state_low, self.state_high = np.asarray(state_low, float), np.asarray(state_high, float)
-        self.scale = np.maximum(self.state_high - self.state_low, 1e-9)
+        low, high = np.asarray(state_low, float), np.asarray(state_high, float)
+        self.scale = np.maximum(high - low, 1e-9)
+        self.state_low, self.state_high = low - sample_margin * (high - low), high + sample_margin * (high - low)
         self.variance_bound = variance_bound
         self.iterations, self.actions_per_expansion = iterations, actions_per_expansion
         self.goal_bias, self.rewire_radius, self.steer_tolerance = goal_bias, rewire_radius, steer_tolerance
@@ -178,8 +198,8 @@ class ModelRRTStar:
     def _distance(self, states: np.ndarray, target: np.ndarray) -> np.ndarray:
         return np.sqrt((((states - target) / self.scale) ** 2).sum(axis=-1))
 
-    def plan(self, start: np.ndarray) -> tuple[np.ndarray, float]:
-        """Grow the tree from `start`; returns the action path (k, action_dim) and its arrival cost."""
+    def plan(self, start: np.ndarray) -> TreePlan:
+        """Grow the tree from `start`; returns the paths to its cheapest and to its farthest node."""
         states = [np.asarray(start, float)]
         parents, actions, step_costs = [-1], [np.zeros(self.action_dim)], [0.0]
         cost_to_come, arrival, depth = [0.0], [np.inf], [0]
@@ -211,13 +231,31 @@ class ModelRRTStar:
             arrival.append(float(costs[best]))
             depth.append(depth[nearest] + 1)
             self._rewire(new, states, parents, actions, step_costs, cost_to_come, depth)
-        goal = int(np.argmin(arrival))
+        cheapest = int(np.argmin(arrival))
+        farthest = int(np.argmax(self._distance(np.array(states), states[0])))
+        path, frontier = self._path_to(cheapest, parents, actions), self._path_to(farthest, parents, actions)
+        # A rewired node keeps the state it was created with, while its new parent's action
+        # only reaches it within `steer_tolerance`: what is reported is what the model
+        # predicts for the paths as they will be executed.
+        end, cost = self._follow(states[0], path)
+        frontier_end, _ = self._follow(states[0], frontier)
+        reach = float(self._distance(frontier_end[None], states[0])[0])
+        return TreePlan(path, cost if len(path) else np.inf, frontier, reach, len(states))
+
+    def _follow(self, start: np.ndarray, path: np.ndarray) -> tuple[np.ndarray, float]:
+        """The model's mean prediction along an action path: final state and last step's cost."""
+        state, cost = np.asarray(start, float), np.inf
+        for action in path:
+            next_state, _, step_cost = self._predict(state[None], action[None])
+            state, cost = next_state[0], float(step_cost[0])
+        return state, cost
+
+    def _path_to(self, node: int, parents: list[int], actions: list[np.ndarray]) -> np.ndarray:
         path = []
-        node = goal
         while parents[node] >= 0:
             path.append(actions[node])
             node = parents[node]
-        return np.array(path[::-1]).reshape(-1, self.action_dim), float(arrival[goal])
+        return np.array(path[::-1]).reshape(-1, self.action_dim)
 
     def _rewire(self, new, states, parents, actions, step_costs, cost_to_come, depth) -> None:
         """Re-parent neighbours of the new node through it where that is cheaper and predictable."""

@@ -152,3 +152,39 @@ def test_a_stall_triggers_an_rrt_star_plan_that_is_executed(trained):
     action = agent._decide(obs)
     np.testing.assert_array_equal(action, queued[0])  # the plan is what gets executed
     agent.use_rrt = False
+
+
+def stall(agent, obs, costs) -> None:
+    """Feed the stall detector a fresh episode's costs, as learn() does after each step."""
+    agent._recent_costs.clear()
+    agent._first_costs.clear()
+    agent._queued.clear()
+    for cost in costs:
+        agent._maybe_plan_globally(obs, cost)
+
+
+def test_a_stall_with_nothing_cheaper_known_explores_the_edge_of_the_model(trained):
+    agent, env = trained
+    agent.use_rrt, agent.stall_steps, agent.rrt_iterations = True, 3, 40
+    obs, _ = env.reset(seed=9)
+    plans, explorations = agent.rrt_plans, agent.rrt_explorations
+    stall(agent, obs, [1e-9] * 6)  # stuck at a cost no state the model knows beats
+    assert (agent.rrt_plans, agent.rrt_explorations) == (plans, explorations + 1)
+    frontier = list(agent._queued[0])
+    assert len(frontier) >= 1 and all(np.all(np.abs(a) <= 1) for a in frontier)
+    agent.rrt_explore = False
+    stall(agent, obs, [1e-9] * 6)
+    assert not agent._queued.get(0) and agent.rrt_explorations == explorations + 1  # exploitation only: nothing to do
+    agent.use_rrt, agent.rrt_explore = False, True
+
+
+def test_no_global_planning_once_the_cost_is_a_small_fraction_of_the_episodes_first(trained):
+    agent, env = trained
+    agent.use_rrt, agent.stall_steps, agent.rrt_iterations = True, 3, 40
+    obs, _ = env.reset(seed=9)
+    plans, explorations = agent.rrt_plans, agent.rrt_explorations
+    stall(agent, obs, [100.0] + [1.0] * 6)  # holding still near the goal: not a stall
+    assert (agent.rrt_plans, agent.rrt_explorations) == (plans, explorations) and not agent._queued.get(0)
+    stall(agent, obs, [100.0] + [30.0] * 6)  # stuck far from it
+    assert agent.rrt_plans + agent.rrt_explorations == plans + explorations + 1
+    agent.use_rrt = False

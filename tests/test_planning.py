@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 
 from smc_agents.planning import ModelRRTStar, optimise_actions
@@ -48,7 +49,8 @@ def test_rrt_star_finds_a_path_to_the_goal_through_known_transitions():
     planner = ModelRRTStar(PointModel(), distance_cost, 2, np.array([-0.2, -1.0]), np.array([1.2, 1.0]),
                            variance_bound=0.5, iterations=400, rewire_radius=0.15, steer_tolerance=0.05,
                            rng=np.random.default_rng(0))
-    path, arrival = planner.plan(np.zeros(2))
+    tree = planner.plan(np.zeros(2))
+    path, arrival = tree.actions, tree.arrival
     assert len(path) >= 8  # at least 1.17 / 0.1 steps
     state = np.zeros(2)
     for action in path:
@@ -57,6 +59,22 @@ def test_rrt_star_finds_a_path_to_the_goal_through_known_transitions():
     assert np.linalg.norm(state - GOAL.numpy()) == arrival or abs(np.linalg.norm(state - GOAL.numpy()) - arrival) < 1e-9
     assert arrival < 0.1
     assert planner.rewires > 0  # rewiring found cheaper parents
+
+
+def test_rrt_star_frontier_path_ends_at_the_edge_of_what_the_model_knows():
+    """A goal outside the known band: the cheapest node cannot reach it; the frontier path goes
+    as far as the model knows (|y| up to 0.8), without leaving the band."""
+    def far_goal_cost(obs, action, next_obs):
+        return ((next_obs - torch.tensor([0.0, 3.0], dtype=torch.float64)) ** 2).sum(-1) ** 0.5
+
+    planner = ModelRRTStar(PointModel(), far_goal_cost, 2, np.array([-0.5, -0.5]), np.array([0.5, 0.5]),
+                           variance_bound=0.5, iterations=300, rng=np.random.default_rng(1))
+    tree = planner.plan(np.zeros(2))
+    states = np.cumsum(0.1 * tree.frontier_actions, axis=0)
+    assert len(states) >= 5 and np.all(np.abs(states[:, 1]) <= 0.8)
+    assert tree.reach == pytest.approx(np.linalg.norm(states[-1]), rel=1e-9)  # the box is 1 wide: distances are in state units
+    assert tree.reach > 0.7  # past the data's box (0.5 from the start), to the edge of the known band
+    assert tree.arrival > 2.2  # nothing the model knows comes close to the goal
 
 
 def test_rollout_gradient_equals_finite_differences():
