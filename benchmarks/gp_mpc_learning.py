@@ -270,7 +270,7 @@ def main(argv: list[str] | None = None) -> int:
         "## GP-MPC learning",
         "",
         f"Measured {datetime.date.today().isoformat()} by `python benchmarks/gp_mpc_learning.py --seeds "
-        f"{' '.join(map(str, args.seeds))}` ({(time.perf_counter() - start) / 60:.0f} min, {args.jobs} tasks at once, "
+        f"{' '.join(map(str, args.seeds))} --sac-budget {args.sac_budget}` ({(time.perf_counter() - start) / 60:.0f} min, {args.jobs} tasks at once, "
         "one thread each). Default GPMPC settings (RRT* off) on ArmDynamics. Evaluation: 10 episodes with seeds "
         "1000-1009, success = `info['is_success']` at the end.",
         "",

@@ -125,7 +125,8 @@ class GPMPC(BaseAlgorithm):
         fit_points: hyperparameters are fitted on at most this many points.
         n_restarts: extra random starts of the hyperparameter fit (first fit).
         use_rrt: plan globally with RRT* when the local optimiser stalls (off by default: the
-            local planner solves ArmDynamics and BallBalance; turn it on for tasks with traps).
+            local planner solves ArmDynamics and BallBalance; turn it on for tasks with traps,
+            such as a swing-up: benchmarks/gp_mpc_rrt.py).
         rrt_iterations: RRT* tree expansions per global plan.
         rrt_explore: when the tree finds no state cheaper than the stall, execute its path to
             the edge of the known region instead (exploration; the next tree reaches further).
@@ -133,7 +134,9 @@ class GPMPC(BaseAlgorithm):
         stall_fraction: a stall only counts while the cost is above this fraction of the
             episode's first cost (far from the goal).
         variance_steps: the trust region is checked on this many first steps of the horizon.
-        smoothness: weight of the planner's penalty on squared action changes (anti-chattering).
+        smoothness: weight of the planner's penalty on squared action changes (anti-chattering:
+            near a goal the distance cost's gradient does not vanish, and a heavy payload held
+            near the torque limit made the arm chatter, moving too fast to count as still).
         seed: seed of every random choice (numpy, torch, env).
         verbose: 0 silent, 1 episode logs.
         device: torch device of the planner's tensors (the GP itself runs in numpy on the CPU).
@@ -170,7 +173,7 @@ class GPMPC(BaseAlgorithm):
         stall_steps: int = 15,
         stall_fraction: float = 0.2,
         variance_steps: int = 1,
-        smoothness: float = 1.0,
+        smoothness: float = 3.0,
         seed: int | None = None,
         verbose: int = 0,
         device: str = "cpu",

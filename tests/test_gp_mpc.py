@@ -133,9 +133,9 @@ def test_gp_mpc_learns_to_reach_better_than_holding_still(tmp_path):
         copy = GPMPC.load(tmp_path / "trained", env=PersistentResetOptions(gym.make("SMC/ArmDynamics-v0"), options))
         copy.set_logger(configure(None, []))
         before = copy.total_rules["adapt"]
-        copy.learn(100)
+        copy.learn(200)
         adapted[name] = copy.total_rules["adapt"] - before
-    assert adapted["payload"] >= adapted["nominal"] + 3, adapted
+    assert adapted["payload"] >= adapted["nominal"] + 5, adapted  # seeded: 8 against 1
 
 
 def test_a_stall_triggers_an_rrt_star_plan_that_is_executed(trained):

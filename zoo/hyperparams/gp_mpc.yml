@@ -13,7 +13,8 @@ SMC/ArmDynamics-v0:
 # plank longer) for at least 200 steps. A balancing episode adds ~150 points, and the data
 # about recovering from large deviations is the oldest: a cap of 1,500 keeps 10 episodes'
 # worth (benchmarks/gp_mpc_learning.py: with the default 500, balancing was lost once the
-# cap began to forget).
+# cap began to forget). smoothness stays at 1.0, the value these settings were measured with
+# (the default became 3.0 for ArmDynamics, where it stops the arm chattering under a payload).
 SMC/BallBalance-v0:
   n_timesteps: 3000
   horizon: 15
@@ -21,3 +22,4 @@ SMC/BallBalance-v0:
   max_points: 1500
   exploration_scale: 0.3
   exploration_steps: 200
+  smoothness: 1.0
