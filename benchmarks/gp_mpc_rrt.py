@@ -31,7 +31,6 @@ import time
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import gymnasium as gym  # noqa: E402
-import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from stable_baselines3.common.callbacks import StopTrainingOnMaxEpisodes  # noqa: E402
 from stable_baselines3.common.logger import configure  # noqa: E402
@@ -135,10 +134,11 @@ def main(argv: list[str] | None = None) -> int:
     for variant in VARIANTS:
         mine = [r for r in results if r["variant"] == variant]
         reached = sum(min(r["final"]) < 0.05 for r in mine)
-        last = np.mean([r["final"][-1] for r in mine])
-        totals.append(f"- {variant}: final error under 0.05 rad in some episode on {reached}/{len(mine)} seeds, "
-                      f"successes {sum(sum(r['successes']) for r in mine)}/{sum(len(r['successes']) for r in mine)}, "
-                      f"mean final error of the last episode {last:.2f} rad")
+        ended_there = sum(sum(e < 0.05 for e in r["final"]) for r in mine)
+        episodes = sum(len(r["final"]) for r in mine)
+        totals.append(f"- {variant}: swung up (final error under 0.05 rad in some episode) on {reached}/{len(mine)} seeds; "
+                      f"episodes ending within 0.05 rad {ended_there}/{episodes}, successes (also still) "
+                      f"{sum(sum(r['successes']) for r in mine)}/{episodes}")
     if not args.no_write:
         plot(results, PLOT)
     section = "\n".join([
