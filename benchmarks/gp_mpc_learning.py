@@ -1,6 +1,6 @@
 """What GP-MPC learns, measured over seeds: success, adaptation, ball balancing, and SAC for scale.
 
-    python benchmarks/gp_mpc_learning.py [--seeds 0 1 2] [--jobs 2] [--sac-budget 20000] [--no-write]
+    python benchmarks/gp_mpc_learning.py [--seeds 0 1 2] [--sac-seeds 0 1 2] [--jobs 2] [--sac-budget 40000] [--no-write]
 
 In one run, on one machine, written into docs/benchmarks.md (each seed is a separate,
 single-threaded task; `--jobs` run at once):
@@ -16,8 +16,10 @@ single-threaded task; `--jobs` run at once):
    training episode by episode; after 6, 8 and 10 episodes, 3 evaluation episodes (seeds
    500-502): an episode holds the ball when it lasts the full 300 steps with the ball within
    5 cm of the set-point for at least 80% of the last 100 (goal: held after at most 10 episodes).
-4. SB3 SAC with default settings on ArmDynamics (first seed), evaluated every 5,000 steps on
-   the same 10 episodes, up to `--sac-budget` steps: environment steps to 80% success.
+4. SB3 SAC with default settings on ArmDynamics (`--sac-seeds`, default: the same seeds),
+   evaluated every 5,000 steps on the same 10 episodes, up to `--sac-budget` steps:
+   environment steps to 80% success. The ratio is conservative: SAC's fastest seed against
+   GP-MPC's slowest.
 """
 
 from __future__ import annotations
@@ -171,7 +173,7 @@ def sac_task(seed: int, budget: int, every: int = 5000) -> dict:
     for steps in range(every, budget + 1, every):
         model.learn(every, reset_num_timesteps=False)
         rate, error = success_rate(model, ARM)
-        print(f"SAC {steps} steps: success {rate:.0%}, final error {error:.3f}", flush=True)
+        print(f"SAC seed {seed} {steps} steps: success {rate:.0%}, final error {error:.3f}", flush=True)
         rates.append((steps, rate))
         if rate >= 0.8:
             break
@@ -183,7 +185,7 @@ def _run(task: tuple) -> dict:
     return {"arm": arm_task, "ball": ball_task, "sac": sac_task}[name](*args)
 
 
-def arm_section(arms: list[dict], sac: dict, budget: int) -> tuple[list[str], int | None]:
+def arm_section(arms: list[dict], sacs: list[dict], budget: int) -> tuple[list[str], int | None]:
     lines = ["### SMC/ArmDynamics-v0: success after training episodes (goal: >= 80% within 20)", "",
              "Success rate on the 10 evaluation episodes, per seed, and the mean final error (rad) over seeds.", "",
              "| training episodes | env steps | " + " | ".join(f"seed {a['seed']}" for a in arms) + " | mean final error | dataset (mean) |",
@@ -196,15 +198,22 @@ def arm_section(arms: list[dict], sac: dict, budget: int) -> tuple[list[str], in
     reached = [next((c["steps"] for c in a["chunks"] if c["success"] >= 0.8), None) for a in arms]
     worst = None if None in reached else max(reached)
     lines += ["", f"Environment steps to 80% success, per seed: {', '.join(str(r) if r else 'not reached' for r in reached)}."]
-    sac_rates = "; ".join(f"{steps}: {rate:.0%}" for steps, rate in sac["rates"])
-    if worst and sac["steps_to_80"]:
-        lines.append(f"SAC (seed {sac['seed']}) needed {sac['steps_to_80']:,} steps: **{sac['steps_to_80'] / worst:.0f}x** "
-                     f"GP-MPC's slowest seed ({worst:,}).")
-    elif worst:
-        lines.append(f"SAC (seed {sac['seed']}) did not reach 80% within {budget:,} steps (success by steps: {sac_rates}), "
-                     f"so the ratio against GP-MPC's slowest seed ({worst:,} steps) is more than **{budget / worst:.0f}x**.")
+    lines.append("")
+    for sac in sacs:
+        rates = "; ".join(f"{steps:,}: {rate:.0%}" for steps, rate in sac["rates"])
+        reached_at = f"{sac['steps_to_80']:,} steps" if sac["steps_to_80"] else f"not reached within {budget:,} steps"
+        lines.append(f"- SAC seed {sac['seed']}: 80% {reached_at} (success by steps: {rates})")
+    sac_reached = [sac["steps_to_80"] for sac in sacs if sac["steps_to_80"]]
+    missed = len(sacs) - len(sac_reached)
+    if not worst:
+        lines += ["", "Not every GP-MPC seed reached 80% within 20 episodes, so there is no ratio."]
+    elif sac_reached:
+        fastest = min(sac_reached)
+        lines += ["", f"SAC's fastest seed needed {fastest:,} steps: **{fastest / worst:.0f}x** GP-MPC's slowest seed ({worst:,})"
+                  + (f"; {missed} of {len(sacs)} SAC seeds did not reach 80% within {budget:,} steps." if missed else ".")]
     else:
-        lines.append(f"Not every seed reached 80% within 20 episodes. SAC (seed {sac['seed']}) by steps: {sac_rates}.")
+        lines += ["", f"No SAC seed reached 80% within {budget:,} steps: more than **{budget / worst:.0f}x** GP-MPC's slowest "
+                  f"seed ({worst:,})."]
     return lines, worst
 
 
@@ -256,21 +265,25 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--jobs", type=int, default=2, help="tasks at once (each single-threaded)")
-    parser.add_argument("--sac-budget", type=int, default=20000)
+    parser.add_argument("--sac-seeds", type=int, nargs="+", default=None, help="SAC seeds (default: --seeds)")
+    parser.add_argument("--sac-budget", type=int, default=40000)
     parser.add_argument("--no-write", action="store_true")
     args = parser.parse_args(argv)
     start = time.perf_counter()
-    tasks = [("sac", (args.seeds[0], args.sac_budget))] + [("ball", (s,)) for s in args.seeds] + [("arm", (s,)) for s in args.seeds]
+    sac_seeds = args.sac_seeds if args.sac_seeds is not None else args.seeds
+    tasks = ([("sac", (s, args.sac_budget)) for s in sac_seeds] + [("ball", (s,)) for s in args.seeds]
+             + [("arm", (s,)) for s in args.seeds])
     with multiprocessing.get_context("spawn").Pool(args.jobs, maxtasksperchild=1) as pool:
         results = pool.map(_run, tasks, chunksize=1)
-    sac, balls, arms = results[0], results[1: 1 + len(args.seeds)], results[1 + len(args.seeds):]
-    arm_lines, _ = arm_section(arms, sac, args.sac_budget)
+    n_sac, n = len(sac_seeds), len(args.seeds)
+    sacs, balls, arms = results[:n_sac], results[n_sac: n_sac + n], results[n_sac + n:]
+    arm_lines, _ = arm_section(arms, sacs, args.sac_budget)
     section = "\n".join([
         START,
         "## GP-MPC learning",
         "",
         f"Measured {datetime.date.today().isoformat()} by `python benchmarks/gp_mpc_learning.py --seeds "
-        f"{' '.join(map(str, args.seeds))} --sac-budget {args.sac_budget}` ({(time.perf_counter() - start) / 60:.0f} min, {args.jobs} tasks at once, "
+        f"{' '.join(map(str, args.seeds))} --sac-seeds {' '.join(map(str, sac_seeds))} --sac-budget {args.sac_budget}` ({(time.perf_counter() - start) / 60:.0f} min, {args.jobs} tasks at once, "
         "one thread each). Default GPMPC settings (RRT* off) on ArmDynamics. Evaluation: 10 episodes with seeds "
         "1000-1009, success = `info['is_success']` at the end.",
         "",
