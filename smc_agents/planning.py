@@ -137,7 +137,6 @@ class TreePlan:
     arrival: float  # that node's arrival cost (inf when the tree did not grow)
     frontier_actions: np.ndarray  # (k, action_dim) to the node farthest from the start
     reach: float  # that node's distance from the start, in units of the data's spread
-    nodes: int
 
 
 class ModelRRTStar:
@@ -237,10 +236,10 @@ class ModelRRTStar:
         # A rewired node keeps the state it was created with, while its new parent's action
         # only reaches it within `steer_tolerance`: what is reported is what the model
         # predicts for the paths as they will be executed.
-        end, cost = self._follow(states[0], path)
+        _, cost = self._follow(states[0], path)
         frontier_end, _ = self._follow(states[0], frontier)
         reach = float(self._distance(frontier_end[None], states[0])[0])
-        return TreePlan(path, cost if len(path) else np.inf, frontier, reach, len(states))
+        return TreePlan(path, cost if len(path) else np.inf, frontier, reach)
 
     def _follow(self, start: np.ndarray, path: np.ndarray) -> tuple[np.ndarray, float]:
         """The model's mean prediction along an action path: final state and last step's cost."""
