@@ -5,6 +5,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.logger import configure
 
@@ -13,6 +14,18 @@ from smc_agents.gp_mpc import GPMPC
 
 FAST = dict(horizon=3, n_candidates=2, optimizer_steps=3, use_rrt=False, max_points=200, fit_points=100, n_restarts=0,
             exploration_steps=40)
+
+
+class ErrorTrace(BaseCallback):
+    """Collects info['task_error'] at every training step."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.errors: list[float] = []
+
+    def _on_step(self) -> bool:
+        self.errors.append(float(self.locals["infos"][0]["task_error"]))
+        return True
 
 
 @pytest.fixture(scope="module")
@@ -188,3 +201,28 @@ def test_no_global_planning_once_the_cost_is_a_small_fraction_of_the_episodes_fi
     stall(agent, obs, [100.0] + [30.0] * 6)  # stuck far from it
     assert agent.rrt_plans + agent.rrt_explorations == plans + explorations + 1
     agent.use_rrt = False
+
+
+def test_rrt_star_exploring_the_edge_swings_up_a_weak_arm_the_local_planner_cannot():
+    """Seeded, 2 episodes (1 babbling): a weak motor (35% torque) cannot lift the arm to 150
+    degrees directly. The local planner stalls about 1.9 rad short; RRT* with edge
+    exploration reaches the target in its first planned episode (benchmarks/gp_mpc_rrt.py
+    measures this over seeds and episodes)."""
+    from stable_baselines3.common.callbacks import StopTrainingOnMaxEpisodes
+
+    from smc_envs import PersistentResetOptions
+
+    best = {}
+    for use_rrt in (False, True):
+        env = PersistentResetOptions(gym.make("SMC/ArmDynamics-v0", episode_steps=200, max_episode_steps=200),
+                                     {"motor_gain": 0.35, "target": [2.6, 0.0, 0.0]})
+        agent = GPMPC(env, seed=0, use_rrt=use_rrt)
+        agent.set_logger(configure(None, []))
+        agent.learn(10**6, callback=StopTrainingOnMaxEpisodes(1))  # babbling
+        trace = ErrorTrace()
+        agent.learn(10**6, callback=[StopTrainingOnMaxEpisodes(1), trace], reset_num_timesteps=False)
+        best[use_rrt] = min(trace.errors)
+        if use_rrt:
+            assert agent.rrt_explorations >= 1
+    assert best[False] > 1.0 and best[True] < 0.05, best
+
