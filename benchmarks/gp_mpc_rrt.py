@@ -15,7 +15,8 @@ GPMPC trains in three variants, otherwise with the same settings and seeds, for
 - RRT* + edge: `use_rrt=True` (the default `rrt_explore=True`), otherwise the tree's path
   to the edge of the known region is executed.
 Reported: each variant's final error per episode, the best error reached, the global plans
-and explorations executed; a plot of the final errors. Written into docs/benchmarks.md and
+and explorations executed, and the final errors of 3 episodes acted by the trained agent's
+`predict` (no learning, no global planning); a plot of the training episodes' final errors. Written into docs/benchmarks.md and
 docs/images/bench_gp_mpc_rrt.png.
 """
 
@@ -31,6 +32,7 @@ import time
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import gymnasium as gym  # noqa: E402
+import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from stable_baselines3.common.callbacks import StopTrainingOnMaxEpisodes  # noqa: E402
 from stable_baselines3.common.logger import configure  # noqa: E402
@@ -50,6 +52,7 @@ VARIANTS = {  # name -> GPMPC settings
 }
 SWING_UP = {"motor_gain": 0.35, "target": [2.6, 0.0, 0.0]}
 EPISODE_STEPS = 200
+DEPLOY_SEEDS = (100, 101, 102)
 
 
 def swing_up_env() -> gym.Env:
@@ -87,8 +90,22 @@ def train(task: tuple[int, str, int]) -> dict:
         successes.append(bool(agent.ep_success_buffer[-1]))
         print(f"seed {seed} {variant}: episode {episode + 1}: final error {errors[-1]:.2f} rad, best {min(errors):.2f}, "
               f"RRT* plans {agent.rrt_plans}, explorations {agent.rrt_explorations}", flush=True)
-    return {"seed": seed, "variant": variant, "final": final, "best": best, "successes": successes,
+    deployed = [deployed_error(agent, episode_seed) for episode_seed in DEPLOY_SEEDS]
+    return {"seed": seed, "variant": variant, "final": final, "best": best, "successes": successes, "deployed": deployed,
             "rrt_plans": agent.rrt_plans, "rrt_explorations": agent.rrt_explorations, "wall_s": time.perf_counter() - start}
+
+
+def deployed_error(agent: GPMPC, seed: int) -> float:
+    """Final task error of one episode acted by `agent.predict` alone: no learning, no global planning."""
+    env = swing_up_env()
+    obs, _ = env.reset(seed=seed)
+    start, done = True, False
+    while not done:
+        action, _ = agent.predict(obs, episode_start=np.array([start]), deterministic=True)
+        start = False
+        obs, _, terminated, truncated, info = env.step(action)
+        done = terminated or truncated
+    return float(info["task_error"])
 
 
 def plot(results: list[dict], path: str) -> None:
@@ -129,7 +146,8 @@ def main(argv: list[str] | None = None) -> int:
     for r in results:
         finals = " ".join(f"{e:.2f}" for e in r["final"])
         rows.append(f"| {r['seed']} | {r['variant']} | {finals} | {min(r['best']):.2f} | "
-                    f"{sum(r['successes'])}/{len(r['successes'])} | {r['rrt_plans']} | {r['rrt_explorations']} |")
+                    f"{sum(r['successes'])}/{len(r['successes'])} | {r['rrt_plans']} | {r['rrt_explorations']} | "
+                    f"{' '.join(f'{e:.2f}' for e in r['deployed'])} |")
     totals = []
     for variant in VARIANTS:
         mine = [r for r in results if r["variant"] == variant]
@@ -138,7 +156,8 @@ def main(argv: list[str] | None = None) -> int:
         episodes = sum(len(r["final"]) for r in mine)
         totals.append(f"- {variant}: swung up (final error under 0.05 rad in some episode) on {reached}/{len(mine)} seeds; "
                       f"episodes ending within 0.05 rad {ended_there}/{episodes}, successes (also still) "
-                      f"{sum(sum(r['successes']) for r in mine)}/{episodes}")
+                      f"{sum(sum(r['successes']) for r in mine)}/{episodes}; deployed episodes ending within 0.05 rad "
+                      f"{sum(sum(e < 0.05 for e in r['deployed']) for r in mine)}/{sum(len(r['deployed']) for r in mine)}")
     if not args.no_write:
         plot(results, PLOT)
     section = "\n".join([
@@ -154,10 +173,13 @@ def main(argv: list[str] | None = None) -> int:
         "the edge of what the model knows, is executed).",
         "",
         "RRT* plans counts the tree paths executed because they ended cheaper than the stall; explorations the paths "
-        "to the edge executed because nothing cheaper was known.",
+        "to the edge executed because nothing cheaper was known. *Deployed*: after training, "
+        f"{len(DEPLOY_SEEDS)} episodes (seeds {', '.join(map(str, DEPLOY_SEEDS))}) acted by `predict` alone, which "
+        "neither learns nor plans globally.",
         "",
-        "| seed | variant | final error per training episode (rad) | best error reached | successes | RRT* plans | explorations |",
-        "|---:|:---|:---|---:|---:|---:|---:|",
+        "| seed | variant | final error per training episode (rad) | best error reached | successes | RRT* plans | explorations "
+        "| deployed: final error (rad) |",
+        "|---:|:---|:---|---:|---:|---:|---:|:---|",
         *rows,
         "",
         *totals,

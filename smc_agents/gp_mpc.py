@@ -126,7 +126,8 @@ class GPMPC(BaseAlgorithm):
         n_restarts: extra random starts of the hyperparameter fit (first fit).
         use_rrt: plan globally with RRT* when the local optimiser stalls (off by default: the
             local planner solves ArmDynamics and BallBalance; turn it on for tasks with traps,
-            such as a swing-up: benchmarks/gp_mpc_rrt.py).
+            such as a swing-up: benchmarks/gp_mpc_rrt.py). Global planning runs while learning;
+            `predict` plans locally only.
         rrt_iterations: RRT* tree expansions per global plan.
         rrt_explore: when the tree finds no state cheaper than the stall, execute its path to
             the edge of the known region instead (exploration; the next tree reaches further).
