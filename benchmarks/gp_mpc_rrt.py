@@ -16,7 +16,8 @@ GPMPC trains in three variants, otherwise with the same settings and seeds, for
   to the edge of the known region is executed.
 Reported: each variant's final error per episode, the best error reached, the global plans
 and explorations executed, and the final errors of 3 episodes acted by the trained agent's
-`predict` (no learning, no global planning); a plot of the training episodes' final errors. Written into docs/benchmarks.md and
+`predict` (no learning; global planning where `use_rrt` is on); a plot of the training
+episodes' final errors. Written into docs/benchmarks.md and
 docs/images/bench_gp_mpc_rrt.png.
 """
 
@@ -90,13 +91,14 @@ def train(task: tuple[int, str, int]) -> dict:
         successes.append(bool(agent.ep_success_buffer[-1]))
         print(f"seed {seed} {variant}: episode {episode + 1}: final error {errors[-1]:.2f} rad, best {min(errors):.2f}, "
               f"RRT* plans {agent.rrt_plans}, explorations {agent.rrt_explorations}", flush=True)
+    plans, explorations = agent.rrt_plans, agent.rrt_explorations  # while training
     deployed = [deployed_error(agent, episode_seed) for episode_seed in DEPLOY_SEEDS]
     return {"seed": seed, "variant": variant, "final": final, "best": best, "successes": successes, "deployed": deployed,
-            "rrt_plans": agent.rrt_plans, "rrt_explorations": agent.rrt_explorations, "wall_s": time.perf_counter() - start}
+            "rrt_plans": plans, "rrt_explorations": explorations, "wall_s": time.perf_counter() - start}
 
 
 def deployed_error(agent: GPMPC, seed: int) -> float:
-    """Final task error of one episode acted by `agent.predict` alone: no learning, no global planning."""
+    """Final task error of one episode acted by `agent.predict` alone: no learning (global planning with use_rrt)."""
     env = swing_up_env()
     obs, _ = env.reset(seed=seed)
     start, done = True, False
@@ -173,9 +175,9 @@ def main(argv: list[str] | None = None) -> int:
         "the edge of what the model knows, is executed).",
         "",
         "RRT* plans counts the tree paths executed because they ended cheaper than the stall; explorations the paths "
-        "to the edge executed because nothing cheaper was known. *Deployed*: after training, "
-        f"{len(DEPLOY_SEEDS)} episodes (seeds {', '.join(map(str, DEPLOY_SEEDS))}) acted by `predict` alone, which "
-        "neither learns nor plans globally.",
+        "to the edge executed because nothing cheaper was known, both while training. *Deployed*: after training, "
+        f"{len(DEPLOY_SEEDS)} episodes (seeds {', '.join(map(str, DEPLOY_SEEDS))}) acted by `predict` alone: no "
+        "learning, and global planning as while training where `use_rrt` is on.",
         "",
         "| seed | variant | final error per training episode (rad) | best error reached | successes | RRT* plans | explorations "
         "| deployed: final error (rad) |",

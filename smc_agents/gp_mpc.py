@@ -126,8 +126,8 @@ class GPMPC(BaseAlgorithm):
         n_restarts: extra random starts of the hyperparameter fit (first fit).
         use_rrt: plan globally with RRT* when the local optimiser stalls (off by default: the
             local planner solves ArmDynamics and BallBalance; turn it on for tasks with traps,
-            such as a swing-up: benchmarks/gp_mpc_rrt.py). Global planning runs while learning;
-            `predict` plans locally only.
+            such as a swing-up: benchmarks/gp_mpc_rrt.py). `predict` plans globally too, on
+            the task cost of the transitions it sees (pass `episode_start`, as evaluate_policy does).
         rrt_iterations: RRT* tree expansions per global plan.
         rrt_explore: when the tree finds no state cheaper than the stall, execute its path to
             the edge of the known region instead (exploration; the next tree reaches further).
@@ -229,12 +229,14 @@ class GPMPC(BaseAlgorithm):
         self._last_actions: dict[int, np.ndarray] = {}
         self._recent_costs: dict[int, deque] = {}
         self._first_costs: dict[int, float] = {}
+        self._last_transition_start: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # predict(): (obs, action) per env
         self.episode_rules = {rule: 0 for rule in RULES}
         self.total_rules = {rule: 0 for rule in RULES}
         self.prediction_errors: list[float] = []
         self.decision_latencies: list[float] = []
         self.rrt_plans = 0
         self.rrt_explorations = 0
+        self._last_rrt_tree: dict[str, int] = {}  # logged at the next log line (predict() has no logger)
         self._last_refit = 0
 
     def _denormalise(self, action: np.ndarray) -> np.ndarray:
@@ -326,8 +328,7 @@ class GPMPC(BaseAlgorithm):
             path = np.zeros((0, self.action_dim))
         if len(path):
             self._queued[env_index] = list(path)
-            self.logger.record("planner/rrt_path_length", len(path))
-            self.logger.record("planner/rrt_rewires", planner.rewires)
+            self._last_rrt_tree = {"planner/rrt_path_length": len(path), "planner/rrt_rewires": planner.rewires}
         history.clear()
 
     def predict(
@@ -351,12 +352,19 @@ class GPMPC(BaseAlgorithm):
     def _predict_one(self, obs: np.ndarray, index: int, episode_start: np.ndarray | None) -> np.ndarray:
         """Planning-unit action for env `index`; a new episode forgets that env's plan."""
         if episode_start is not None and episode_start[index]:
-            self._plans.pop(index, None)
-            self._queued.pop(index, None)
-            self._last_actions.pop(index, None)
+            for per_env in (self._plans, self._queued, self._last_actions, self._recent_costs, self._first_costs,
+                            self._last_transition_start):
+                per_env.pop(index, None)
         if self.is_exploring:
             return np.zeros(self.action_dim)
-        return self._decide(obs, index)
+        previous = self._last_transition_start.get(index)
+        if self.use_rrt and previous is not None:  # the same global planning as in learn(), on the task cost
+            with torch.no_grad():
+                cost = self._cost(*(torch.as_tensor(x[None], dtype=torch.float64) for x in (*previous, obs)))
+            self._maybe_plan_globally(obs, float(cost[0]), index)
+        action = self._decide(obs, index)
+        self._last_transition_start[index] = (obs.copy(), action)
+        return action
 
     # ---- learning --------------------------------------------------------------------------------
     def learn(
@@ -419,6 +427,7 @@ class GPMPC(BaseAlgorithm):
         self._last_actions.clear()
         self._recent_costs.clear()
         self._first_costs.clear()
+        self._last_transition_start.clear()
         babbled = self._episode_num >= self.exploration_episodes and len(self._babble) >= self.exploration_steps
         if self.is_exploring and babbled:
             states, actions, next_states = (np.array(x) for x in zip(*self._babble))
@@ -449,6 +458,8 @@ class GPMPC(BaseAlgorithm):
             self.logger.record("time/decision_latency_ms", 1e3 * float(np.mean(self.decision_latencies)))
         self.logger.record("planner/rrt_plans", self.rrt_plans)
         self.logger.record("planner/rrt_explorations", self.rrt_explorations)
+        for key, value in self._last_rrt_tree.items():
+            self.logger.record(key, value)
         self.logger.dump(step=self.num_timesteps)
         self.episode_rules = {rule: 0 for rule in RULES}
         self.prediction_errors, self.decision_latencies = [], []

@@ -226,3 +226,22 @@ def test_rrt_star_exploring_the_edge_swings_up_a_weak_arm_the_local_planner_cann
             assert agent.rrt_explorations >= 1
     assert best[False] > 1.0 and best[True] < 0.05, best
 
+
+
+def test_predict_plans_globally_when_stuck_and_a_new_episode_starts_afresh(trained):
+    """With use_rrt, predict() runs the same stall detection as learn(), on the task cost of
+    the transitions it is shown; episode_start forgets the costs seen so far."""
+    agent, env = trained
+    agent.use_rrt, agent.stall_steps, agent.rrt_iterations = True, 3, 40
+    obs, _ = env.reset(seed=9)
+    obs = obs.astype(np.float64)
+    before = agent.rrt_plans + agent.rrt_explorations
+    agent.predict(obs, episode_start=np.array([True]))
+    for _ in range(2 * agent.stall_steps):  # the arm does not move: the cost stays where it is
+        assert agent.rrt_plans + agent.rrt_explorations == before
+        agent.predict(obs, episode_start=np.array([False]))
+    assert agent.rrt_plans + agent.rrt_explorations == before + 1
+    assert agent._queued.get(0)  # the plan is queued for the next actions
+    agent.predict(obs, episode_start=np.array([True]))
+    assert not agent._recent_costs.get(0) and not agent._queued.get(0)
+    agent.use_rrt = False
