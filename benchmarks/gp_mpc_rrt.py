@@ -33,7 +33,6 @@ import time
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import gymnasium as gym  # noqa: E402
-import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from stable_baselines3.common.callbacks import StopTrainingOnMaxEpisodes  # noqa: E402
 from stable_baselines3.common.logger import configure  # noqa: E402
@@ -43,6 +42,7 @@ from smc_agents.gp_mpc import GPMPC  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_envs import REPORT, write_section  # noqa: E402
+from gp_mpc_learning import run_episode  # noqa: E402
 
 START, END = "<!-- bench-gp-mpc-rrt:start -->", "<!-- bench-gp-mpc-rrt:end -->"
 PLOT = os.path.join(os.path.dirname(REPORT), "images", "bench_gp_mpc_rrt.png")
@@ -92,22 +92,10 @@ def train(task: tuple[int, str, int]) -> dict:
         print(f"seed {seed} {variant}: episode {episode + 1}: final error {errors[-1]:.2f} rad, best {min(errors):.2f}, "
               f"RRT* plans {agent.rrt_plans}, explorations {agent.rrt_explorations}", flush=True)
     plans, explorations = agent.rrt_plans, agent.rrt_explorations  # while training
-    deployed = [deployed_error(agent, episode_seed) for episode_seed in DEPLOY_SEEDS]
+    # Acted by predict alone: no learning (global planning where use_rrt is on).
+    deployed = [run_episode(agent, swing_up_env(), episode_seed)["error"] for episode_seed in DEPLOY_SEEDS]
     return {"seed": seed, "variant": variant, "final": final, "best": best, "successes": successes, "deployed": deployed,
             "rrt_plans": plans, "rrt_explorations": explorations, "wall_s": time.perf_counter() - start}
-
-
-def deployed_error(agent: GPMPC, seed: int) -> float:
-    """Final task error of one episode acted by `agent.predict` alone: no learning (global planning with use_rrt)."""
-    env = swing_up_env()
-    obs, _ = env.reset(seed=seed)
-    start, done = True, False
-    while not done:
-        action, _ = agent.predict(obs, episode_start=np.array([start]), deterministic=True)
-        start = False
-        obs, _, terminated, truncated, info = env.step(action)
-        done = terminated or truncated
-    return float(info["task_error"])
 
 
 def plot(results: list[dict], path: str) -> None:

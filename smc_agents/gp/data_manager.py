@@ -110,14 +110,14 @@ class IncrementalGPDataset:
             return Decision("add", 1.0, np.inf)
         mean, var, noise = self.assess(x)
         variance_ratio = float(np.max(var / self.gp.signal_var))
-        error_score = float(np.max(np.abs(y - mean) / np.sqrt(var + noise)))
+        scores = np.abs(y - mean) / np.sqrt(var + noise)  # per output
+        error_score = float(np.max(scores))
         if variance_ratio > self.variance_threshold:
             return Decision("add", variance_ratio, error_score)
         if error_score > self.adapt_threshold:
             # The interfering points are the neighbours under the kernel of the output that was
             # wrong: an output with long lengthscales is predicted from far-away points, which a
             # neighbourhood measured with another output's short lengthscales would leave in place.
-            scores = np.abs(y - mean) / np.sqrt(var + noise)
             correlations = self.correlations(x, output=int(np.argmax(scores)))
             neighbours = np.flatnonzero(correlations > self.neighbour_correlation)
             closest_first = neighbours[np.argsort(-correlations[neighbours], kind="stable")]
