@@ -1,8 +1,13 @@
 """Environment throughput and memory benchmark, written into docs/benchmarks.md.
 
     python benchmarks/bench_envs.py [--duration 3] [--memory-steps 100000] [--no-write]
+    python benchmarks/bench_envs.py --only-throughput   # steps/s against Reacher-v5 only, printed
 
-For each registered episodic task, in one run on one machine:
+In one run on one machine:
+- `import smc_envs` time: the median over fresh processes of the import alone (goal: under
+  0.3 s; torch and MuJoCo are not imported by it);
+
+and for each registered episodic task:
 - `env.step` throughput through `gymnasium.make` (Gymnasium's `benchmark_step`: random
   actions, reset on episode end), against Gymnasium's `Reacher-v5` measured the same way;
 - the raw physics ceiling: `mj_step(model, data, nstep=frame_skip)` calls per second with
@@ -19,6 +24,8 @@ import datetime
 import multiprocessing
 import os
 import platform
+import statistics
+import subprocess
 import sys
 import time
 
@@ -35,8 +42,30 @@ import smc_envs  # noqa: E402
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 REPORT = os.path.join(ROOT, "docs", "benchmarks.md")
 START, END = "<!-- bench-envs:start -->", "<!-- bench-envs:end -->"
-TARGET_RATIO = 0.8
+TARGET_RATIO = 0.9
 MAX_GROWTH = 0.05
+IMPORT_GOAL_S = 0.3
+IMPORT_RUNS = 7
+
+
+def import_time(runs: int = IMPORT_RUNS) -> tuple[float, float]:
+    """Median seconds of `import smc_envs` in a fresh process (the import alone), and of the whole process."""
+    code = "import time; start = time.perf_counter(); import smc_envs; print(time.perf_counter() - start)"
+    imports, processes = [], []
+    for _ in range(runs):
+        start = time.perf_counter()
+        result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
+        processes.append(time.perf_counter() - start)
+        imports.append(float(result.stdout.strip()))
+    return statistics.median(imports), statistics.median(processes)
+
+
+def throughput(duration: float) -> dict[str, float]:
+    """Steps/s through gymnasium.make of Reacher-v5 and of every episodic task, in this order, in one run."""
+    rates = {"Reacher-v5": benchmark_step(gym.make("Reacher-v5"), target_duration=duration, seed=0)}
+    for name in smc_envs.TASKS:
+        rates[f"SMC/{name}-v0"] = benchmark_step(gym.make(f"SMC/{name}-v0"), target_duration=duration, seed=0)
+    return rates
 
 
 def raw_physics_rate(env_id: str, duration: float) -> float:
@@ -114,11 +143,14 @@ def machine_line() -> str:
 
 def run(duration: float, memory_steps: int, memory_resets: int) -> tuple[str, bool]:
     """Measure everything; return the markdown section and whether every target is met."""
+    import_s, process_s = import_time()
+    import_met = import_s < IMPORT_GOAL_S
+    print(f"import smc_envs: {import_s:.3f} s (median of {IMPORT_RUNS} fresh processes; whole process {process_s:.3f} s)", flush=True)
     reacher = benchmark_step(gym.make("Reacher-v5"), target_duration=duration, seed=0)
     reacher_raw = raw_physics_rate("Reacher-v5", duration)
     print(f"Reacher-v5: {reacher:,.0f} steps/s (raw {reacher_raw:,.0f})", flush=True)
     rows = [f"| Reacher-v5 (Gymnasium) | {reacher:,.0f} | 1.00 | {reacher_raw:,.0f} | - | - | - | - |"]
-    all_met = True
+    all_met = import_met
     for name in smc_envs.TASKS:
         env_id = f"SMC/{name}-v0"
         sps = benchmark_step(gym.make(env_id), target_duration=duration, seed=0)
@@ -146,6 +178,10 @@ def run(duration: float, memory_steps: int, memory_resets: int) -> tuple[str, bo
         f"{memory_steps:,} more steps and {memory_resets:,} resets, in a fresh process. "
         f"Targets: at least {TARGET_RATIO}x Reacher-v5 steps/s, memory growth at most {MAX_GROWTH:.0%}.",
         "",
+        f"`import smc_envs`: {import_s:.3f} s, the median of {IMPORT_RUNS} fresh processes timing the import alone "
+        f"(goal: under {IMPORT_GOAL_S} s: {'met' if import_met else '**not met**'}; the whole `python -c \"import smc_envs\"` "
+        f"process: {process_s:.3f} s). It imports neither torch nor MuJoCo: they load with the first task made.",
+        "",
         "| env | steps/s | x Reacher-v5 | raw physics steps/s | pixel-obs steps/s | bandit decisions/s | RSS MiB | targets met |",
         "|---|---:|---:|---:|---:|---:|---:|:---:|",
         *rows,
@@ -171,7 +207,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--memory-steps", type=int, default=100_000)
     parser.add_argument("--memory-resets", type=int, default=1_000)
     parser.add_argument("--no-write", action="store_true", help="print only, leave docs/benchmarks.md alone")
+    parser.add_argument("--only-throughput", action="store_true", help="only steps/s against Reacher-v5, printed (writes nothing)")
     args = parser.parse_args(argv)
+    if args.only_throughput:
+        rates = throughput(args.duration)
+        reacher = rates["Reacher-v5"]
+        for env_id, rate in rates.items():
+            print(f"{env_id}: {rate:,.0f} steps/s ({rate / reacher:.2f}x Reacher-v5)")
+        return 0 if all(rate >= TARGET_RATIO * reacher for rate in rates.values()) else 1
     section, all_met = run(args.duration, args.memory_steps, args.memory_resets)
     if not args.no_write:
         write_section(section)

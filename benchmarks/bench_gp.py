@@ -17,6 +17,7 @@ memory bounded by the cap and under 1 GiB at N = 1000.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import datetime
 import multiprocessing
 import os
@@ -154,11 +155,12 @@ def decision_latency(points: int, decisions: int) -> tuple[float, float]:
     agent, env = arm_agent(points)
     obs, _ = env.reset(seed=1)
     times = []
-    for step in range(decisions):
-        start = time.perf_counter()
-        action, _ = agent.predict(obs, episode_start=np.array([step == 0]))
-        times.append(time.perf_counter() - start)
-        obs, *_ = env.step(action)
+    with contextlib.closing(agent.env):  # the agent wraps `env`: this closes it
+        for step in range(decisions):
+            start = time.perf_counter()
+            action, _ = agent.predict(obs, episode_start=np.array([step == 0]))
+            times.append(time.perf_counter() - start)
+            obs, *_ = env.step(action)
     return float(np.median(times)), float(np.percentile(times, 95))
 
 
@@ -168,12 +170,13 @@ def memory_probe(cap: int, extra: int, queue) -> None:
     agent.model.data.variance_threshold = -1.0  # every point "lacks data": the set grows to the cap
     obs, _ = env.reset(seed=2)
     sizes = []
-    for step in range(cap - 200 + extra):
-        action = agent.rng.uniform(-0.6, 0.6, 3) if step % 10 else agent.predict(obs)[0]
-        next_obs, _, terminated, truncated, _ = env.step(action)
-        agent.model.observe(obs, np.asarray(action, float), next_obs)
-        sizes.append(agent.model.n_points)
-        obs = next_obs if not (terminated or truncated) else env.reset()[0]
+    with contextlib.closing(agent.env):  # the agent wraps `env`: this closes it
+        for step in range(cap - 200 + extra):
+            action = agent.rng.uniform(-0.6, 0.6, 3) if step % 10 else agent.predict(obs)[0]
+            next_obs, _, terminated, truncated, _ = env.step(action)
+            agent.model.observe(obs, np.asarray(action, float), next_obs)
+            sizes.append(agent.model.n_points)
+            obs = next_obs if not (terminated or truncated) else env.reset()[0]
     queue.put((resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, max(sizes), sizes[-1]))
 
 

@@ -25,6 +25,7 @@ single-threaded task; `--jobs` run at once):
 from __future__ import annotations
 
 import argparse
+import contextlib
 import datetime
 import multiprocessing
 import os
@@ -74,8 +75,8 @@ def run_episode(agent, env, seed: int | None) -> dict:
 
 def success_rate(agent, env_id: str, seeds=EVAL_SEEDS, **env_kwargs) -> tuple[float, float]:
     """Fraction of seeded evaluation episodes that end with is_success, and their mean final error."""
-    env = gym.make(env_id, **env_kwargs)
-    episodes = [run_episode(agent, env, seed) for seed in seeds]
+    with contextlib.closing(gym.make(env_id, **env_kwargs)) as env:
+        episodes = [run_episode(agent, env, seed) for seed in seeds]
     return float(np.mean([e["success"] for e in episodes])), float(np.mean([e["error"] for e in episodes]))
 
 
@@ -90,14 +91,15 @@ def arm_task(seed: int) -> dict:
     torch.set_num_threads(1)
     agent = _agent(gym.make(ARM), seed)
     chunks = []
-    for chunk in range(4):
-        start = time.perf_counter()
-        agent.learn(500, reset_num_timesteps=chunk == 0)
-        train_time = time.perf_counter() - start
-        rate, error = success_rate(agent, ARM)
-        chunks.append({"episodes": agent._episode_num, "steps": agent.num_timesteps, "success": rate, "error": error,
-                       "dataset": agent.model.n_points, "train_s": train_time})
-        print(f"seed {seed} ArmDynamics: {agent._episode_num} episodes, success {rate:.0%}, error {error:.3f}", flush=True)
+    with contextlib.closing(agent.env):
+        for chunk in range(4):
+            start = time.perf_counter()
+            agent.learn(500, reset_num_timesteps=chunk == 0)
+            train_time = time.perf_counter() - start
+            rate, error = success_rate(agent, ARM)
+            chunks.append({"episodes": agent._episode_num, "steps": agent.num_timesteps, "success": rate, "error": error,
+                           "dataset": agent.model.n_points, "train_s": train_time})
+            print(f"seed {seed} ArmDynamics: {agent._episode_num} episodes, success {rate:.0%}, error {error:.3f}", flush=True)
     with tempfile.TemporaryDirectory() as folder:
         path = os.path.join(folder, "arm")
         agent.save(path)
@@ -112,20 +114,21 @@ def adapt_variant(path: str, seed: int, variant: str) -> dict:
     agent = GPMPC.load(path, env=env, **switched_off)  # seeds the env: its first reset uses `seed`, the next ones follow
     agent.set_logger(configure(None, []))
     successes, adapts, returns = [], [], []
-    if variant == "frozen":
-        probe = smc_envs.PersistentResetOptions(gym.make(ARM), PAYLOAD)
-        for episode in range(ADAPT_EPISODES):
-            result = run_episode(agent, probe, seed if episode == 0 else None)
-            successes.append(result["success"])
-            returns.append(result["return"])
-            adapts.append(0)
-    else:
-        for episode in range(ADAPT_EPISODES):
-            before = agent.total_rules["adapt"]
-            agent.learn(10**6, callback=StopTrainingOnMaxEpisodes(1), reset_num_timesteps=episode == 0)
-            successes.append(bool(agent.ep_success_buffer[-1]))
-            returns.append(float(agent.ep_info_buffer[-1]["r"]))
-            adapts.append(agent.total_rules["adapt"] - before)
+    with contextlib.closing(agent.env):
+        if variant == "frozen":
+            with contextlib.closing(smc_envs.PersistentResetOptions(gym.make(ARM), PAYLOAD)) as probe:
+                for episode in range(ADAPT_EPISODES):
+                    result = run_episode(agent, probe, seed if episode == 0 else None)
+                    successes.append(result["success"])
+                    returns.append(result["return"])
+                    adapts.append(0)
+        else:
+            for episode in range(ADAPT_EPISODES):
+                before = agent.total_rules["adapt"]
+                agent.learn(10**6, callback=StopTrainingOnMaxEpisodes(1), reset_num_timesteps=episode == 0)
+                successes.append(bool(agent.ep_success_buffer[-1]))
+                returns.append(float(agent.ep_info_buffer[-1]["r"]))
+                adapts.append(agent.total_rules["adapt"] - before)
     print(f"seed {seed} payload, {variant}: successes {successes}, adapt rule {adapts}, returns {np.round(returns, 1)}", flush=True)
     return {"successes": successes, "adapts": adapts, "returns": returns}
 
@@ -150,6 +153,13 @@ def ball_task(seed: int) -> dict:
     agent = _agent(gym.make(BALL, human="passive"), seed, **ball_hyperparams())
     evaluation = gym.make(BALL, human="passive")
     checkpoints = []
+    with contextlib.closing(agent.env), contextlib.closing(evaluation):
+        ball_checkpoints(agent, evaluation, seed, checkpoints)
+    return {"seed": seed, "checkpoints": checkpoints}
+
+
+def ball_checkpoints(agent: GPMPC, evaluation: gym.Env, seed: int, checkpoints: list[dict]) -> None:
+    """Train episode by episode and append the evaluation at each of BALL_CHECKPOINTS to `checkpoints`."""
     for episode in range(1, max(BALL_CHECKPOINTS) + 1):
         agent.learn(10**6, callback=StopTrainingOnMaxEpisodes(1), reset_num_timesteps=episode == 1)
         if episode in BALL_CHECKPOINTS:
@@ -160,7 +170,6 @@ def ball_task(seed: int) -> dict:
                                 "dataset": agent.model.n_points})
             print(f"seed {seed} BallBalance: {episode} episodes, lengths {checkpoints[-1]['lengths']}, "
                   f"within 5 cm {['%.0f%%' % (100 * f) for f in fractions]}", flush=True)
-    return {"seed": seed, "checkpoints": checkpoints}
 
 
 def sac_task(seed: int, budget: int, every: int = 5000) -> dict:
@@ -170,13 +179,14 @@ def sac_task(seed: int, budget: int, every: int = 5000) -> dict:
     torch.set_num_threads(1)
     model = SAC("MlpPolicy", gym.make(ARM), seed=seed, verbose=0)
     rates = []
-    for steps in range(every, budget + 1, every):
-        model.learn(every, reset_num_timesteps=False)
-        rate, error = success_rate(model, ARM)
-        print(f"SAC seed {seed} {steps} steps: success {rate:.0%}, final error {error:.3f}", flush=True)
-        rates.append((steps, rate))
-        if rate >= 0.8:
-            break
+    with contextlib.closing(model.env):
+        for steps in range(every, budget + 1, every):
+            model.learn(every, reset_num_timesteps=False)
+            rate, error = success_rate(model, ARM)
+            print(f"SAC seed {seed} {steps} steps: success {rate:.0%}, final error {error:.3f}", flush=True)
+            rates.append((steps, rate))
+            if rate >= 0.8:
+                break
     return {"seed": seed, "rates": rates, "steps_to_80": next((s for s, r in rates if r >= 0.8), None)}
 
 

@@ -24,6 +24,7 @@ docs/images/bench_gp_mpc_rrt.png.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import datetime
 import multiprocessing
 import os
@@ -82,6 +83,20 @@ def train(task: tuple[int, str, int]) -> dict:
     agent.set_logger(configure(None, []))
     final, best, successes = [], [], []
     start = time.perf_counter()
+    with contextlib.closing(agent.env):
+        train_episodes(agent, seed, variant, episodes, final, best, successes)
+    plans, explorations = agent.rrt_plans, agent.rrt_explorations  # while training
+    # Acted by predict alone: no learning (global planning where use_rrt is on).
+    deployed = []
+    for episode_seed in DEPLOY_SEEDS:
+        with contextlib.closing(swing_up_env()) as env:
+            deployed.append(run_episode(agent, env, episode_seed)["error"])
+    return {"seed": seed, "variant": variant, "final": final, "best": best, "successes": successes, "deployed": deployed,
+            "rrt_plans": plans, "rrt_explorations": explorations, "wall_s": time.perf_counter() - start}
+
+
+def train_episodes(agent: GPMPC, seed: int, variant: str, episodes: int, final: list, best: list, successes: list) -> None:
+    """Train `episodes` episodes one by one, appending each one's final and best error and success."""
     for episode in range(episodes):
         trace = OneEpisodeErrors()
         agent.learn(10**6, callback=trace, reset_num_timesteps=episode == 0)
@@ -91,11 +106,6 @@ def train(task: tuple[int, str, int]) -> dict:
         successes.append(bool(agent.ep_success_buffer[-1]))
         print(f"seed {seed} {variant}: episode {episode + 1}: final error {errors[-1]:.2f} rad, best {min(errors):.2f}, "
               f"RRT* plans {agent.rrt_plans}, explorations {agent.rrt_explorations}", flush=True)
-    plans, explorations = agent.rrt_plans, agent.rrt_explorations  # while training
-    # Acted by predict alone: no learning (global planning where use_rrt is on).
-    deployed = [run_episode(agent, swing_up_env(), episode_seed)["error"] for episode_seed in DEPLOY_SEEDS]
-    return {"seed": seed, "variant": variant, "final": final, "best": best, "successes": successes, "deployed": deployed,
-            "rrt_plans": plans, "rrt_explorations": explorations, "wall_s": time.perf_counter() - start}
 
 
 def plot(results: list[dict], path: str) -> None:

@@ -70,7 +70,8 @@ def arguments_table(cls: type) -> str:
             continue
         annotation = parameter.annotation if isinstance(parameter.annotation, str) else getattr(parameter.annotation, "__name__", str(parameter.annotation))
         default = "required" if parameter.default is parameter.empty else format_default(parameter.default)
-        rows.append(f"| `{name}` | `{annotation}` | {default} | {descriptions.get(name, '')} |")
+        cells = (f"`{name}`", f"`{annotation}`", default, descriptions.get(name, ""))
+        rows.append("| " + " | ".join(cell.replace("|", "\\|") for cell in cells) + " |")  # `int | None` must not split a cell
     return "\n".join(rows)
 
 
@@ -129,6 +130,18 @@ def render_picture(name: str, path: str) -> None:
     env.close()
 
 
+def render_observation(name: str, path: str, scale: int = 4) -> None:
+    """Save the default-size pixel observation after `reset(seed=0)`, enlarged `scale` times (nearest neighbour)."""
+    import numpy as np
+    from PIL import Image
+
+    env = gym.make(f"SMC/{name}-v0", obs_mode="pixels")
+    obs, _ = env.reset(seed=0)
+    env.close()
+    image = np.asarray(obs).repeat(scale, axis=0).repeat(scale, axis=1)
+    Image.fromarray(image).save(path)
+
+
 def page_path(name: str) -> str:
     return os.path.join(ENV_DIR, f"{snake_case(name)}.md")
 
@@ -138,16 +151,17 @@ AGENTS = {"gp_mpc": ("smc_agents.gp_mpc", "GPMPC", ("bench-gp-mpc-learning", "be
 AGENT_DIR = os.path.join(DOCS_DIR, "agents")
 
 
-def benchmark_section(marker: str) -> str:
-    """The section of docs/benchmarks.md between the marker comments (empty if not measured yet)."""
+def benchmark_link(marker: str) -> str:
+    """A list item linking to the section of docs/benchmarks.md between the marker comments."""
     path = os.path.join(DOCS_DIR, "benchmarks.md")
     text = open(path).read() if os.path.exists(path) else ""
-    start, end = f"<!-- {marker}:start -->", f"<!-- {marker}:end -->"
+    start = f"<!-- {marker}:start -->"
     if start not in text:
-        return "Not measured yet: run the benchmark script named in docs/benchmarks.md."
-    section = text[text.index(start) + len(start): text.index(end)].strip()
-    # The agent pages live one folder down from benchmarks.md: pictures are linked from there.
-    return section.replace("## ", "### ", 1).replace("](images/", "](../images/")
+        return f"- `{marker}`: not measured yet (run the benchmark script named in docs/benchmarks.md)"
+    heading = next(line for line in text[text.index(start):].splitlines() if line.startswith("## "))
+    title = heading[3:].strip()
+    anchor = re.sub(r"[^a-z0-9 _-]", "", title.lower()).replace(" ", "-")
+    return f"- [{title}](../benchmarks.md#{anchor})"
 
 
 def agent_page(key: str) -> str:
@@ -169,11 +183,11 @@ def agent_page(key: str) -> str:
         "```python",
         "import gymnasium as gym",
         "import smc_envs",
-        f"from {module_name} import {class_name}",
+        f"from {module_name.rsplit('.', 1)[0]} import {class_name}",
         "",
         'env = gym.make("SMC/ArmDynamics-v0")',
         f"agent = {class_name}(env, seed=0, verbose=1)",
-        "agent.learn(total_timesteps=2000)        # 20 episodes",
+        "agent.learn(total_timesteps=300)         # 3 episodes; docs/benchmarks.md says how many it needs",
         'agent.save("gp_mpc_arm")                 # gp_mpc_arm.npz: arrays + JSON, no pickle',
         f'agent = {class_name}.load("gp_mpc_arm", env=env)',
         "action, _ = agent.predict(env.reset(seed=1)[0])",
@@ -190,7 +204,10 @@ def agent_page(key: str) -> str:
         log_rows,
         "",
         "## Measured",
-        *(benchmark_section(marker) + "\n" for marker in markers),
+        "The measurements live in one place, [docs/benchmarks.md](../benchmarks.md), written by committed scripts:",
+        "",
+        *(benchmark_link(marker) for marker in markers),
+        "",
     ])
 
 
@@ -217,6 +234,7 @@ def main(argv: list[str] | None = None) -> int:
         if task is not None:  # env pages come with a rendered picture
             os.makedirs(os.path.join(DOCS_DIR, "images"), exist_ok=True)
             render_picture(task, os.path.join(DOCS_DIR, "images", f"{snake_case(task)}.png"))
+            render_observation(task, os.path.join(DOCS_DIR, "images", f"{snake_case(task)}_observation.png"))
         print(f"wrote {path}")
     if stale:
         print("stale pages (run python docs/generate.py):", *stale, sep="\n  ")

@@ -2,10 +2,5 @@
 # Set up a virtual environment (CPU torch first, so nothing pulls a CUDA build) and run the tests.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-python3 -m venv .venv
-. .venv/bin/activate
-python -m pip install --quiet --upgrade pip
-python -m pip install --quiet torch==2.13.0
-python -m pip install --quiet -e ".[test]"
-export MUJOCO_GL=egl
+. scripts/setup_venv.sh test
 python -m pytest -q "$@"

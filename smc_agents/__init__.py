@@ -1,5 +1,43 @@
-"""Learning agents for the smc-gym tasks: the GP core (`smc_agents.gp`) and GP-MPC (`smc_agents.gp_mpc`)."""
+"""Learning agents for the smc-gym tasks: the GP core (`smc_agents.gp`), the planners and GP-MPC.
 
-from smc_agents import gp
+    from smc_agents import GPMPC, ExactGP, GPForwardModel
 
-__all__ = ["gp"]
+The names are imported on first use (a module `__getattr__`), so `import smc_agents` stays
+light: GP-MPC brings in torch and Stable-Baselines3, the GP core scipy.
+"""
+
+from __future__ import annotations
+
+import importlib
+from importlib import metadata
+from typing import Any
+
+try:
+    __version__ = metadata.version("smc-gym")
+except metadata.PackageNotFoundError:  # a source tree that is not installed
+    __version__ = "0+unknown"
+
+_EXPORTS = {  # public name -> the module that defines it
+    "GPMPC": "smc_agents.gp_mpc",
+    "ExactGP": "smc_agents.gp.exact",
+    "IncrementalGPDataset": "smc_agents.gp.data_manager",
+    "GPForwardModel": "smc_agents.gp.forward_model",
+    "ModelRRTStar": "smc_agents.planning",
+    "optimise_actions": "smc_agents.planning",
+}
+
+__all__ = ["__version__", "gp", *_EXPORTS]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS:
+        value = getattr(importlib.import_module(_EXPORTS[name]), name)
+        globals()[name] = value
+        return value
+    if name == "gp":
+        return importlib.import_module("smc_agents.gp")
+    raise AttributeError(f"module 'smc_agents' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

@@ -26,9 +26,11 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import sys
 import time
 from collections import deque
-from typing import Any, Iterator
+from dataclasses import dataclass, field
+from typing import Any, Callable, Iterator, Sequence
 
 import gymnasium as gym
 import numpy as np
@@ -42,7 +44,14 @@ from smc_agents.gp.data_manager import RULES
 from smc_agents.gp.forward_model import GPForwardModel
 from smc_agents.planning import ModelRRTStar, optimise_actions
 
-SAVE_FORMAT = "smc_agents.GPMPC/1"
+SAVE_FORMAT = "smc_agents.GPMPC/2"
+# Still loaded: the hyperparameters, the model and the counters; the generators start afresh from the seed.
+OLD_SAVE_FORMATS = ("smc_agents.GPMPC/1",)
+DEVICES = ("auto", "cpu")
+LATENCY_WINDOW = 1000  # decision latencies kept per planner state (the log line's mean is over these)
+# Hyperparameters that configure the forward model and its data manager (synchronised before each use).
+MODEL_SETTINGS = ("max_points", "variance_threshold", "adapt_threshold", "noise_threshold", "neighbour_correlation",
+                  "replace", "adapt_max_remove")
 
 # What each logger record means (the docs page is generated from this).
 LOG_KEYS = {
@@ -50,6 +59,9 @@ LOG_KEYS = {
     "rollout/ep_len_mean": "mean episode length over the last 100 episodes",
     "rollout/success_rate": "fraction of the last 100 episodes that ended with info['is_success']",
     "time/episodes": "training episodes so far",
+    "time/total_timesteps": "environment steps so far",
+    "time/fps": "environment steps per second in this learn() call",
+    "time/time_elapsed": "seconds since this learn() call started",
     "gp/dataset_size": "points the forward model holds now",
     "gp/input_dims": "GP input dimensions left after relevance determination",
     "gp/rule_add": "points added since the last log line (the model lacked data there, or was inaccurate)",
@@ -57,11 +69,11 @@ LOG_KEYS = {
     "gp/rule_adapt": "points that triggered adaptation (a confident prediction was wrong: the system changed)",
     "gp/rule_forget": "oldest points dropped beyond max_points",
     "gp/prediction_error": "mean absolute one-step error of the model on the transitions just seen (state units)",
-    "time/decision_latency_ms": "mean planning time per action (ms)",
-    "planner/rrt_plans": "global RRT* plans executed so far (the local optimiser had stalled; the tree found a cheaper state)",
-    "planner/rrt_explorations": "RRT* paths to the edge of the known region executed so far (the tree found nothing cheaper)",
-    "planner/rrt_path_length": "actions in the last RRT* plan",
-    "planner/rrt_rewires": "rewirings in the last RRT* tree",
+    "time/decision_latency_ms": f"mean planning time per training action since the last log line (at most the last {LATENCY_WINDOW})",
+    "planner/rrt_plans": "global RRT* plans executed in training so far (the local optimiser had stalled; the tree found a cheaper state)",
+    "planner/rrt_explorations": "RRT* paths to the edge of the known region executed in training so far (the tree found nothing cheaper)",
+    "planner/rrt_path_length": "actions in the last training RRT* plan",
+    "planner/rrt_rewires": "rewirings in the last training RRT* tree",
 }
 
 
@@ -70,7 +82,7 @@ def single_threaded() -> Iterator[None]:
     """Run BLAS and torch on one thread inside, and restore them after.
 
     The planner's matrices are small (a few hundred rows): threads only add synchronisation,
-    and on a 2-core machine shared with an env or another run they make decisions 2-3x slower.
+    and on a machine shared with an env or another run they compete for the same cores.
     """
     torch_threads = torch.get_num_threads()
     torch.set_num_threads(1)
@@ -81,8 +93,8 @@ def single_threaded() -> Iterator[None]:
         torch.set_num_threads(torch_threads)
 
 
-def model_based_contract(env: Any) -> tuple[Any, Any]:
-    """Return the env's (task_cost, goal getter), or say clearly what is missing."""
+def model_based_contract(env: Any) -> Callable[..., torch.Tensor]:
+    """Return the env's task_cost, or say clearly that it is missing."""
     if hasattr(env, "get_attr"):  # a VecEnv
         try:
             task_cost = env.get_attr("task_cost", indices=[0])[0]
@@ -98,12 +110,139 @@ def model_based_contract(env: Any) -> tuple[Any, Any]:
     return task_cost
 
 
+class PlanningCost:
+    """The env's task cost on planning-unit actions: [-1, 1] mapped linearly onto the action box."""
+
+    def __init__(self, task_cost: Callable[..., torch.Tensor], low: np.ndarray, high: np.ndarray) -> None:
+        self.task_cost = task_cost
+        self.low, self.high = torch.from_numpy(low), torch.from_numpy(high)
+
+    def __call__(self, obs: torch.Tensor, action: torch.Tensor, next_obs: torch.Tensor) -> torch.Tensor:
+        return self.task_cost(obs, self.low + (action + 1.0) * 0.5 * (self.high - self.low), next_obs)
+
+    def __repr__(self) -> str:
+        return f"{getattr(self.task_cost, '__qualname__', repr(self.task_cost))} (on GPMPC's planning-unit actions)"
+
+
+def is_stalled(costs: Sequence[float], first_cost: float, floor: float, stall_fraction: float,
+               min_improvement: float = 0.05) -> bool:
+    """Whether a window of transition costs (an earlier half, then a recent half) is a stall far from the goal.
+
+    Improving: the recent half's mean is below the earlier half's by more than `min_improvement`
+    of the earlier mean's magnitude (relative, so it holds for negative costs too). Near the
+    goal: the recent mean is within `stall_fraction` of the way from `floor` (the lowest cost
+    the task is known to reach) to the episode's first cost. A stall is neither.
+    """
+    half = len(costs) // 2
+    earlier, recent = float(np.mean(costs[:half])), float(np.mean(costs[half:]))
+    improving = recent < earlier - min_improvement * abs(earlier)
+    near_goal = recent - floor < stall_fraction * (first_cost - floor)
+    return not improving and not near_goal
+
+
+# PlannerState fields that belong to one episode of one env (cleared when it ends).
+EPISODE_MEMORY = ("plans", "last_actions", "queued", "recent_costs", "first_costs", "best_costs", "last_transition_start")
+
+
+@dataclass
+class PlannerState:
+    """What the planner remembers for one caller, learn() or predict(): per-env episode memory,
+    its random generator, decision latencies and RRT* counters.
+
+    Each caller has its own, so an evaluation in the middle of a training episode leaves the
+    warm start, stall history, queued path and random draws of training untouched.
+    """
+
+    rng: np.random.Generator
+    plans: dict[int, np.ndarray] = field(default_factory=dict)  # warm start: the last optimised sequence
+    last_actions: dict[int, np.ndarray] = field(default_factory=dict)  # the action just taken (smoothness penalty)
+    queued: dict[int, list[np.ndarray]] = field(default_factory=dict)  # an RRT* path being executed
+    recent_costs: dict[int, deque] = field(default_factory=dict)  # the stall detector's window of transition costs
+    first_costs: dict[int, float] = field(default_factory=dict)  # the episode's first transition cost
+    best_costs: dict[int, float] = field(default_factory=dict)  # the episode's lowest transition cost
+    last_transition_start: dict[int, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)  # predict: (obs, action)
+    latencies: deque = field(default_factory=lambda: deque(maxlen=LATENCY_WINDOW))  # seconds per decision
+    rrt_plans: int = 0
+    rrt_explorations: int = 0
+    last_tree: dict[str, int] = field(default_factory=dict)  # the last executed tree's log records
+
+    def forget_episode(self, env_index: int | None = None) -> None:
+        """Drop the episode memory of env `env_index` (every env if None): a new episode starts."""
+        for name in EPISODE_MEMORY:
+            memory = getattr(self, name)
+            if env_index is None:
+                memory.clear()
+            else:
+                memory.pop(env_index, None)
+
+    def to_json(self) -> dict[str, Any]:
+        """Everything but the generator as JSON values (floats round-trip exactly)."""
+        def per_env(memory: dict, encode: Callable[[Any], Any]) -> dict[str, Any]:
+            return {str(index): encode(value) for index, value in memory.items()}
+
+        return {
+            "plans": per_env(self.plans, lambda plan: plan.tolist()),
+            "last_actions": per_env(self.last_actions, lambda action: action.tolist()),
+            "queued": per_env(self.queued, lambda path: [action.tolist() for action in path]),
+            "recent_costs": per_env(self.recent_costs, lambda window: {"maxlen": window.maxlen, "costs": list(window)}),
+            "first_costs": per_env(self.first_costs, float),
+            "best_costs": per_env(self.best_costs, float),
+            "last_transition_start": per_env(self.last_transition_start, lambda start: [start[0].tolist(), start[1].tolist()]),
+            "latencies": list(self.latencies),
+            "rrt_plans": self.rrt_plans,
+            "rrt_explorations": self.rrt_explorations,
+            "last_tree": dict(self.last_tree),
+        }
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any], rng: np.random.Generator) -> "PlannerState":
+        """The inverse of to_json, with `rng` as the generator."""
+        def per_env(name: str, decode: Callable[[Any], Any]) -> dict[int, Any]:
+            return {int(index): decode(value) for index, value in data[name].items()}
+
+        def array(values: Any) -> np.ndarray:
+            return np.asarray(values, dtype=np.float64)
+
+        return cls(
+            rng=rng,
+            plans=per_env("plans", array),
+            last_actions=per_env("last_actions", array),
+            queued=per_env("queued", lambda path: [array(action) for action in path]),
+            recent_costs=per_env("recent_costs", lambda window: deque(window["costs"], maxlen=window["maxlen"])),
+            first_costs=per_env("first_costs", float),
+            best_costs=per_env("best_costs", float),
+            last_transition_start=per_env("last_transition_start", lambda start: (array(start[0]), array(start[1]))),
+            latencies=deque(data["latencies"], maxlen=LATENCY_WINDOW),
+            rrt_plans=int(data["rrt_plans"]),
+            rrt_explorations=int(data["rrt_explorations"]),
+            last_tree=dict(data["last_tree"]),
+        )
+
+
+def generator_from_state(state: dict[str, Any]) -> np.random.Generator:
+    """A numpy Generator restored from its `bit_generator.state` (a JSON-serialisable dict)."""
+    rng = np.random.Generator(getattr(np.random, state["bit_generator"])())
+    rng.bit_generator.state = state
+    return rng
+
+
+def _json_value(value: Any) -> Any:
+    """json.dumps fallback for numpy scalars and arrays."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"{type(value).__name__} is not JSON serialisable")
+
+
 class GPMPC(BaseAlgorithm):
     """GP-MPC agent with the Stable-Baselines3 surface (learn / predict / save / load, logger, callbacks).
 
     Args:
-        env: a Gymnasium env (or a 1-env VecEnv) with Box observations and actions and the
-            model-based contract (`task_cost`).
+        env: a Gymnasium env (or a 1-env VecEnv) with a 1-D Box observation (a state vector),
+            a 1-D Box action (one action per step: a bandit env's whole-trajectory action is
+            refused) and the model-based contract (`task_cost`). As SB3 does, a plain env is
+            wrapped in a `Monitor` (unless it has one) and a 1-env `DummyVecEnv` (`verbose=1` says so).
         horizon: planning horizon in steps.
         n_candidates: action sequences optimised in parallel (warm start, zero, random).
         optimizer_steps: loss-and-gradient evaluations of the L-BFGS-B planner per decision.
@@ -128,19 +267,29 @@ class GPMPC(BaseAlgorithm):
             local planner solves ArmDynamics and BallBalance; turn it on for tasks with traps,
             such as a swing-up: benchmarks/gp_mpc_rrt.py). `predict` plans globally too, on
             the task cost of the transitions it sees (pass `episode_start`, as evaluate_policy does).
+            learn() and predict() each keep their own planner state (`learn_state`, `predict_state`)
+            and generator, so evaluating in the middle of training does not change training.
         rrt_iterations: RRT* tree expansions per global plan.
         rrt_explore: when the tree finds no state cheaper than the stall, execute its path to
             the edge of the known region instead (exploration; the next tree reaches further).
-        stall_steps: steps without cost improvement that count as a stall.
-        stall_fraction: a stall only counts while the cost is above this fraction of the
-            episode's first cost (far from the goal).
+        stall_steps: steps without cost improvement that count as a stall: the mean task cost of the
+            last `stall_steps` transitions is not below that of the `stall_steps` before by more
+            than 5% of its magnitude (learn() and predict() both use the transitions' `task_cost`).
+        stall_fraction: a stall only counts far from the goal: while the recent mean cost is above
+            floor + stall_fraction * (episode's first cost - floor). The floor is 0 for a cost that
+            is never negative (a distance, as ArmDynamics'), else the lowest cost seen in training
+            or in the episode (a bonus term makes BallBalance's cost negative).
         variance_steps: the trust region is checked on this many first steps of the horizon.
         smoothness: weight of the planner's penalty on squared action changes (anti-chattering:
             near a goal the distance cost's gradient does not vanish, and a heavy payload held
             near the torque limit made the arm chatter, moving too fast to count as still).
-        seed: seed of every random choice (numpy, torch, env).
+        seed: seed of every random choice: learn()'s generator, predict()'s own generator (reseeded
+            from it whenever every env in a predict call starts an episode, so an evaluation's actions
+            do not depend on the evaluations before it), SB3's global seeds and the env.
         verbose: 0 silent, 1 episode logs.
-        device: torch device of the planner's tensors (the GP itself runs in numpy on the CPU).
+        device: accepted for SB3 compatibility, "auto" or "cpu", both meaning the CPU: the GP and
+            the planner run in float64 numpy on the CPU and the task cost in torch on the CPU
+            (there is no GPU path); any other device is refused.
         _init_setup_model: SB3 convention: build the model in the constructor.
     """
 
@@ -177,22 +326,30 @@ class GPMPC(BaseAlgorithm):
         smoothness: float = 3.0,
         seed: int | None = None,
         verbose: int = 0,
-        device: str = "cpu",
+        device: str = "auto",
         _init_setup_model: bool = True,
     ) -> None:
+        if str(device) not in DEVICES:
+            raise ValueError(f"device={device!r} is not accepted; accepted values: {DEVICES} (both mean the CPU: "
+                             "GPMPC's GP and planner run in float64 numpy on the CPU)")
         super().__init__(
             policy=None,  # type: ignore[arg-type]  # no neural policy: the planner is the policy
             env=env,
             learning_rate=0.0,  # unused: planning, not gradient training of a policy
             verbose=verbose,
-            device=device,
+            device="cpu",
             seed=seed,
             support_multi_env=False,
             supported_action_spaces=(spaces.Box,),
         )
+        if len(self.action_space.shape) != 1:
+            raise ValueError(
+                f"GPMPC needs a 1-D Box action space (one action per step), got {self.action_space}: a bandit env "
+                "(SMC/<Task>Bandit-v0) takes a whole (T, action_dim) trajectory per episode; use the step-by-step SMC/<Task>-v0"
+            )
         if not (isinstance(self.observation_space, spaces.Box) and len(self.observation_space.shape) == 1):
             raise ValueError(f"GPMPC needs a 1-D Box observation space (a state vector), got {self.observation_space}")
-        self.hyperparameters = dict(
+        hyperparameters = dict(
             horizon=horizon, n_candidates=n_candidates, optimizer_steps=optimizer_steps,
             variance_bound=variance_bound, trust_penalty=trust_penalty, max_points=max_points,
             variance_threshold=variance_threshold, adapt_threshold=adapt_threshold,
@@ -203,87 +360,104 @@ class GPMPC(BaseAlgorithm):
             fit_points=fit_points, n_restarts=n_restarts, use_rrt=use_rrt, rrt_iterations=rrt_iterations, rrt_explore=rrt_explore,
             stall_steps=stall_steps, stall_fraction=stall_fraction, variance_steps=variance_steps, smoothness=smoothness,
         )
-        for name, value in self.hyperparameters.items():
+        self._hyperparameter_names = tuple(hyperparameters)
+        for name, value in hyperparameters.items():
             setattr(self, name, value)
         if _init_setup_model:
             self._setup_model()
+
+    @property
+    def hyperparameters(self) -> dict[str, Any]:
+        """The hyperparameters' current values (attributes may be changed after construction)."""
+        return {name: getattr(self, name) for name in self._hyperparameter_names}
 
     # ---- set-up --------------------------------------------------------------------------------
     def _setup_model(self) -> None:
         self.task_cost = model_based_contract(self.env) if self.env is not None else None
         self.set_random_seed(self.seed)  # torch, numpy, the action space and the env's next reset
-        self.rng = np.random.default_rng(self.seed)
+        self.rng = np.random.default_rng(self.seed)  # learn(): babbling, planning, fits
+        # predict()'s generator comes from the same seed on its own stream (no seed: fresh entropy, kept for save).
+        self._predict_entropy = self.seed if self.seed is not None else int(np.random.SeedSequence().entropy)
         self.state_dim = int(self.observation_space.shape[0])
         self.action_dim = int(self.action_space.shape[0])
         self.action_low = self.action_space.low.astype(np.float64)
         self.action_high = self.action_space.high.astype(np.float64)
-        self.model = GPForwardModel(
-            self.state_dim, self.action_dim, max_points=self.max_points, variance_threshold=self.variance_threshold,
-            adapt_threshold=self.adapt_threshold, noise_threshold=self.noise_threshold,
-            neighbour_correlation=self.neighbour_correlation,
-            replace=self.replace, adapt_max_remove=self.adapt_max_remove, relevance_threshold=self.relevance_threshold,
-        )
+        self._cost = PlanningCost(self.task_cost, self.action_low, self.action_high)
+        self.model = GPForwardModel(self.state_dim, self.action_dim, relevance_threshold=self.relevance_threshold,
+                                    **{name: getattr(self, name) for name in MODEL_SETTINGS})
         self._babble: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-        self._plans: dict[int, np.ndarray] = {}
-        self._queued: dict[int, list[np.ndarray]] = {}
-        self._last_actions: dict[int, np.ndarray] = {}
-        self._recent_costs: dict[int, deque] = {}
-        self._first_costs: dict[int, float] = {}
-        self._last_transition_start: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # predict(): (obs, action) per env
+        self.learn_state = PlannerState(rng=self.rng)
+        self.predict_state = PlannerState(rng=self._predict_generator())
+        self._lowest_training_cost = np.inf  # the lowest transition cost the stall detector has seen in training
         self.episode_rules = {rule: 0 for rule in RULES}
         self.total_rules = {rule: 0 for rule in RULES}
         self.prediction_errors: list[float] = []
-        self.decision_latencies: list[float] = []
-        self.rrt_plans = 0
-        self.rrt_explorations = 0
-        self._last_rrt_tree: dict[str, int] = {}  # logged at the next log line (predict() has no logger)
         self._last_refit = 0
+
+    def _predict_generator(self) -> np.random.Generator:
+        """predict()'s generator, fresh from the seed: evaluation draws nothing from training's generator."""
+        return np.random.default_rng(np.random.SeedSequence(self._predict_entropy, spawn_key=(1,)))
+
+    def _configure_model(self) -> None:
+        """Pass the model's hyperparameters' current values on to it (they may be changed after construction)."""
+        self.model.configure(relevance_threshold=self.relevance_threshold, **{name: getattr(self, name) for name in MODEL_SETTINGS})
 
     def _denormalise(self, action: np.ndarray) -> np.ndarray:
         """[-1, 1] planning units -> env action."""
         return self.action_low + (action + 1.0) * 0.5 * (self.action_high - self.action_low)
 
-    def _cost(self, obs: torch.Tensor, action: torch.Tensor, next_obs: torch.Tensor) -> torch.Tensor:
-        """The task cost on planning-unit actions."""
-        low, high = torch.from_numpy(self.action_low), torch.from_numpy(self.action_high)
-        return self.task_cost(obs, low + (action + 1.0) * 0.5 * (high - low), next_obs)
+    def _transition_cost(self, obs: np.ndarray, action: np.ndarray, next_obs: np.ndarray) -> float:
+        """The task cost of one transition (planning-unit action)."""
+        with torch.no_grad():
+            cost = self._cost(*(torch.as_tensor(x[None], dtype=torch.float64) for x in (obs, action, next_obs)))
+        return float(cost[0])
 
     @property
     def is_exploring(self) -> bool:
         return self.model.n_points == 0
 
+    @property
+    def rrt_plans(self) -> int:
+        """Global RRT* plans executed in training (predict's are in `predict_state.rrt_plans`)."""
+        return self.learn_state.rrt_plans
+
+    @property
+    def rrt_explorations(self) -> int:
+        """RRT* paths to the edge of the known region executed in training (predict's: `predict_state`)."""
+        return self.learn_state.rrt_explorations
+
     # ---- acting --------------------------------------------------------------------------------
-    def _decide(self, obs: np.ndarray, env_index: int = 0) -> np.ndarray:
+    def _decide(self, state: PlannerState, obs: np.ndarray, env_index: int = 0) -> np.ndarray:
         """One planning decision (planning units) from a state observation."""
         start = time.perf_counter()
-        queued = self._queued.get(env_index)
+        queued = state.queued.get(env_index)
         if queued:
             action = queued.pop(0)
         else:
-            action = self._plan_locally(obs, env_index)
-        self.decision_latencies.append(time.perf_counter() - start)
+            action = self._plan_locally(state, obs, env_index)
+        state.latencies.append(time.perf_counter() - start)
         return action
 
-    def _plan_locally(self, obs: np.ndarray, env_index: int) -> np.ndarray:
-        previous = self._plans.get(env_index)
+    def _plan_locally(self, state: PlannerState, obs: np.ndarray, env_index: int) -> np.ndarray:
+        previous = state.plans.get(env_index)
         shape = (self.horizon, self.action_dim)
         warm = np.zeros(shape) if previous is None else np.vstack((previous[1:], previous[-1:]))
         initial = [warm, np.zeros(shape)]
-        initial += [self.rng.uniform(-0.5, 0.5, shape) for _ in range(max(self.n_candidates - 2, 0))]
+        initial += [state.rng.uniform(-0.5, 0.5, shape) for _ in range(max(self.n_candidates - 2, 0))]
         plan = optimise_actions(self.model, self._cost, obs, np.array(initial[: max(self.n_candidates, 1)]),
-                                iterations=self.optimizer_steps, previous_action=self._last_actions.get(env_index),
+                                iterations=self.optimizer_steps, previous_action=state.last_actions.get(env_index),
                                 smoothness=self.smoothness, variance_bound=self.variance_bound, trust_penalty=self.trust_penalty,
                                 variance_steps=self.variance_steps)
         action = plan.actions[0]
         if plan.variance_ratios[0] > self.variance_bound:
-            action = self._edge_action(obs, action)
-        self._plans[env_index] = plan.actions
-        self._last_actions[env_index] = action
+            action = self._edge_action(state.rng, obs, action)
+        state.plans[env_index] = plan.actions
+        state.last_actions[env_index] = action
         return action
 
-    def _edge_action(self, obs: np.ndarray, proposed: np.ndarray) -> np.ndarray:
+    def _edge_action(self, rng: np.random.Generator, obs: np.ndarray, proposed: np.ndarray) -> np.ndarray:
         """The proposal lies outside the trust region: the cheapest known action, or the nearest to known."""
-        candidates = np.vstack((proposed[None], self.rng.uniform(-1, 1, (31, self.action_dim)),
+        candidates = np.vstack((proposed[None], rng.uniform(-1, 1, (31, self.action_dim)),
                                 proposed[None] * np.linspace(0.9, 0.0, 8)[:, None]))
         with torch.no_grad():
             states = torch.as_tensor(np.repeat(obs[None], len(candidates), 0), dtype=torch.float64)
@@ -296,39 +470,40 @@ class GPMPC(BaseAlgorithm):
             return candidates[np.flatnonzero(inside)[np.argmin(costs[inside])]]
         return candidates[int(np.argmin(ratios))]
 
-    def _maybe_plan_globally(self, obs: np.ndarray, cost: float, env_index: int = 0) -> None:
-        """Run RRT* when the cost has not improved for `stall_steps` steps, far from the goal.
+    def _maybe_plan_globally(self, state: PlannerState, obs: np.ndarray, cost: float, env_index: int = 0) -> None:
+        """Run RRT* when the task cost has stalled far from the goal (`is_stalled`, see `stall_fraction`).
 
-        Far means the cost is still above `stall_fraction` of the episode's first cost: a
-        robot holding still at its goal also stops improving, and must not be sent exploring.
+        A robot holding still at its goal also stops improving, and must not be sent exploring.
         """
         if not self.use_rrt:
             return
-        first_cost = self._first_costs.setdefault(env_index, cost)
-        history = self._recent_costs.setdefault(env_index, deque(maxlen=2 * self.stall_steps))
+        first_cost = state.first_costs.setdefault(env_index, cost)
+        best_cost = state.best_costs[env_index] = min(state.best_costs.get(env_index, np.inf), cost)
+        history = state.recent_costs.setdefault(env_index, deque(maxlen=2 * self.stall_steps))
         history.append(cost)
-        if len(history) < history.maxlen or self._queued.get(env_index):
+        if len(history) < history.maxlen or state.queued.get(env_index):
             return
-        recent, earlier = list(history)[self.stall_steps:], list(history)[: self.stall_steps]
-        if np.mean(recent) < 0.95 * np.mean(earlier) or np.mean(recent) < self.stall_fraction * first_cost:
+        floor = min(0.0, best_cost, self._lowest_training_cost)
+        if not is_stalled(list(history), first_cost, floor, self.stall_fraction):
             return
+        recent_mean = float(np.mean(list(history)[len(history) // 2:]))
         states, _, _ = self.model.stored_transitions()
         planner = ModelRRTStar(self.model, self._cost, self.action_dim, states.min(axis=0), states.max(axis=0),
-                               variance_bound=self.variance_bound, iterations=self.rrt_iterations, rng=self.rng)
+                               variance_bound=self.variance_bound, iterations=self.rrt_iterations, rng=state.rng)
         tree = planner.plan(obs)
-        if len(tree.actions) and tree.arrival < np.mean(recent):
+        if len(tree.actions) and tree.arrival < recent_mean:
             path = tree.actions
-            self.rrt_plans += 1
+            state.rrt_plans += 1
         elif self.rrt_explore and len(tree.frontier_actions):
             # Nothing the model knows is better than where the robot is stuck: go to the edge
             # of the known region, so the data there lets the next tree reach further.
             path = tree.frontier_actions
-            self.rrt_explorations += 1
+            state.rrt_explorations += 1
         else:
             path = np.zeros((0, self.action_dim))
         if len(path):
-            self._queued[env_index] = list(path)
-            self._last_rrt_tree = {"planner/rrt_path_length": len(path), "planner/rrt_rewires": planner.rewires}
+            state.queued[env_index] = list(path)
+            state.last_tree = {"planner/rrt_path_length": len(path), "planner/rrt_rewires": planner.rewires}
         history.clear()
 
     def predict(
@@ -338,12 +513,19 @@ class GPMPC(BaseAlgorithm):
         episode_start: np.ndarray | None = None,
         deterministic: bool = False,
     ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
-        """Actions for one observation (obs_dim,) or a batch (n_envs, obs_dim); planning is deterministic."""
+        """Actions for one observation (obs_dim,) or a batch (n_envs, obs_dim).
+
+        Uses `predict_state`, never learn()'s planner state or generator. Given the model, the
+        actions depend only on the observations since the last call in which every env started
+        an episode (the generator is reseeded then), so `deterministic` changes nothing.
+        """
         obs = np.asarray(observation, dtype=np.float64)
         batched = obs.ndim == 2
         obs = obs if batched else obs[None]
         if obs.shape[1:] != (self.state_dim,):
             raise ValueError(f"observation has shape {obs.shape[1:]}; expected ({self.state_dim},)")
+        if episode_start is not None and np.all(episode_start):
+            self.predict_state.rng = self._predict_generator()
         with single_threaded():
             actions = [self._predict_one(single, index, episode_start) for index, single in enumerate(obs)]
         result = self._denormalise(np.array(actions)).astype(self.action_space.dtype)
@@ -351,19 +533,16 @@ class GPMPC(BaseAlgorithm):
 
     def _predict_one(self, obs: np.ndarray, index: int, episode_start: np.ndarray | None) -> np.ndarray:
         """Planning-unit action for env `index`; a new episode forgets that env's plan."""
+        state = self.predict_state
         if episode_start is not None and episode_start[index]:
-            for per_env in (self._plans, self._queued, self._last_actions, self._recent_costs, self._first_costs,
-                            self._last_transition_start):
-                per_env.pop(index, None)
+            state.forget_episode(index)
         if self.is_exploring:
             return np.zeros(self.action_dim)
-        previous = self._last_transition_start.get(index)
+        previous = state.last_transition_start.get(index)
         if self.use_rrt and previous is not None:  # the same global planning as in learn(), on the task cost
-            with torch.no_grad():
-                cost = self._cost(*(torch.as_tensor(x[None], dtype=torch.float64) for x in (*previous, obs)))
-            self._maybe_plan_globally(obs, float(cost[0]), index)
-        action = self._decide(obs, index)
-        self._last_transition_start[index] = (obs.copy(), action)
+            self._maybe_plan_globally(state, obs, self._transition_cost(*previous, obs), index)
+        action = self._decide(state, obs, index)
+        state.last_transition_start[index] = (obs.copy(), action)
         return action
 
     # ---- learning --------------------------------------------------------------------------------
@@ -380,7 +559,10 @@ class GPMPC(BaseAlgorithm):
             return self._learn(total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, progress_bar)
 
     def _learn(self, total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, progress_bar) -> "GPMPC":
+        env_reset = reset_num_timesteps or self._last_obs is None  # as in _setup_learn, which resets the env then
         total_timesteps, callback = self._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
+        if env_reset:  # a new episode: what the planner remembers belongs to another one
+            self.learn_state.forget_episode()
         callback.on_training_start(locals(), globals())
         obs = self._last_obs
         while self.num_timesteps < total_timesteps:
@@ -388,12 +570,14 @@ class GPMPC(BaseAlgorithm):
             if self.is_exploring:
                 action = self.rng.uniform(-self.exploration_scale, self.exploration_scale, self.action_dim)
             else:
-                action = self._decide(state)
+                action = self._decide(self.learn_state, state)
             new_obs, rewards, dones, infos = self.env.step(self._denormalise(action)[None].astype(self.action_space.dtype))
             next_state = np.asarray(infos[0]["terminal_observation"] if dones[0] else new_obs[0], dtype=np.float64)
             self._learn_from(state, action, next_state)
-            if not self.is_exploring:
-                self._maybe_plan_globally(next_state, -float(rewards[0]))
+            if self.use_rrt and not self.is_exploring:
+                cost = self._transition_cost(state, action, next_state)  # not -reward: that is 0 in terminal reward modes
+                self._lowest_training_cost = min(self._lowest_training_cost, cost)
+                self._maybe_plan_globally(self.learn_state, next_state, cost)
             self.num_timesteps += 1
             self._update_info_buffer(infos, dones)
             callback.update_locals(locals())
@@ -415,6 +599,7 @@ class GPMPC(BaseAlgorithm):
         if self.is_exploring:
             self._babble.append((state, action, next_state))
             return
+        self._configure_model()
         decision, error = self.model.observe(state, action, next_state)
         for rule, count in ((decision.rule, 1), ("forget", decision.forgotten)):
             self.episode_rules[rule] += count
@@ -422,12 +607,8 @@ class GPMPC(BaseAlgorithm):
         self.prediction_errors.append(float(np.mean(error)))
 
     def _end_episode(self) -> None:
-        self._plans.clear()
-        self._queued.clear()
-        self._last_actions.clear()
-        self._recent_costs.clear()
-        self._first_costs.clear()
-        self._last_transition_start.clear()
+        self.learn_state.forget_episode()
+        self._configure_model()
         babbled = self._episode_num >= self.exploration_episodes and len(self._babble) >= self.exploration_steps
         if self.is_exploring and babbled:
             states, actions, next_states = (np.array(x) for x in zip(*self._babble))
@@ -440,13 +621,17 @@ class GPMPC(BaseAlgorithm):
             self._last_refit = self.num_timesteps
 
     def _dump_logs(self) -> None:
-        """SB3 logger records: episode stats, dataset, rule counts, prediction error, latency."""
+        """SB3 logger records (as OffPolicyAlgorithm.dump_logs, plus the model's and planner's): see LOG_KEYS."""
+        time_elapsed = max((time.time_ns() - self.start_time) / 1e9, sys.float_info.epsilon)
         if self.ep_info_buffer:
             self.logger.record("rollout/ep_rew_mean", float(np.mean([info["r"] for info in self.ep_info_buffer])))
             self.logger.record("rollout/ep_len_mean", float(np.mean([info["l"] for info in self.ep_info_buffer])))
         if self.ep_success_buffer:
             self.logger.record("rollout/success_rate", float(np.mean(self.ep_success_buffer)))
-        self.logger.record("time/episodes", self._episode_num)
+        self.logger.record("time/episodes", self._episode_num, exclude="tensorboard")
+        self.logger.record("time/fps", int((self.num_timesteps - self._num_timesteps_at_start) / time_elapsed))
+        self.logger.record("time/time_elapsed", int(time_elapsed), exclude="tensorboard")
+        self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
         self.logger.record("gp/dataset_size", self.model.n_points)
         for rule in RULES:
             self.logger.record(f"gp/rule_{rule}", self.episode_rules[rule])
@@ -454,57 +639,110 @@ class GPMPC(BaseAlgorithm):
             self.logger.record("gp/input_dims", len(self.model.input_state_dims) + len(self.model.input_action_dims))
         if self.prediction_errors:
             self.logger.record("gp/prediction_error", float(np.mean(self.prediction_errors)))
-        if self.decision_latencies:
-            self.logger.record("time/decision_latency_ms", 1e3 * float(np.mean(self.decision_latencies)))
-        self.logger.record("planner/rrt_plans", self.rrt_plans)
-        self.logger.record("planner/rrt_explorations", self.rrt_explorations)
-        for key, value in self._last_rrt_tree.items():
+        if self.learn_state.latencies:
+            self.logger.record("time/decision_latency_ms", 1e3 * float(np.mean(self.learn_state.latencies)))
+        self.logger.record("planner/rrt_plans", self.learn_state.rrt_plans)
+        self.logger.record("planner/rrt_explorations", self.learn_state.rrt_explorations)
+        for key, value in self.learn_state.last_tree.items():
             self.logger.record(key, value)
         self.logger.dump(step=self.num_timesteps)
         self.episode_rules = {rule: 0 for rule in RULES}
-        self.prediction_errors, self.decision_latencies = [], []
+        self.prediction_errors = []
+        self.learn_state.latencies.clear()
 
     # ---- persistence ---------------------------------------------------------------------------------
-    def save(self, path: str, exclude: Any = None, include: Any = None) -> None:  # type: ignore[override]
-        """Save to `path` (.npz added if missing): arrays and a JSON header, no pickle."""
+    def save(self, path: str, exclude: Any = None, include: Any = None, exact: bool = True) -> None:  # type: ignore[override]
+        """Save the whole agent to `path` (.npz added if missing): arrays and a JSON header, no pickle.
+
+        Saved: the hyperparameters' current values, the forward model, the babbling buffer, the
+        counters, learn()'s and predict()'s planner states and generators, and the episode
+        statistics. With `exact` (default) the model's factorisation is saved too, so the loaded
+        model predicts bit for bit as this one: 16 n^2 bytes per modelled output for n points
+        (24 MB at 500 points and 6 outputs); `exact=False` leaves it out (the loaded model is
+        refactored and agrees to rounding, so a resumed run drifts from an unbroken one).
+        Not saved: the env. As with SB3's load, `learn(..., reset_num_timesteps=False)` after
+        `load` starts with `env.reset()`, so a run split at an episode end continues exactly as
+        an unbroken run does; one split mid-episode starts a new episode. `exclude` and
+        `include` are accepted for SB3 compatibility and ignored: everything listed is saved.
+        """
         path = path if str(path).endswith(".npz") else f"{path}.npz"
         meta = {
-            "format": SAVE_FORMAT, "hyperparameters": self.hyperparameters, "seed": self.seed,
+            "format": SAVE_FORMAT, "hyperparameters": self.hyperparameters, "seed": self.seed, "verbose": self.verbose,
             "state_dim": self.state_dim, "action_dim": self.action_dim,
             "action_low": self.action_low.tolist(), "action_high": self.action_high.tolist(),
             "num_timesteps": self.num_timesteps, "episodes": self._episode_num, "total_rules": self.total_rules,
-            "has_model": self.model.data is not None,
+            "episode_rules": self.episode_rules, "prediction_errors": self.prediction_errors, "last_refit": self._last_refit,
+            "lowest_training_cost": self._lowest_training_cost, "has_model": self.model.data is not None,
+            "rng": self.rng.bit_generator.state, "predict_entropy": self._predict_entropy,
+            "predict_rng": self.predict_state.rng.bit_generator.state,
+            "learn_state": self.learn_state.to_json(), "predict_state": self.predict_state.to_json(),
+            "ep_info_buffer": None if self.ep_info_buffer is None else list(self.ep_info_buffer),
+            "ep_success_buffer": None if self.ep_success_buffer is None else list(self.ep_success_buffer),
         }
-        arrays = {f"model_{key}": np.asarray(value) for key, value in self.model.state_dict().items()} if self.model.data is not None else {}
+        arrays = {}
+        if self.model.data is not None:
+            arrays.update({f"model_{key}": np.asarray(value) for key, value in self.model.state_dict(include_factors=exact).items()})
+        if self._babble:
+            for name, column in zip(("states", "actions", "next_states"), zip(*self._babble)):
+                arrays[f"babble_{name}"] = np.array(column)
         os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-        np.savez(path, meta=np.array(json.dumps(meta)), **arrays)
+        np.savez(path, meta=np.array(json.dumps(meta, default=_json_value)), **arrays)
 
     @classmethod
-    def load(cls, path: str, env: gym.Env | Any = None, device: str = "cpu", **kwargs: Any) -> "GPMPC":  # type: ignore[override]
-        """Load a saved agent (no unpickling); `env` is needed to act (it provides task_cost)."""
+    def load(cls, path: str, env: gym.Env | Any = None, device: str = "auto", **kwargs: Any) -> "GPMPC":  # type: ignore[override]
+        """Load a saved agent (no unpickling); `env` is needed to act (it provides task_cost).
+
+        `kwargs` override saved hyperparameters. The env is seeded with the agent's seed, as SB3's
+        load does; the agent's generators continue where they were saved, unless `seed=` is given:
+        then everything random starts afresh from that seed.
+        """
         path = path if str(path).endswith(".npz") else f"{path}.npz"
         try:
             with np.load(path, allow_pickle=False) as archive:
                 meta = json.loads(str(archive["meta"]))
-                arrays = {key[6:]: archive[key] for key in archive.files if key.startswith("model_")}
+                arrays = {key: archive[key] for key in archive.files if key != "meta"}
         except (OSError, ValueError, KeyError, json.JSONDecodeError) as error:
             raise ValueError(f"{path} is not a saved GPMPC agent (or it is corrupt): {error}") from error
-        if meta.get("format") != SAVE_FORMAT:
-            raise ValueError(f"{path} has format {meta.get('format')!r}; expected {SAVE_FORMAT!r}")
+        if meta.get("format") not in (SAVE_FORMAT, *OLD_SAVE_FORMATS):
+            raise ValueError(f"{path} has format {meta.get('format')!r}; this version reads {(SAVE_FORMAT, *OLD_SAVE_FORMATS)}")
         if env is None:
             raise ValueError("GPMPC.load needs env= (the planner uses the env's task_cost)")
-        agent = cls(env, seed=meta["seed"], device=device, **{**meta["hyperparameters"], **kwargs})
+        overrides = dict(kwargs)
+        reseed = "seed" in overrides
+        seed = overrides.pop("seed", meta["seed"])
+        verbose = overrides.pop("verbose", meta.get("verbose", 0))
+        agent = cls(env, seed=seed, verbose=verbose, device=device, **{**meta["hyperparameters"], **overrides})
         if agent.state_dim != meta["state_dim"] or agent.action_dim != meta["action_dim"]:
             raise ValueError(f"{path} was saved for state/action dims {meta['state_dim']}/{meta['action_dim']}, "
                              f"the env has {agent.state_dim}/{agent.action_dim}")
         if meta["has_model"]:
             try:
-                agent.model.load_state_dict(arrays)
+                agent.model.load_state_dict({key[6:]: value for key, value in arrays.items() if key.startswith("model_")})
             except (KeyError, ValueError, IndexError) as error:
                 raise ValueError(f"{path}: the saved forward model is corrupt: {error}") from error
         agent.num_timesteps, agent._episode_num = meta["num_timesteps"], meta["episodes"]
         agent.total_rules = meta["total_rules"]
+        if meta["format"] == SAVE_FORMAT:
+            agent._restore(meta, arrays, generators=not reseed)
         return agent
+
+    def _restore(self, meta: dict[str, Any], arrays: dict[str, np.ndarray], generators: bool) -> None:
+        """The rest of a current-format save: counters, buffers, planner states and (unless reseeded) generators."""
+        self.episode_rules = dict(meta["episode_rules"])
+        self.prediction_errors = list(meta["prediction_errors"])
+        self._last_refit = int(meta["last_refit"])
+        self._lowest_training_cost = float(meta["lowest_training_cost"])
+        if "babble_states" in arrays:
+            self._babble = list(zip(arrays["babble_states"], arrays["babble_actions"], arrays["babble_next_states"]))
+        if meta["ep_info_buffer"] is not None:
+            self.ep_info_buffer = deque(meta["ep_info_buffer"], maxlen=self._stats_window_size)
+            self.ep_success_buffer = deque(meta["ep_success_buffer"] or [], maxlen=self._stats_window_size)
+        if generators:
+            self.rng.bit_generator.state = meta["rng"]
+            self._predict_entropy = meta["predict_entropy"]
+        self.learn_state = PlannerState.from_json(meta["learn_state"], rng=self.rng)
+        predict_rng = generator_from_state(meta["predict_rng"]) if generators else self._predict_generator()
+        self.predict_state = PlannerState.from_json(meta["predict_state"], rng=predict_rng)
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         return [], []

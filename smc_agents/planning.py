@@ -44,8 +44,8 @@ def rollout_with_gradient(
 
     The forward pass follows the model's mean with `model.step_with_jacobians`; the task cost
     of all H x B transitions is one torch call (its gradient one backward pass); the chain
-    rule through the dynamics runs in numpy with the model's Jacobians. This is several times
-    faster than building a torch graph through the rollout. Returns (loss (B,), gradient,
+    rule through the dynamics runs in numpy with the model's Jacobians, so no torch graph is
+    built through the rollout. Returns (loss (B,), gradient,
     cost (B,), variance ratios (B, H)).
     """
     batch, horizon, action_dim = actions.shape

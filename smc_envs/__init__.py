@@ -4,23 +4,52 @@ Importing this package registers every task under the `SMC/` namespace:
 `SMC/<Name>-v0` (episodic) and `SMC/<Name>Bandit-v0` (one open-loop trajectory per
 episode). Use `gymnasium.make("SMC/ArmDynamics-v0")` after `import smc_envs`, or
 `gymnasium.make("smc_envs:SMC/ArmDynamics-v0")` without the import.
+
+The import is light (gymnasium's registry only): MuJoCo and the task classes load when a
+task is first made or one of the classes below is first used, torch when `task_cost` is
+first called.
 """
 
-from gymnasium.envs.registration import register, registry
+from __future__ import annotations
 
-from smc_envs.arm_dynamics import ArmDynamicsEnv
-from smc_envs.ball_balance import BallBalanceEnv
-from smc_envs.bandit import BanditEnv
-from smc_envs.base import SMCMujocoEnv
-from smc_envs.wrappers import PersistentResetOptions
+import importlib
+from typing import Any
 
-__all__ = ["ArmDynamicsEnv", "BallBalanceEnv", "BanditEnv", "PersistentResetOptions", "SMCMujocoEnv", "TASKS", "registered_ids"]
+from gymnasium.envs.registration import WrapperSpec, register, registry
 
-# name -> (entry point of the episodic class, episode length in control steps)
+from smc_envs.wrappers import EpisodeLengthFromTimeLimit, PersistentResetOptions
+
+__all__ = [
+    "ArmDynamicsEnv", "BallBalanceEnv", "BanditEnv", "EpisodeLengthFromTimeLimit", "PersistentResetOptions",
+    "SMCMujocoEnv", "TASKS", "registered_ids",
+]
+
+# name -> (entry point of the episodic class, episode length in control steps: the class's default_episode_steps)
 TASKS = {
     "ArmDynamics": ("smc_envs.arm_dynamics:ArmDynamicsEnv", 100),
     "BallBalance": ("smc_envs.ball_balance:BallBalanceEnv", 300),
 }
+
+# Public names loaded on first use (they import MuJoCo): name -> module.
+_LAZY = {
+    "ArmDynamicsEnv": "smc_envs.arm_dynamics",
+    "BallBalanceEnv": "smc_envs.ball_balance",
+    "BanditEnv": "smc_envs.bandit",
+    "SMCMujocoEnv": "smc_envs.base",
+}
+_SUBMODULES = ("arm_dynamics", "ball_balance", "bandit", "base")
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    if name in _SUBMODULES:
+        return importlib.import_module(f"smc_envs.{name}")
+    raise AttributeError(f"module 'smc_envs' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY) | set(_SUBMODULES))
 
 
 def registered_ids() -> list[str]:
@@ -28,9 +57,20 @@ def registered_ids() -> list[str]:
     return [env_id for name in TASKS for env_id in (f"SMC/{name}-v0", f"SMC/{name}Bandit-v0")]
 
 
+_EPISODE_LENGTH_WRAPPER = WrapperSpec(
+    name=EpisodeLengthFromTimeLimit.__name__,
+    entry_point=f"{EpisodeLengthFromTimeLimit.__module__}:{EpisodeLengthFromTimeLimit.__name__}",
+    kwargs={},
+)
+
 for _name, (_entry_point, _steps) in TASKS.items():
     if f"SMC/{_name}-v0" not in registry:
-        register(id=f"SMC/{_name}-v0", entry_point=_entry_point, max_episode_steps=_steps)
+        register(
+            id=f"SMC/{_name}-v0",
+            entry_point=_entry_point,
+            max_episode_steps=_steps,
+            additional_wrappers=(_EPISODE_LENGTH_WRAPPER,),
+        )
         register(
             id=f"SMC/{_name}Bandit-v0",
             entry_point="smc_envs.bandit:BanditEnv",

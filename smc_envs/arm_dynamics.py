@@ -9,7 +9,7 @@ import numpy as np
 
 from gymnasium.utils import EzPickle
 
-from smc_envs.base import SMCMujocoEnv
+from smc_envs.base import SMCMujocoEnv, safe_norm
 
 DEFAULT_CAMERA_CONFIG = {"distance": 2.2, "azimuth": 90.0, "elevation": -5.0, "lookat": np.array([0.0, 0.0, 0.7])}
 JOINTS = ("shoulder", "elbow", "wrist")
@@ -39,6 +39,11 @@ class ArmDynamicsEnv(SMCMujocoEnv):
     Links: upper arm 0.30 m / 0.8 kg, forearm 0.25 m / 0.6 kg, hand 0.15 m / 0.3 kg; joint
     angles are 0 when the arm hangs straight down and limited to +-2.6 rad.
 
+    The picture above shows the arm 0.6 s (12 steps) into an episode under a constant random
+    torque, swung up from where every episode starts, hanging straight down. The translucent
+    green sphere marks the target: where the fingertip is when the joints are at the target
+    angles (a marker without physics; the task error is measured in joint space).
+
     ## Action Space
     `Box(-1, 1, (3,), float32)`: normalised joint torques. Action `a_i` applies
     `a_i * max_torque_i` with maximum torques of 10, 4 and 1.5 N m (shoulder, elbow, wrist;
@@ -54,6 +59,12 @@ class ArmDynamicsEnv(SMCMujocoEnv):
     `obs_mode="state"` (default): `Box(-inf, inf, (9 + distractor_dims,), float64)`.
     `obs_mode="pixels"`: the `observer` camera image, `Box(0, 255, (height, width, 3), uint8)`.
     `obs_mode="dict"`: both, under the keys `"state"` and `"pixels"`.
+    `obs_mode="goal"`: a gymnasium-robotics `GoalEnv`-style `Dict` for goal relabelling
+    (SB3's `HerReplayBuffer`): `"observation"` the state without the target (joint angles,
+    velocities, distractors: `(6 + distractor_dims,)`), `"achieved_goal"` the joint angles
+    `(3,)`, `"desired_goal"` the target joint angles `(3,)`; see Rewards for its reward.
+
+    ![The 64x64 pixel observation at the start of an episode, shown 4x](../images/arm_dynamics_observation.png)
 
     | Num | Observation | Unit |
     |-----|-------------|------|
@@ -64,7 +75,9 @@ class ArmDynamicsEnv(SMCMujocoEnv):
 
     Distractors are independent standard-normal noise each step (`distractor_type="noise"`)
     or slowly drifting mean-reverting random walks (`"drift"`: `x <- 0.98 x + 0.05 eps`).
-    `env.unwrapped.observation_structure` gives the slices.
+    `env.unwrapped.observation_structure` gives, as in Gymnasium's v5 MuJoCo envs, the
+    number of elements of each part (`{"qpos": 3, "qvel": 3, "target": 3, "distractors": d}`);
+    `env.unwrapped.observation_slices` gives where each part lies in the state vector.
 
     ## Rewards
     With `reward_mode="dense"` (default), on the state after the step and the clipped action:
@@ -74,8 +87,20 @@ class ArmDynamicsEnv(SMCMujocoEnv):
     with `w_dist = reward_dist_weight` (1.0), `w_vel = reward_vel_weight` (0.01) and
     `w_ctrl = reward_ctrl_weight` (0.01); `info` has them as `reward_dist`, `reward_vel`,
     `reward_ctrl`. `reward_mode="terminal"` gives `-task_error` on the last step of the
-    episode (step `episode_steps`) and 0 before, as `reward_terminal`;
-    `reward_mode="qualitative"` gives the category on the last step, as `reward_qualitative`.
+    episode and 0 before, as `reward_terminal`; `reward_mode="qualitative"` gives the category
+    on the last step, as `reward_qualitative`. The last step is the episode's length however
+    it is set: `gymnasium.make(..., max_episode_steps=N)` (the task learns `N` from its
+    `TimeLimit` at every reset), `episode_steps=N`, or the registered 100 steps.
+
+    With `obs_mode="goal"` the reward is the distance term alone,
+    `reward = -w_dist * ||achieved_goal - desired_goal||` (`info["reward_dist"]`), and
+    `env.unwrapped.compute_reward(achieved_goal, desired_goal, info)` computes it, vectorised
+    over batches of goals, from the goals only (SB3's `HerReplayBuffer` passes empty infos
+    unless `copy_info_dict=True`): so a relabelled goal gets exactly the reward the step
+    would have had. The velocity and effort terms are left out there; `task_cost` is still
+    minus the full dense reward. `compute_terminated` is `info["sim_unstable"]` (no goal ends
+    an episode), `compute_truncated` is False (the `TimeLimit` truncates). Goal mode needs
+    `reward_mode="dense"`.
 
     `task_error` is `||q - q_target||` in radians. `qualitative_reward` is 3 (excellent) at
     most 0.05 rad, 2 (good) at most 0.15 rad, 1 (fair) at most 0.4 rad, else 0 (bad).
@@ -84,8 +109,11 @@ class ArmDynamicsEnv(SMCMujocoEnv):
 
     ## Starting State
     The arm hangs straight down: joint angles and velocities are uniform in
-    `[-reset_noise_scale, reset_noise_scale]` (0.01). The target joint angles are uniform in
-    `[-target_range, target_range]` (1.0 rad) per joint. `dt = frame_skip * timestep = 5 * 0.01 s`.
+    `[-reset_noise_scale, reset_noise_scale]` (0.01), so `reset_noise_scale=0` starts the arm
+    at exactly the same state for every seed. The target joint angles are the task's goal and
+    are drawn whatever the noise scale (as Gymnasium's `Reacher-v5` draws its target): uniform
+    in `[-target_range, target_range]` (1.0 rad) per joint; `options={"target": ...}` fixes
+    them. `dt = frame_skip * timestep = 5 * 0.01 s`.
 
     Perturbations (`reset(options={...})`; each a number, in effect from the start, or
     `{"value": v, "start_step": k}`, in effect from the k-th step on):
@@ -108,9 +136,20 @@ class ArmDynamicsEnv(SMCMujocoEnv):
     ## Arguments
     ## Version History
     - v0: first version.
+    - v0, changed 2026-12-15 (unreleased, so the id stays v0): the terminal and qualitative
+      rewards come on the last step of every episode however its length is set
+      (`max_episode_steps` of `gymnasium.make`; before, only at `episode_steps`, so other
+      lengths got 0 for the whole episode); `episode_steps` defaults to None (follow the
+      `TimeLimit`) and an explicit value must agree with it; `task_cost` has a zero, not a NaN,
+      gradient at the target (same values); a wrong action shape raises Gymnasium's
+      "Action dimension mismatch" error; `observation_structure` counts elements as in
+      Gymnasium v5, the slices moved to `observation_slices`; `obs_mode="goal"` added;
+      `render_mode="human"` without a display raises at construction.
     """
 
-    obs_modes = ("state", "pixels", "dict")
+    obs_modes = ("state", "pixels", "dict", "goal")
+    goal_parts = ("qpos", "target")  # achieved goal: the joint angles; desired goal: the target
+    default_episode_steps = 100
     perturbations = {
         "payload_mass": "point mass (kg) at the hand",
         "damping_scale": "factor on every joint's damping",
@@ -130,7 +169,7 @@ class ArmDynamicsEnv(SMCMujocoEnv):
         frame_skip: int = 5,
         obs_mode: str = "state",
         reward_mode: str = "dense",
-        episode_steps: int = 100,
+        episode_steps: int | None = None,
         reward_dist_weight: float = 1.0,
         reward_vel_weight: float = 0.01,
         reward_ctrl_weight: float = 0.01,
@@ -149,16 +188,18 @@ class ArmDynamicsEnv(SMCMujocoEnv):
         Args:
             xml_file: MJCF model; a bare name is looked up in `smc_envs/assets/`.
             frame_skip: MuJoCo steps (0.01 s each) per control step.
-            obs_mode: `"state"`, `"pixels"` or `"dict"`.
+            obs_mode: `"state"`, `"pixels"`, `"dict"` or `"goal"` (a `GoalEnv`-style dict).
             reward_mode: `"dense"`, `"terminal"` or `"qualitative"`.
-            episode_steps: control steps per episode, for the terminal reward (match `max_episode_steps`).
+            episode_steps: control steps per episode, where the terminal reward comes (None: the
+                `max_episode_steps` of the `TimeLimit` from `gymnasium.make`, else 100; an
+                explicit value must equal that `max_episode_steps`).
             reward_dist_weight: weight of the joint-space distance to the target.
             reward_vel_weight: weight of the squared joint velocity.
             reward_ctrl_weight: weight of the squared normalised torque.
             target_range: targets are uniform in [-target_range, target_range] rad per joint.
             distractor_dims: number of task-irrelevant signals appended to the observation.
             distractor_type: `"noise"` (i.i.d. normal) or `"drift"` (slow random walk).
-            reset_noise_scale: half-width of the uniform noise on the initial angles and velocities.
+            reset_noise_scale: half-width of the uniform noise on the initial angles and velocities (0: the same start for every seed).
             render_mode: `"human"`, `"rgb_array"`, `"depth_array"`, `"rgbd_tuple"` or None.
             width: image width (default 64 for pixel observations, else 480).
             height: image height (default 64 for pixel observations, else 480).
@@ -176,8 +217,7 @@ class ArmDynamicsEnv(SMCMujocoEnv):
         self.target_range = float(target_range)
         self.distractor_dims = int(distractor_dims)
         self.distractor_type = distractor_type
-        self.state_dim = 9 + self.distractor_dims
-        self.observation_structure = {"qpos": slice(0, 3), "qvel": slice(3, 6), "target": slice(6, 9), "distractors": slice(9, self.state_dim)}
+        self.observation_structure = {"qpos": 3, "qvel": 3, "target": 3, "distractors": self.distractor_dims}
         SMCMujocoEnv.__init__(
             self,
             xml_file=xml_file,
@@ -255,13 +295,15 @@ class ArmDynamicsEnv(SMCMujocoEnv):
         return np.concatenate((qpos, qvel, self._target, self._distractors))
 
     def dense_reward_terms(self, obs: Any, action: Any, next_obs: Any) -> dict[str, Any]:
-        offset = next_obs[..., 0:3] - next_obs[..., 6:9]
         velocity = next_obs[..., 3:6]
         return {
-            "dist": -self.reward_dist_weight * ((offset**2).sum(-1)) ** 0.5,
+            **self.goal_reward_terms(next_obs[..., 0:3], next_obs[..., 6:9]),
             "vel": -self.reward_vel_weight * (velocity**2).sum(-1),
             "ctrl": -self.reward_ctrl_weight * (action**2).sum(-1),
         }
+
+    def goal_reward_terms(self, achieved_goal: Any, desired_goal: Any) -> dict[str, Any]:
+        return {"dist": -self.reward_dist_weight * safe_norm(achieved_goal - desired_goal)}
 
     def _task_error(self, state: np.ndarray) -> float:
         offset = state[0:3] - state[6:9]

@@ -6,6 +6,7 @@ import math
 from collections import deque
 from typing import Any
 
+import mujoco
 import numpy as np
 from gymnasium.utils import EzPickle
 
@@ -33,7 +34,8 @@ class BallBalanceEnv(SMCMujocoEnv):
     The ball rolls without slipping (modelled by its slide joint's armature, 2/5 of its mass,
     so it accelerates at 5/7 g sin(angle)); the human's hand is a vertical spring-damper on
     the plank's far end (500 N/m, 25 N s/m) that yields horizontally; a force sensor at the
-    robot's wrist reads the load the gripper carries.
+    robot's wrist reads the load the gripper carries. The green post on the plank marks the
+    set-point; it moves when the set-point changes.
 
     Human partner models (`human=`):
     - `"passive"`: holds its end at rest height with tremor, an AR(1) process
@@ -63,6 +65,13 @@ class BallBalanceEnv(SMCMujocoEnv):
     `obs_mode="pixels"`: the `observer` camera image, `Box(0, 255, (height, width, 3), uint8)`.
     `obs_mode="dict"`: both, under `"state"` and `"pixels"`.
 
+    ![The 64x64 pixel observation at the start of an episode, shown 4x](../images/ball_balance_observation.png)
+
+    The pixel observation (64x64 by default, above at 4x) frames the plank from above its front
+    edge so that what the task is about reads at that size: the ball is drawn there at 9 cm
+    (its 5 cm physical size plus a marker in geom group 3, which only pixel observations
+    show) and the set-point is the green post on the plank.
+
     | Num | Observation | Unit |
     |-----|-------------|------|
     | 0 | ball position along the plank (0 = centre, + toward the human) | m |
@@ -83,17 +92,29 @@ class BallBalanceEnv(SMCMujocoEnv):
     with `w_alive = reward_alive_weight` (1.0), `w_dist = reward_dist_weight` (2.0),
     `w_ctrl = reward_ctrl_weight` (0.01); `info` has them as `reward_alive`, `reward_dist`,
     `reward_ctrl`. `reward_mode="terminal"` gives `-task_error` on the last step,
-    `"qualitative"` the category.
+    `"qualitative"` the category. The last step is the episode's length however it is set:
+    `gymnasium.make(..., max_episode_steps=N)` (the task learns `N` from its `TimeLimit` at
+    every reset), `episode_steps=N`, or the registered 300 steps.
+
+    `env.unwrapped.observation_structure` gives, as in Gymnasium's v5 MuJoCo envs, the number of
+    elements of each part (1 each, in the order of the table); `observation_slices` where they lie.
 
     `task_error` is `|ball - setpoint|` in metres. `qualitative_reward` is 3 (excellent) at most
     0.05 m, 2 (good) at most 0.1 m, 1 (fair) at most 0.2 m, else 0. `is_success` is true
     once the ball has stayed within 0.05 m of the set-point for 10 steps (1 s).
 
     ## Starting State
-    Both ends at rest height (1 m), the plank level, the ball at rest uniform in +-0.2 m of
-    the centre, the set-point uniform in +-0.3 m; a new set-point every `setpoint_interval`
-    steps (100; 50 for the noisy human). `reset_noise_scale` (0.0) adds uniform noise to the
-    ball velocity. `dt = frame_skip * timestep = 5 * 0.02 s`.
+    The ball at rest at a position uniform in `[-reset_noise_scale, reset_noise_scale]` (0.2 m)
+    of the plank's centre; the robot's and the human's ends at rest in static equilibrium: the
+    robot's servo and the human's hand, springs around rest height (1 m), already carry the
+    plank and the ball, so the ends start about 1 cm below rest height and the wrist force
+    reads the load from the first observation. With `reset_noise_scale=0` the physical start
+    is the same for every seed. The set-point is the task's goal and is drawn whatever the
+    noise scale (as Gymnasium's `Reacher-v5` draws its target): uniform in
+    +-`setpoint_range` (0.3 m); `options={"setpoint": s}` fixes it (with `reset_noise_scale=0`
+    the whole first observation is then the same for every seed). A new set-point comes
+    every `setpoint_interval` steps (100; 50 for the noisy human), never on the episode's
+    last step. `dt = frame_skip * timestep = 5 * 0.02 s`.
 
     Perturbations (`reset(options={...})`; a number from the start, or
     `{"value": v, "start_step": k}` from the k-th step on):
@@ -115,6 +136,25 @@ class BallBalanceEnv(SMCMujocoEnv):
     ## Arguments
     ## Version History
     - v0: first version.
+    - v0, changed 2026-12-15 (unreleased, so the id stays v0):
+      - the set-point is never redrawn on the episode's last step (before, a new one was
+        drawn whenever the step count was a multiple of `setpoint_interval`, step 300
+        included, so the final reward, `task_error` and `is_success`, and with them the
+        bandit's terminal reward, measured a set-point nobody saw);
+      - the terminal and qualitative rewards come on the last step however the episode's
+        length is set (before, only at `episode_steps`); `episode_steps` defaults to None;
+      - `reset_noise_scale` now scales the ball's start position (default 0.2, the same
+        +-0.2 m distribution as before) and the ball starts at rest (before: the position
+        was drawn regardless and `reset_noise_scale`, default 0, was the ball's velocity
+        noise), so `reset_noise_scale=0` gives the same start for every seed; seeded starts
+        differ from before (one random draw fewer);
+      - the rig starts in static equilibrium (before: level at rest height, in free fall for
+        the first instant, the wrist force reading 0 and then jumping to the load);
+      - the set-point is drawn (a green post on the plank), the pixel observation's camera
+        frames the plank and shows the ball larger;
+      - Gymnasium v5 conventions: "Action dimension mismatch" errors, `observation_structure`
+        counts elements (slices in `observation_slices`), `render_mode="human"` without a
+        display raises at construction.
     """
 
     obs_modes = ("state", "pixels", "dict")
@@ -128,8 +168,9 @@ class BallBalanceEnv(SMCMujocoEnv):
     success_hold_steps = 10
     perturbed_model_fields = ("body_mass", "dof_armature", "dof_damping")
     task_error_unit = "m"
+    observation_geom_groups = (3,)  # the enlarged ball marker
     action_dim = 1
-    state_dim = 9
+    default_episode_steps = 300
 
     def __init__(
         self,
@@ -137,7 +178,7 @@ class BallBalanceEnv(SMCMujocoEnv):
         frame_skip: int = 5,
         obs_mode: str = "state",
         reward_mode: str = "dense",
-        episode_steps: int = 300,
+        episode_steps: int | None = None,
         human: str = "passive",
         reward_alive_weight: float = 1.0,
         reward_dist_weight: float = 2.0,
@@ -149,7 +190,7 @@ class BallBalanceEnv(SMCMujocoEnv):
         setpoint_interval: int | None = None,
         reaction_delay: int = 3,
         tremor_std: float = 0.002,
-        reset_noise_scale: float = 0.0,
+        reset_noise_scale: float = 0.2,
         render_mode: str | None = None,
         width: int | None = None,
         height: int | None = None,
@@ -163,7 +204,9 @@ class BallBalanceEnv(SMCMujocoEnv):
             frame_skip: MuJoCo steps (0.02 s each) per control step.
             obs_mode: `"state"`, `"pixels"` or `"dict"`.
             reward_mode: `"dense"`, `"terminal"` or `"qualitative"`.
-            episode_steps: control steps per episode, for the terminal reward (match `max_episode_steps`).
+            episode_steps: control steps per episode, where the terminal reward comes (None: the
+                `max_episode_steps` of the `TimeLimit` from `gymnasium.make`, else 300; an
+                explicit value must equal that `max_episode_steps`).
             human: partner model, `"passive"`, `"cooperative"` or `"noisy"`.
             reward_alive_weight: reward per step while the ball is on the plank.
             reward_dist_weight: weight of the ball's distance to the set-point.
@@ -175,7 +218,7 @@ class BallBalanceEnv(SMCMujocoEnv):
             setpoint_interval: steps between set-point changes (None: 100, 50 for the noisy human).
             reaction_delay: steps of delay of the cooperative human's perception.
             tremor_std: standard deviation of the human's tremor innovation (m).
-            reset_noise_scale: half-width of uniform noise on the ball's initial velocity (m/s).
+            reset_noise_scale: half-width of the ball's uniform start position around the centre (m, < 0.5; 0: the same start for every seed).
             render_mode: `"human"`, `"rgb_array"`, `"depth_array"`, `"rgbd_tuple"` or None.
             width: image width (default 64 for pixel observations, else 480).
             height: image height (default 64 for pixel observations, else 480).
@@ -196,6 +239,8 @@ class BallBalanceEnv(SMCMujocoEnv):
             raise ValueError(f"reaction_delay must be an integer >= 0, got {reaction_delay!r}")
         if not tremor_std >= 0:
             raise ValueError(f"tremor_std must be >= 0, got {tremor_std!r}")
+        if not reset_noise_scale < PLANK_LENGTH / 2:
+            raise ValueError(f"reset_noise_scale (the ball's start range) must be < {PLANK_LENGTH / 2} m (half the plank), got {reset_noise_scale!r}")
         self.human = human
         self.reward_alive_weight = float(reward_alive_weight)
         self.reward_dist_weight = float(reward_dist_weight)
@@ -208,8 +253,8 @@ class BallBalanceEnv(SMCMujocoEnv):
         self.reaction_delay = int(reaction_delay)
         self.tremor_std = float(tremor_std)
         self.observation_structure = {
-            "ball_position": 0, "ball_velocity": 1, "plank_angle": 2, "plank_angular_velocity": 3,
-            "robot_height": 4, "human_height": 5, "wrist_force": 6, "setpoint": 7, "robot_velocity_command": 8,
+            "ball_position": 1, "ball_velocity": 1, "plank_angle": 1, "plank_angular_velocity": 1,
+            "robot_height": 1, "human_height": 1, "wrist_force": 1, "setpoint": 1, "robot_velocity_command": 1,
         }
         SMCMujocoEnv.__init__(
             self,
@@ -243,23 +288,30 @@ class BallBalanceEnv(SMCMujocoEnv):
         self._pitch_q = model.joint("plank_pitch").qposadr[0]
         self._pitch_v = model.joint("plank_pitch").dofadr[0]
         self._robot_q = model.joint("robot_lift").qposadr[0]
+        self._robot_v = model.joint("robot_lift").dofadr[0]
         self._robot_act = model.actuator("robot_lift").id
         self._robot_actadr = model.actuator_actadr[self._robot_act]
         self._human_act = model.actuator("human_lift").id
         self._ball_body = model.body("ball").id
+        self._setpoint_site = model.site("setpoint_marker").id
         self._wrist_site = model.site("wrist").id
         sensor = model.sensor("wrist_force")
         self._force_adr = slice(sensor.adr[0], sensor.adr[0] + 3)
         self._height_limit = float(model.actuator_actrange[self._robot_act, 1])
         self._control_dt = self.dt  # cached: the property reads the model on every call
+        # The braking bound's constants (see _safe_velocity): -1.5 dt and (1.5 dt)^2.
+        self._brake_offset, self._brake_square = -1.5 * self._control_dt, 2.25 * self._control_dt**2
+        self._human_step_size = HUMAN_MAX_SPEED * self._control_dt  # the most the human's target moves per step
         # Views of mjData's buffers (they live as long as self.data): one attribute access per step each.
         data = self.data
         self._qpos, self._qvel, self._act, self._ctrl = data.qpos, data.qvel, data.act, data.ctrl
-        self._xmat, self._sensors = data.site_xmat, data.sensordata
+        # The wrist site frame's axes' world z components, and the force sensor's 3 readings.
+        self._wrist_vertical = data.site_xmat[self._wrist_site, 6:9]
+        self._wrist_sensor = data.sensordata[self._force_adr]
         self._actuator_force, self._actuator_length = data.actuator_force, data.actuator_length
         # The height difference between the ends at which the plank reaches max_angle.
         self._max_height_gap = PLANK_LENGTH * np.sin(self.max_angle)
-        self._setpoint = 0.0
+        self._set_setpoint(0.0)
         self._velocity_command = 0.0
         self._human_target = 0.0
         self._human_intent = 0.0
@@ -267,14 +319,20 @@ class BallBalanceEnv(SMCMujocoEnv):
         self._human_hold: float | None = None
         self._seen: deque[tuple[float, float]] = deque(maxlen=self.reaction_delay + 1)
         self._safety = {"safety_accel": 0, "safety_angle": 0, "safety_height": 0}
+        # The nominal statics (ball at the centre): the start of every reset's equilibrium solve.
+        self._statics_jacobian = None
+        self._rest_configuration = (0.0, 0.0)
+        mujoco.mj_resetData(model, data)
+        self._settle()
+        self._rest_configuration = (float(data.qpos[self._robot_q]), float(data.qpos[self._pitch_q]))
+        mujoco.mj_resetData(model, data)
 
     def reset_model(self) -> None:
         rng = self.np_random
-        qpos, qvel = self.init_qpos.copy(), self.init_qvel.copy()
-        qpos[self._ball_q] = rng.uniform(-0.2, 0.2)
-        qvel[self._ball_v] = rng.uniform(-self._reset_noise_scale, self._reset_noise_scale)
-        self.set_state(qpos, qvel)
-        self._setpoint = rng.uniform(-self.setpoint_range, self.setpoint_range)
+        noise = self._reset_noise_scale
+        # mj_resetData has set qpos0 and zero velocities: the ball at rest at the centre, the rig at rest height.
+        self.data.qpos[self._ball_q] += rng.uniform(-noise, noise)
+        self._set_setpoint(rng.uniform(-self.setpoint_range, self.setpoint_range))
         self._velocity_command = 0.0
         self._human_target = 0.0
         self._human_intent = 0.0
@@ -290,11 +348,62 @@ class BallBalanceEnv(SMCMujocoEnv):
         if name == "setpoint":
             if abs(value) > self.setpoint_range:
                 raise ValueError(f"reset option 'setpoint' must be within +-{self.setpoint_range} m, got {value!r}")
-            self._setpoint = float(value)
+            self._set_setpoint(float(value))
         else:
             if abs(value) >= PLANK_LENGTH / 2:
                 raise ValueError(f"reset option 'ball_position' must be within +-{PLANK_LENGTH / 2} m, got {value!r}")
             self.data.qpos[self._ball_q] = float(value)
+
+    def _finish_reset(self) -> None:
+        self._settle()
+
+    def _settle(self) -> None:
+        """Put the rig in static equilibrium: the robot's servo and the human's hand already carry the load.
+
+        Both actuators are springs around their targets (rest height), so they carry the plank
+        only once it has sagged a little (about 1 cm). Starting level at rest height instead would
+        start in free fall: the wrist force would read 0 and jump to the load on the first step.
+        Solves for the robot's height and the plank's angle (the ball stays where it was put, at
+        rest) until both accelerate by less than 1e-9 m/s^2 (rad/s^2): the chord method (Newton's
+        with a fixed Jacobian of the accelerations) from the nominal equilibrium, with the
+        nominal Jacobian, taken again where a step does not shrink the residual 100-fold (a
+        heavy ball). Deterministic: the result depends on the model and the ball only.
+        """
+        model, data = self.model, self.data
+        qpos, qacc = data.qpos, data.qacc
+        robot_q, pitch_q, robot_v, pitch_v = self._robot_q, self._pitch_q, self._robot_v, self._pitch_v
+        qpos[robot_q], qpos[pitch_q] = self._rest_configuration
+        mujoco.mj_forward(model, data)
+        residual = (qacc[robot_v], qacc[pitch_v])
+        jacobian = self._statics_jacobian
+        for _ in range(30):
+            size = max(abs(residual[0]), abs(residual[1]))
+            if size < 1e-9:
+                return
+            if jacobian is None:
+                jacobian = self._statics_jacobian_here(residual)
+                if self._statics_jacobian is None:
+                    self._statics_jacobian = jacobian  # the nominal one, from _setup_task
+            (a, b), (c, d) = jacobian
+            determinant = a * d - b * c
+            qpos[robot_q] -= (d * residual[0] - b * residual[1]) / determinant
+            qpos[pitch_q] -= (a * residual[1] - c * residual[0]) / determinant
+            mujoco.mj_forward(model, data)
+            residual = (qacc[robot_v], qacc[pitch_v])
+            if max(abs(residual[0]), abs(residual[1])) > 0.01 * size:
+                jacobian = None  # too slow with this Jacobian: take it here
+
+    def _statics_jacobian_here(self, residual: tuple[float, float]) -> tuple[tuple[float, float], tuple[float, float]]:
+        """d(robot, pitch accelerations) / d(robot height, plank angle) by forward differences (mj_forward'ed state)."""
+        qpos, qacc, step = self.data.qpos, self.data.qacc, 1e-6
+        columns = []
+        for coordinate in (self._robot_q, self._pitch_q):
+            qpos[coordinate] += step
+            mujoco.mj_forward(self.model, self.data)
+            columns.append(((qacc[self._robot_v] - residual[0]) / step, (qacc[self._pitch_v] - residual[1]) / step))
+            qpos[coordinate] -= step
+        (a, c), (b, d) = columns
+        return (a, b), (c, d)
 
     def _check_perturbation_value(self, name: str, value: Any) -> None:
         super()._check_perturbation_value(name, value)
@@ -319,8 +428,9 @@ class BallBalanceEnv(SMCMujocoEnv):
         """Advance the human model one control step and set its servo target."""
         rng = self.np_random
         self._tremor = 0.9 * self._tremor + self.tremor_std * rng.standard_normal()
-        ball, ball_velocity = float(self._qpos[self._ball_q]), float(self._qvel[self._ball_v])
-        self._seen.append((ball - self._setpoint, ball_velocity))  # a deque of reaction_delay + 1
+        if self.human == "cooperative":  # what it saw: a deque of reaction_delay + 1
+            ball, ball_velocity = float(self._qpos[self._ball_q]), float(self._qvel[self._ball_v])
+            self._seen.append((ball - self._setpoint, ball_velocity))
         if self._human_hold is not None:
             desired = self._human_hold
         elif self.human == "cooperative":
@@ -333,7 +443,7 @@ class BallBalanceEnv(SMCMujocoEnv):
         else:
             desired = 0.0
         desired = min(max(desired + self._tremor, -HUMAN_RANGE), HUMAN_RANGE)
-        step = HUMAN_MAX_SPEED * self._control_dt
+        step = self._human_step_size
         self._human_target += min(max(desired - self._human_target, -step), step)
         self._ctrl[self._human_act] = self._human_target
 
@@ -352,17 +462,16 @@ class BallBalanceEnv(SMCMujocoEnv):
         if velocity != requested:
             self._safety["safety_accel"] += 1
 
-        def fastest(room: float) -> float:
-            """Largest speed that can run one step and then brake within `room`."""
-            if room <= 0.0:
-                return 0.0
-            return accel * (-1.5 * dt + math.sqrt(2.25 * dt**2 + 2.0 * room / accel))
-
         target = float(self._act[self._robot_actadr])
         human, gap, limit = self._human_target, self._max_height_gap, self._height_limit
-        angle_up = fastest(human + gap - target) - HUMAN_MAX_SPEED
-        angle_down = fastest(target - (human - gap)) - HUMAN_MAX_SPEED
-        height_up, height_down = fastest(limit - target), fastest(target + limit)
+        # The largest speed that can run one control step and then brake within `room` at max_accel,
+        # for the room up and down to the angle limits and to the height limits.
+        offset, square = self._brake_offset, self._brake_square
+        rooms = (human + gap - target, target - (human - gap), limit - target, target + limit)
+        angle_up, angle_down, height_up, height_down = [
+            accel * (offset + math.sqrt(square + 2.0 * room / accel)) if room > 0.0 else 0.0 for room in rooms
+        ]
+        angle_up, angle_down = angle_up - HUMAN_MAX_SPEED, angle_down - HUMAN_MAX_SPEED
         bounded = min(max(velocity, -min(angle_down, height_down)), min(angle_up, height_up))
         if bounded != velocity:
             near_height = min(height_up, height_down) < min(angle_up, angle_down)
@@ -374,11 +483,18 @@ class BallBalanceEnv(SMCMujocoEnv):
         velocity = self._safe_velocity(float(action[0]) * self.max_speed)
         self._velocity_command = velocity
         self._ctrl[self._robot_act] = velocity  # the servo integrates m/s into its target
-        self.do_simulation(self._ctrl, self.frame_skip)
+        mujoco.mj_step(self.model, self.data, nstep=self.frame_skip)  # the controls are set in data.ctrl already
 
     def _after_simulation(self) -> None:
-        if self._step_count % self.setpoint_interval == 0:
-            self._setpoint = self.np_random.uniform(-self.setpoint_range, self.setpoint_range)
+        # A new set-point every setpoint_interval steps, never on the episode's last step: the
+        # last reward, task_error and is_success measure the set-point the robot was working to.
+        if self._step_count % self.setpoint_interval == 0 and self._step_count != self._final_step:
+            self._set_setpoint(self.np_random.uniform(-self.setpoint_range, self.setpoint_range))
+
+    def _set_setpoint(self, setpoint: float) -> None:
+        """Change the set-point and move its marker on the plank (plank frame: x = 0.5 m + set-point)."""
+        self._setpoint = setpoint
+        self.model.site_pos[self._setpoint_site, 0] = PLANK_LENGTH / 2 + setpoint
 
     # ---- observations and rewards --------------------------------------------------------------
     def _wrist_force(self) -> float:
@@ -388,8 +504,7 @@ class BallBalanceEnv(SMCMujocoEnv):
         from the subtree's motion and external forces; the human's hand acts through an
         actuator (a generalised force), which the sensor does not see, so it is subtracted.
         """
-        vertical = self._xmat[self._wrist_site, 6:9]  # the site frame's axes, world z components
-        supported = vertical @ self._sensors[self._force_adr]
+        supported = self._wrist_vertical @ self._wrist_sensor
         return float(supported - self._actuator_force[self._human_act])
 
     def _state_obs(self) -> np.ndarray:
@@ -400,11 +515,14 @@ class BallBalanceEnv(SMCMujocoEnv):
         ])
 
     def dense_reward_terms(self, obs: Any, action: Any, next_obs: Any) -> dict[str, Any]:
-        ball, setpoint = next_obs[..., 0], next_obs[..., 7]
+        if next_obs.ndim == 1:  # one transition (step): plain indexing gives scalars, not 0-d arrays (faster)
+            ball, setpoint, push = next_obs[0], next_obs[7], action[0]
+        else:
+            ball, setpoint, push = next_obs[..., 0], next_obs[..., 7], action[..., 0]
         return {
             "alive": self.reward_alive_weight * (abs(ball) <= PLANK_LENGTH / 2),
             "dist": -self.reward_dist_weight * abs(ball - setpoint),
-            "ctrl": -self.reward_ctrl_weight * (action**2).sum(-1),
+            "ctrl": -self.reward_ctrl_weight * push**2,  # the one action element: no reduction
         }
 
     def _task_error(self, state: np.ndarray) -> float:

@@ -41,7 +41,8 @@ class BanditEnv(gym.Env, EzPickle):
 
     Args:
         task: the episodic task, as `"module:Class"` or a class.
-        horizon: trajectory length T (default: the task's `episode_steps`).
+        horizon: trajectory length T (default: `episode_steps` if given, else the task's
+            `default_episode_steps`, the length of its episodic id).
         reward_mode: passed to the task (default `"terminal"`). The bandit reward is the
             sum of the task's rewards over the rollout, which in `"terminal"` and
             `"qualitative"` mode is the terminal reward and in `"dense"` mode the return.
@@ -68,9 +69,12 @@ class BanditEnv(gym.Env, EzPickle):
         task_cls = load_task_class(task)
         if horizon is not None and not (isinstance(horizon, (int, np.integer)) and horizon >= 1):
             raise ValueError(f"horizon must be an integer >= 1 or None, got {horizon!r}")
-        if horizon is not None:
-            task_kwargs["episode_steps"] = int(horizon)
-        self.task = task_cls(reward_mode=reward_mode, **task_kwargs)
+        episode_steps = task_kwargs.pop("episode_steps", None)
+        if horizon is not None and episode_steps is not None and episode_steps != horizon:
+            raise ValueError(f"horizon={horizon!r} and episode_steps={episode_steps!r} disagree; give one of them (the trajectory length)")
+        horizon = horizon if horizon is not None else episode_steps
+        # The task knows the rollout's length, so its terminal reward comes on the rollout's last step.
+        self.task = task_cls(reward_mode=reward_mode, episode_steps=horizon, **task_kwargs)
         self.horizon = self.task.episode_steps
         self.record_rollout = bool(record_rollout)
         inner = self.task.action_space
@@ -104,7 +108,8 @@ class BanditEnv(gym.Env, EzPickle):
         except (TypeError, ValueError) as error:
             raise ValueError(f"action must be a numeric trajectory of shape {self.action_space.shape}") from error
         if trajectory.shape != self.action_space.shape:
-            raise ValueError(f"action has shape {trajectory.shape}; expected a trajectory of shape {self.action_space.shape} (horizon, action_dim)")
+            raise ValueError(f"Action dimension mismatch. Expected {self.action_space.shape}, found {trajectory.shape}: "
+                             f"the bandit's action is a whole trajectory of shape (horizon, action_dim) = {self.action_space.shape}")
         if not np.isfinite(trajectory).all():
             raise ValueError("action trajectory contains NaN or infinite values; expected finite values in [-1, 1]")
 

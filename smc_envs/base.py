@@ -4,7 +4,9 @@
 `EzPickle`) and adds, once for every task, what tasks.md asks of all of them:
 
 - observation modes (`"state"`, `"pixels"`, `"features"` where the task defines them,
-  `"dict"` combining them) and reward modes (`"dense"`, `"terminal"`, `"qualitative"`);
+  `"dict"` combining them, `"goal"` for goal-reaching tasks: a gymnasium-robotics
+  `GoalEnv`-style dict with `compute_reward`) and reward modes (`"dense"`, `"terminal"`,
+  `"qualitative"`), the last step of an episode known however its length is set;
 - the `info` contract: `reward_<term>` entries that sum exactly to the reward,
   `is_success`, `task_error`, `qualitative_reward`, `task_state`, `sim_unstable`;
 - action checking (wrong shape or non-finite values raise, out-of-range values are clipped);
@@ -14,6 +16,9 @@
   the dense reward, and the current `goal`.
 
 A task subclass supplies the physics-specific pieces (see the "task hooks" section).
+
+Importing this module routes MuJoCo's warnings to Python's `warnings` (category
+`MujocoWarning`) instead of the file `MUJOCO_LOG.TXT` in the working directory.
 """
 
 from __future__ import annotations
@@ -21,19 +26,23 @@ from __future__ import annotations
 import inspect
 import math
 import os
-from typing import Any, ClassVar
+import sys
+import warnings
+from typing import TYPE_CHECKING, Any, Callable, ClassVar
 
 import mujoco
 import numpy as np
-import torch
 import gymnasium as gym
 from gymnasium import spaces
 from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
 from gymnasium.utils import EzPickle
 
+if TYPE_CHECKING:  # torch is imported when task_cost is first called, not with the package
+    import torch
+
 ASSETS_DIR = os.path.join(os.path.dirname(__file__), "assets")
 
-OBS_MODES_ALL = ("state", "features", "pixels", "dict")
+OBS_MODES_ALL = ("state", "features", "pixels", "dict", "goal")
 REWARD_MODES = ("dense", "terminal", "qualitative")
 QUALITATIVE_LABELS = ("bad", "fair", "good", "excellent")
 # Warnings MuJoCo counts when the integration blows up (it then resets mjData itself).
@@ -41,6 +50,39 @@ _BADQACC, _BADQPOS, _BADQVEL = (int(w) for w in (mujoco.mjtWarning.mjWARN_BADQAC
 
 # Rendering arguments passed through to Gymnasium's MujocoEnv.
 RENDER_KWARGS = ("camera_id", "camera_name", "default_camera_config", "max_geom", "visual_options")
+
+
+class MujocoWarning(UserWarning):
+    """A warning MuJoCo raised (e.g. an unstable simulation); by default MuJoCo writes these to MUJOCO_LOG.TXT."""
+
+
+def _warn_from_mujoco(message: str) -> None:
+    warnings.warn(f"MuJoCo: {message}", MujocoWarning, stacklevel=2)
+
+
+# Once per process, when the first SMC task module loads: MuJoCo's own handler would print the
+# message and append it to MUJOCO_LOG.TXT in the user's working directory. mjData's warning
+# counters (which the instability check reads) are updated by MuJoCo before it calls the handler.
+mujoco.set_mju_user_warning(_warn_from_mujoco)
+
+
+def human_render_unavailable() -> str | None:
+    """Why `render_mode="human"` cannot open a window here, or None when it may (checked before GLFW is touched)."""
+    backend = os.environ.get("MUJOCO_GL", "").lower()
+    if backend in ("egl", "osmesa"):
+        return f"MUJOCO_GL={backend} selects headless (offscreen) rendering"
+    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        return "there is no display (neither DISPLAY nor WAYLAND_DISPLAY is set)"
+    return None
+
+
+def safe_norm(vector: Any) -> Any:
+    """Euclidean norm over the last axis, for numpy and torch, with a zero (not NaN) gradient at 0.
+
+    Equal, bit for bit, to `((vector**2).sum(-1)) ** 0.5` wherever the norm is not 0.
+    """
+    squared = (vector**2).sum(-1)
+    return (squared + (squared == 0)) ** 0.5 * (squared != 0)
 
 
 def resolve_asset_path(xml_file: str) -> str:
@@ -61,10 +103,8 @@ def qualitative_category(task_error: float, thresholds: tuple[float, float, floa
 
     `thresholds` are the upper error bounds of excellent, good and fair, increasing.
     """
-    for category, bound in zip((3, 2, 1), thresholds):
-        if task_error <= bound:
-            return category
-    return 0
+    excellent, good, fair = thresholds
+    return 3 if task_error <= excellent else 2 if task_error <= good else 1 if task_error <= fair else 0
 
 
 class SMCMujocoEnv(MujocoEnv, EzPickle):
@@ -81,8 +121,12 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
     qualitative_thresholds: ClassVar[tuple[float, float, float]] = (0.0, 0.0, 0.0)
     success_hold_steps: ClassVar[int] = 1
     observation_camera: ClassVar[str] = "observer"
+    observation_geom_groups: ClassVar[tuple[int, ...]] = ()  # geom groups drawn in pixel observations only (beyond 0-2)
     perturbed_model_fields: ClassVar[tuple[str, ...]] = ()  # model arrays restored on reset
     task_error_unit: ClassVar[str] = ""
+    default_episode_steps: ClassVar[int] = 1  # the length registered as max_episode_steps
+    # For obs_mode="goal": the observation_structure parts that are the achieved and the desired goal.
+    goal_parts: ClassVar[tuple[str, str] | None] = None
 
     def __init__(
         self,
@@ -91,7 +135,7 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
         frame_skip: int,
         obs_mode: str,
         reward_mode: str,
-        episode_steps: int,
+        episode_steps: int | None,
         reset_noise_scale: float,
         render_mode: str | None,
         width: int | None,
@@ -108,10 +152,19 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
             raise TypeError(f"{type(self).__name__} got unknown keyword argument(s) {unknown}; accepted: {accepted}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode={render_mode!r} is not accepted; accepted values: {self.metadata['render_modes']} or None")
+        if obs_mode == "goal" and reward_mode != "dense":
+            raise ValueError(f"obs_mode='goal' needs reward_mode='dense' (its reward is the dense reward's goal terms), "
+                             f"got reward_mode={reward_mode!r}; accepted values: ('dense',)")
+        if render_mode == "human":
+            reason = human_render_unavailable()
+            if reason is not None:
+                raise RuntimeError(f"render_mode='human' opens a window, which cannot work here: {reason}. "
+                                   "Use render_mode='rgb_array' (e.g. with gymnasium.wrappers.RecordVideo), "
+                                   "or run with a display and MUJOCO_GL unset or 'glfw'.")
         if not (isinstance(frame_skip, (int, np.integer)) and frame_skip >= 1):
             raise ValueError(f"frame_skip must be an integer >= 1, got {frame_skip!r}")
-        if not (isinstance(episode_steps, (int, np.integer)) and episode_steps >= 1):
-            raise ValueError(f"episode_steps must be an integer >= 1, got {episode_steps!r}")
+        if episode_steps is not None and not (isinstance(episode_steps, (int, np.integer)) and episode_steps >= 1):
+            raise ValueError(f"episode_steps must be an integer >= 1 or None, got {episode_steps!r}")
         if not reset_noise_scale >= 0:
             raise ValueError(f"reset_noise_scale must be >= 0, got {reset_noise_scale!r}")
         uses_pixels = obs_mode in ("pixels", "dict")
@@ -123,7 +176,9 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
 
         self.obs_mode = obs_mode
         self.reward_mode = reward_mode
-        self.episode_steps = int(episode_steps)
+        self._episode_steps_arg = None if episode_steps is None else int(episode_steps)
+        self._time_limit: int | None = None  # the TimeLimit's max_episode_steps, told by EpisodeLengthFromTimeLimit
+        self.state_dim = sum(self.observation_structure.values())
         self._reset_noise_scale = float(reset_noise_scale)
         self._obs_renderer: mujoco.Renderer | None = None
 
@@ -150,9 +205,11 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
             raise ValueError(f"xml_file {xml_file!r} lacks an element {type(self).__name__} needs: {error}") from error
 
         self._nominal_model = {name: getattr(self.model, name).copy() for name in self.perturbed_model_fields}
+        self._warning_counts = self.data.warning.number  # a view of mjData's counters (read every step)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(self.action_dim,), dtype=np.float32)
         self.observation_space = self._build_observation_space()
         self._step_count = 0
+        self._final_step = self.episode_steps
         self._success_streak = 0
         self._schedule: list[tuple[int, str, float]] = []
         self._perturbation_active = False
@@ -161,7 +218,9 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
 
     # ---- task hooks (override in a task) -----------------------------------------------
     action_dim: int = 0
-    state_dim: int = 0
+    # Gymnasium v5's meaning: part name -> number of elements of the state observation, in
+    # order (set by the task before SMCMujocoEnv.__init__; state_dim is their sum).
+    observation_structure: dict[str, int]
 
     def _setup_task(self) -> None:
         """Look up model ids, read nominal parameters. KeyErrors become a clear xml_file error."""
@@ -188,8 +247,16 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
     def dense_reward_terms(self, obs: Any, action: Any, next_obs: Any) -> dict[str, Any]:
         """Weighted, signed dense reward terms from state observations.
 
-        Written with arithmetic operators, `abs`, `.sum(-1)` and `.clip` only, so one
-        function serves numpy (one transition, in `step`) and torch (batched, in `task_cost`).
+        Written with arithmetic operators, `abs`, `.sum(-1)`, `.clip` and `safe_norm` only, so
+        one function serves numpy (one transition, in `step`) and torch (batched, in `task_cost`).
+        """
+        raise NotImplementedError
+
+    def goal_reward_terms(self, achieved_goal: Any, desired_goal: Any) -> dict[str, Any]:
+        """The dense reward terms that depend on the goal, from batched goals (tasks with goal_parts).
+
+        With obs_mode="goal" they are the whole reward (and `compute_reward`); `dense_reward_terms`
+        uses them too, so the goal terms are written once.
         """
         raise NotImplementedError
 
@@ -225,6 +292,9 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
         """Handle one of extra_reset_options (after reset_model)."""
         raise NotImplementedError
 
+    def _finish_reset(self) -> None:
+        """Last changes to the initial state, after the reset options and the perturbations due at step 0."""
+
     @property
     def goal(self) -> np.ndarray:
         """The current goal (target configuration, set-point) the task error is measured against."""
@@ -242,6 +312,15 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
         mujoco.mj_step(self.model, self.data, nstep=n_frames)
 
     # ---- observation ---------------------------------------------------------------------
+    @property
+    def observation_slices(self) -> dict[str, slice]:
+        """Where each part of `observation_structure` lies in the state observation."""
+        slices, start = {}, 0
+        for name, size in self.observation_structure.items():
+            slices[name] = slice(start, start + size)
+            start += size
+        return slices
+
     def _build_observation_space(self) -> spaces.Space:
         state_space = spaces.Box(-np.inf, np.inf, shape=(self.state_dim,), dtype=np.float64)
         pixel_space = spaces.Box(0, 255, shape=(self.height, self.width, 3), dtype=np.uint8)
@@ -251,6 +330,9 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
             return pixel_space
         if self.obs_mode == "features":
             return spaces.Box(-np.inf, np.inf, shape=self._features_obs_shape(), dtype=np.float64)
+        if self.obs_mode == "goal":
+            sample = self._goal_obs(np.zeros(self.state_dim))
+            return spaces.Dict({key: spaces.Box(-np.inf, np.inf, shape=part.shape, dtype=np.float64) for key, part in sample.items()})
         parts = {"state": state_space, "pixels": pixel_space}
         if "features" in self.obs_modes:
             parts["features"] = spaces.Box(-np.inf, np.inf, shape=self._features_obs_shape(), dtype=np.float64)
@@ -259,13 +341,24 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
     def _features_obs_shape(self) -> tuple[int, ...]:
         raise NotImplementedError
 
+    def _goal_obs(self, state: np.ndarray) -> dict[str, np.ndarray]:
+        """The GoalEnv observation: the state without the desired goal, the achieved and the desired goal."""
+        slices = self.observation_slices
+        achieved, desired = (slices[name] for name in self.goal_parts)
+        rest = np.ones(self.state_dim, dtype=bool)
+        rest[desired] = False
+        return {"observation": state[rest], "achieved_goal": state[achieved].copy(), "desired_goal": state[desired].copy()}
+
     def _pixels(self) -> np.ndarray:
         """A camera image from `observation_camera`, rendered with a lean scene."""
         if self._obs_renderer is None:
             self._obs_renderer = mujoco.Renderer(self.model, self.height, self.width)
             for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION, mujoco.mjtRndFlag.mjRND_SKYBOX):
                 self._obs_renderer.scene.flags[flag] = 0
-        self._obs_renderer.update_scene(self.data, camera=self.observation_camera)
+            self._obs_scene_option = mujoco.MjvOption()
+            for group in self.observation_geom_groups:
+                self._obs_scene_option.geomgroup[group] = 1
+        self._obs_renderer.update_scene(self.data, camera=self.observation_camera, scene_option=self._obs_scene_option)
         return self._obs_renderer.render()
 
     def _get_obs(self, state: np.ndarray) -> Any:
@@ -275,6 +368,8 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
             return self._pixels()
         if self.obs_mode == "features":
             return self._features_obs()
+        if self.obs_mode == "goal":
+            return self._goal_obs(state)
         obs = {"state": state, "pixels": self._pixels()}
         if "features" in self.obs_modes:
             obs["features"] = self._features_obs()
@@ -288,20 +383,22 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
         except (TypeError, ValueError) as error:
             raise ValueError(f"action must be numeric with shape {self.action_space.shape}, got {action!r}") from error
         if action.shape != self.action_space.shape:
-            raise ValueError(f"action has shape {action.shape}; expected shape {self.action_space.shape}")
-        if not math.isfinite(action.sum()) and not np.isfinite(action).all():  # the sum is the fast check
+            raise ValueError(f"Action dimension mismatch. Expected {self.action_space.shape}, found {action.shape}: "
+                             f"{type(self).__name__} takes one action of shape {self.action_space.shape} per step, in [-1, 1]")
+        if not math.isfinite(action @ action) and not np.isfinite(action.ravel()).all():  # the dot product is the fast check
             raise ValueError(f"action contains NaN or infinite values: {action}; expected finite values in [-1, 1]")
         return np.minimum(np.maximum(action, -1.0), 1.0)
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         action = self._check_action(action)
-        self._apply_due_perturbations()
+        if self._schedule:
+            self._apply_due_perturbations()
         self._simulate(action)
         self._step_count += 1
 
         # MuJoCo resets mjData itself when the integration blows up (bad qacc/qpos/qvel) and
         # counts a warning; mj_resetData clears the counters, so any count means this episode.
-        counts = self.data.warning.number
+        counts = self._warning_counts
         unstable = bool(counts[_BADQACC] or counts[_BADQPOS] or counts[_BADQVEL])
         if unstable:
             state = self._last_state.copy()
@@ -311,16 +408,18 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
             state = self._state_obs()
             obs = self._get_obs(state)
 
-        error = self._task_error(state)
+        error = float(self._task_error(state))
         terminated = unstable or self._terminated(state)
-        final = terminated or self._step_count >= self.episode_steps
-        if self.reward_mode == "dense":
+        final = terminated or self._step_count == self._final_step
+        if self.obs_mode == "goal":  # a function of the goals alone, so that HER can recompute it
+            terms = self.goal_reward_terms(obs["achieved_goal"], obs["desired_goal"])
+        elif self.reward_mode == "dense":
             terms = self.dense_reward_terms(self._last_state, action, state)
         elif self.reward_mode == "terminal":
             terms = {"terminal": self._terminal_reward(error) if final else 0.0}
         else:
             terms = {"qualitative": float(qualitative_category(error, self.qualitative_thresholds)) if final else 0.0}
-        info = {f"reward_{name}": float(value) for name, value in terms.items()}
+        info = {"reward_" + name: float(value) for name, value in terms.items()}
         reward = sum(info.values())
 
         solved = not unstable and self._success_condition(state, error)
@@ -331,30 +430,60 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
             self.render()
         return obs, reward, bool(terminated), False, info
 
+    # ---- the episode's length --------------------------------------------------------------
+    @property
+    def episode_steps(self) -> int:
+        """Control steps per episode: the terminal reward comes on this step.
+
+        The `episode_steps` argument when given; else the `max_episode_steps` of the TimeLimit
+        that `gymnasium.make` put around the task (it tells the task through
+        `set_time_limit` at every reset); else the task's own `default_episode_steps`.
+        """
+        if self._episode_steps_arg is not None:
+            return self._episode_steps_arg
+        return self._time_limit if self._time_limit is not None else self.default_episode_steps
+
+    def set_time_limit(self, max_episode_steps: int | None) -> None:
+        """Record the episode length a TimeLimit wrapper enforces (None: no TimeLimit).
+
+        Raises a ValueError if an explicit `episode_steps` disagrees with it: the terminal
+        reward would otherwise come on a step that is not the episode's last.
+        """
+        explicit = self._episode_steps_arg
+        if max_episode_steps is not None and explicit is not None and explicit != max_episode_steps:
+            raise ValueError(
+                f"episode_steps={explicit} but the TimeLimit ends episodes after max_episode_steps={max_episode_steps}: "
+                "the terminal reward would not come on the last step. Give only max_episode_steps "
+                "(episode_steps=None follows it) or the same value to both."
+            )
+        self._time_limit = None if max_episode_steps is None else int(max_episode_steps)
+
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
         schedule, extra = self._parse_reset_options(options)
         gym.Env.reset(self, seed=seed)  # seeds self.np_random
+        self._step_count = 0
+        self._final_step = self.episode_steps  # read once per episode: the TimeLimit's length is set before reset
         self.reset_model_parameters()
         mujoco.mj_resetData(self.model, self.data)
         self.reset_model()
-        self._step_count = 0
         self._success_streak = 0
         self._schedule = schedule
         for name, value in extra.items():
             self._apply_reset_option(name, value)
         self._apply_due_perturbations()
-        mujoco.mj_forward(self.model, self.data)
+        self._finish_reset()
+        mujoco.mj_forward(self.model, self.data)  # sensors included: the first observation is physical
         self._last_state = self._state_obs()
         self._last_obs = self._get_obs(self._last_state)
         return self._last_obs, self._get_reset_info()
 
     def _get_reset_info(self) -> dict[str, Any]:
-        return self._common_info(self._last_state, self._task_error(self._last_state), False)
+        return self._common_info(self._last_state, float(self._task_error(self._last_state)), False)
 
     def _common_info(self, state: np.ndarray, error: float, unstable: bool) -> dict[str, Any]:
         info = {
             "is_success": self._success_streak >= self.success_hold_steps,
-            "task_error": float(error),
+            "task_error": error,
             "qualitative_reward": qualitative_category(error, self.qualitative_thresholds),
             "task_state": self._task_state(state),
             "sim_unstable": bool(unstable),
@@ -416,14 +545,62 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
             np.copyto(getattr(self.model, name), nominal)
         self._perturbation_active = False
 
+    # ---- the goal-conditioned interface (gymnasium-robotics GoalEnv) ---------------------------
+    # compute_reward / compute_terminated / compute_truncated exist only with obs_mode="goal":
+    # SB3 and gymnasium-robotics tools take any env that has compute_reward for a goal env.
+    def _goal_method(self, name: str) -> Callable[..., Any]:
+        if self.obs_mode != "goal":
+            raise AttributeError(f"{name} exists only with obs_mode='goal' (this env has obs_mode={self.obs_mode!r})")
+        return getattr(self, f"_{name}")
+
+    @property
+    def compute_reward(self) -> Callable[[Any, Any, Any], Any]:
+        """`compute_reward(achieved_goal, desired_goal, info)`, with obs_mode="goal" only (see `_compute_reward`)."""
+        return self._goal_method("compute_reward")
+
+    @property
+    def compute_terminated(self) -> Callable[[Any, Any, Any], Any]:
+        """`compute_terminated(achieved_goal, desired_goal, info)`, with obs_mode="goal" only."""
+        return self._goal_method("compute_terminated")
+
+    @property
+    def compute_truncated(self) -> Callable[[Any, Any, Any], Any]:
+        """`compute_truncated(achieved_goal, desired_goal, info)`, with obs_mode="goal" only."""
+        return self._goal_method("compute_truncated")
+
+    def _compute_reward(self, achieved_goal: Any, desired_goal: Any, info: Any) -> Any:
+        """The obs_mode="goal" reward for (possibly relabelled) goals: the goal terms of the dense reward.
+
+        A function of the goals alone (`info` is not read): SB3's HerReplayBuffer passes empty
+        infos unless `copy_info_dict=True`. Vectorised: goals of shape (..., goal_dim) give
+        rewards of shape (...); with the step's own goals it equals the step's reward exactly.
+        """
+        terms = self.goal_reward_terms(np.asarray(achieved_goal, dtype=np.float64), np.asarray(desired_goal, dtype=np.float64))
+        total = sum(terms.values())
+        return float(total) if np.ndim(total) == 0 else total
+
+    def _compute_terminated(self, achieved_goal: Any, desired_goal: Any, info: Any) -> Any:
+        """Termination for given goals: neither goal ends an episode; an unstable simulation does (`info["sim_unstable"]`)."""
+        if isinstance(info, dict):
+            return bool(info.get("sim_unstable", False))
+        return np.array([bool(entry.get("sim_unstable", False)) for entry in np.ravel(np.asarray(info, dtype=object))]).reshape(np.shape(info))
+
+    def _compute_truncated(self, achieved_goal: Any, desired_goal: Any, info: Any) -> Any:
+        """Truncation for given goals: never from the goals (the TimeLimit truncates)."""
+        if isinstance(info, dict):
+            return False
+        return np.zeros(np.shape(np.asarray(info, dtype=object)), dtype=bool)
+
     # ---- model-based contract --------------------------------------------------------------
     def task_cost(self, obs: torch.Tensor, action: torch.Tensor, next_obs: torch.Tensor) -> torch.Tensor:
         """Batched, differentiable cost of transitions: minus the dense reward.
 
         Takes state observations (the `"state"` part in dict mode) of shape (..., state_dim)
         and actions of shape (..., action_dim); returns shape (...). Actions are clipped
-        to [-1, 1] as `step` does.
+        to [-1, 1] as `step` does. The gradient is finite everywhere (the goal included).
         """
+        import torch  # here, not at module level: `import smc_envs` stays light
+
         obs, action, next_obs = (torch.as_tensor(x, dtype=torch.float64) for x in (obs, action, next_obs))
         terms = self.dense_reward_terms(obs, action.clip(-1.0, 1.0), next_obs)
         return -sum(terms.values())

@@ -17,7 +17,14 @@ from gymnasium.envs.mujoco.utils import check_mujoco_reset_state
 from gymnasium.utils.env_checker import check_env as gym_check_env, data_equivalence
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
+import smc_envs
 from conftest import ALL_IDS, BANDIT_IDS, EPISODIC_IDS
+
+# Goal-reaching tasks offer obs_mode="goal" (a GoalEnv-style dict): the suite runs over it too.
+GOAL_IDS = [env_id for env_id in EPISODIC_IDS if "goal" in smc_envs.bandit.load_task_class(gym.spec(env_id).entry_point).obs_modes]
+# (id, make kwargs): every registered id as registered, and every goal-reaching task in goal mode.
+VARIANTS = [(env_id, {}) for env_id in ALL_IDS] + [(env_id, {"obs_mode": "goal"}) for env_id in GOAL_IDS]
+VARIANT_IDS = [env_id + "".join(f"-{value}" for value in kwargs.values()) for env_id, kwargs in VARIANTS]
 
 # The only warnings Gymnasium's own test-suite tolerates from check_env.
 TOLERATED_WARNINGS = (
@@ -30,6 +37,11 @@ TOLERATED_WARNINGS = (
 def untolerated(caught: list[warnings.WarningMessage]) -> list[str]:
     messages = [str(w.message) for w in caught]
     return [m for m in messages if not any(t in m for t in TOLERATED_WARNINGS)]
+
+
+def all_finite(obs) -> bool:
+    parts = obs.values() if isinstance(obs, dict) else [obs]
+    return all(np.isfinite(part).all() for part in parts)
 
 
 def rollout(env: gym.Env, seed: int, steps: int) -> list[tuple]:
@@ -46,9 +58,9 @@ def rollout(env: gym.Env, seed: int, steps: int) -> list[tuple]:
     return records
 
 
-@pytest.mark.parametrize("env_id", ALL_IDS)
-def test_gymnasium_check_env(env_id):
-    env = gym.make(env_id).unwrapped
+@pytest.mark.parametrize("env_id, kwargs", VARIANTS, ids=VARIANT_IDS)
+def test_gymnasium_check_env(env_id, kwargs):
+    env = gym.make(env_id, **kwargs).unwrapped
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         gym_check_env(env, skip_render_check=True)
@@ -56,20 +68,22 @@ def test_gymnasium_check_env(env_id):
     env.close()
 
 
-@pytest.mark.parametrize("env_id", ALL_IDS)
-def test_passive_checker_silent(env_id):
+@pytest.mark.parametrize("env_id, kwargs", VARIANTS, ids=VARIANT_IDS)
+def test_passive_checker_silent(env_id, kwargs):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        env = gym.make(env_id)
+        env = gym.make(env_id, **kwargs)
         env.reset(seed=0)
         env.step(env.action_space.sample())
         env.close()
     assert [str(w.message) for w in caught] == []
 
 
-@pytest.mark.parametrize("env_id", ALL_IDS)
-def test_sb3_check_env(env_id):
-    env = gym.make(env_id)
+@pytest.mark.parametrize("env_id, kwargs", VARIANTS, ids=VARIANT_IDS)
+def test_sb3_check_env(env_id, kwargs):
+    env = gym.make(env_id, **kwargs)
+    if kwargs.get("obs_mode") == "goal":
+        env = env.unwrapped  # SB3's GoalEnv checks call env.compute_reward, which gymnasium's wrappers do not forward
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         sb3_check_env(env, warn=True, skip_render_check=True)
@@ -77,31 +91,31 @@ def test_sb3_check_env(env_id):
     env.close()
 
 
-@pytest.mark.parametrize("env_id", ALL_IDS)
-def test_seeded_rollouts_are_bit_identical(env_id):
-    first = rollout(gym.make(env_id), seed=7, steps=50)
-    second = rollout(gym.make(env_id), seed=7, steps=50)
+@pytest.mark.parametrize("env_id, kwargs", VARIANTS, ids=VARIANT_IDS)
+def test_seeded_rollouts_are_bit_identical(env_id, kwargs):
+    first = rollout(gym.make(env_id, **kwargs), seed=7, steps=50)
+    second = rollout(gym.make(env_id, **kwargs), seed=7, steps=50)
     assert len(first) == len(second)
     for a, b in zip(first, second):
         assert data_equivalence(a[0], b[0], exact=True)
         assert a[1] == b[1] and a[2] == b[2] and a[3] == b[3]
         assert data_equivalence(a[4], b[4], exact=True)
-    different = rollout(gym.make(env_id), seed=8, steps=5)
+    different = rollout(gym.make(env_id, **kwargs), seed=8, steps=5)
     assert not data_equivalence(first[1][0], different[1][0], exact=True)
 
 
-@pytest.mark.parametrize("env_id", ALL_IDS)
-def test_observations_finite_and_in_space(env_id):
-    env = gym.make(env_id)
+@pytest.mark.parametrize("env_id, kwargs", VARIANTS, ids=VARIANT_IDS)
+def test_observations_finite_and_in_space(env_id, kwargs):
+    env = gym.make(env_id, **kwargs)
     for obs, reward, terminated, truncated, info in rollout(env, seed=3, steps=60):
         assert env.observation_space.contains(obs)
-        assert np.isfinite(obs).all() and np.isfinite(reward)
+        assert all_finite(obs) and np.isfinite(reward)
         assert type(reward) is float and type(terminated) is bool and type(truncated) is bool
 
 
-@pytest.mark.parametrize("env_id", ALL_IDS)
-def test_pickle_round_trip(env_id):
-    env = gym.make(env_id)
+@pytest.mark.parametrize("env_id, kwargs", VARIANTS, ids=VARIANT_IDS)
+def test_pickle_round_trip(env_id, kwargs):
+    env = gym.make(env_id, **kwargs)
     clone = pickle.loads(pickle.dumps(env))
     obs_a, info_a = env.reset(seed=123)
     obs_b, info_b = clone.reset(seed=123)
@@ -116,15 +130,15 @@ def test_mujoco_reset_state(env_id):
     check_mujoco_reset_state(env, seed=1234, state_type=mujoco.mjtState.mjSTATE_INTEGRATION)
 
 
-@pytest.mark.parametrize("env_id", ALL_IDS)
+@pytest.mark.parametrize("env_id, kwargs", VARIANTS, ids=VARIANT_IDS)
 @pytest.mark.parametrize("mode", ["sync", "async"])
-def test_make_vec(env_id, mode):
-    envs = gym.make_vec(env_id, num_envs=2, vectorization_mode=mode)
+def test_make_vec(env_id, kwargs, mode):
+    envs = gym.make_vec(env_id, num_envs=2, vectorization_mode=mode, **kwargs)
     obs, _ = envs.reset(seed=0)
-    assert obs.shape == (2, *envs.single_observation_space.shape)
+    assert envs.observation_space.contains(obs)
     for _ in range(3):
         obs, rewards, terminated, truncated, infos = envs.step(envs.action_space.sample())
-        assert rewards.shape == (2,) and np.isfinite(obs).all()
+        assert rewards.shape == (2,) and all_finite(obs) and envs.observation_space.contains(obs)
     envs.close()
 
 
@@ -173,9 +187,9 @@ def test_bad_actions_raise(env_id):
     env = gym.make(env_id)
     env.reset(seed=0)
     shape = env.action_space.shape
-    with pytest.raises(ValueError, match="shape"):
+    with pytest.raises(ValueError, match=r"^Action dimension mismatch\. Expected \(.*\), found \(.*\).*shape"):
         env.step(np.zeros((*shape, 2)))
-    with pytest.raises(ValueError, match="shape"):
+    with pytest.raises(ValueError, match=r"^Action dimension mismatch\. Expected "):
         env.step(np.zeros(shape[:-1] + (shape[-1] + 1,)))
     for bad in (np.nan, np.inf, -np.inf):
         action = np.zeros(shape)
@@ -225,7 +239,8 @@ def test_instability_ends_episode_without_nan(env_id):
     env = gym.make(env_id)
     obs, _ = env.reset(seed=0)
     env.unwrapped.data.qvel[:] = 1e30  # an exploding state
-    obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+    with pytest.warns(smc_envs.base.MujocoWarning, match="unstable"):  # MuJoCo's warning, as a Python warning
+        obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
     assert terminated and info["sim_unstable"] is True
     assert np.isfinite(obs).all() and np.isfinite(reward)
 
@@ -246,15 +261,36 @@ def test_info_contract_and_reward_terms_sum(env_id, reward_mode):
 
 
 @pytest.mark.parametrize("env_id", EPISODIC_IDS)
-def test_terminal_and_qualitative_rewards_only_at_the_end(env_id):
-    env = gym.make(env_id, reward_mode="qualitative", episode_steps=12)
-    env.reset(seed=1)
-    for step in range(12):
-        obs, reward, terminated, truncated, info = env.step(np.zeros(env.action_space.shape))
-        if terminated or step == 11:
-            assert reward == float(info["qualitative_reward"])
-            break
-        assert reward == 0.0
+@pytest.mark.parametrize("reward_mode", ["terminal", "qualitative"])
+@pytest.mark.parametrize("length", [7, 12, None])
+def test_terminal_and_qualitative_rewards_come_on_the_last_step_however_long(env_id, reward_mode, length):
+    """gym.make(..., max_episode_steps=N) ends every episode with its final reward, whatever N."""
+    env = gym.make(env_id, reward_mode=reward_mode, max_episode_steps=length)
+    expected_length = length or gym.spec(env_id).max_episode_steps
+    for seed in (1, 2):
+        env.reset(seed=seed)
+        for step in range(1, expected_length + 1):
+            obs, reward, terminated, truncated, info = env.step(np.zeros(env.action_space.shape))
+            if terminated or truncated:
+                break
+            assert reward == 0.0
+        assert truncated == (step == expected_length) and (terminated or truncated)
+        final = -info["task_error"] if reward_mode == "terminal" else float(info["qualitative_reward"])
+        assert reward == final and (reward != 0.0 or reward_mode == "qualitative")
+
+
+@pytest.mark.parametrize("env_id", EPISODIC_IDS)
+def test_explicit_episode_steps_must_agree_with_the_time_limit(env_id):
+    env = gym.make(env_id, reward_mode="terminal", episode_steps=9, max_episode_steps=9)
+    env.reset(seed=0)
+    rewards = [env.step(np.zeros(env.action_space.shape))[1] for _ in range(9)]
+    assert rewards[:8] == [0.0] * 8 and rewards[8] != 0.0
+    with pytest.raises(ValueError, match="episode_steps=9 but the TimeLimit ends episodes after max_episode_steps=20"):
+        gym.make(env_id, episode_steps=9, max_episode_steps=20).reset(seed=0)
+    direct = gym.make(env_id).unwrapped.__class__(reward_mode="terminal", episode_steps=5)  # no TimeLimit: its own length
+    direct.reset(seed=0)
+    assert [direct.step(np.zeros(direct.action_space.shape))[1] != 0.0 for _ in range(5)] == [False] * 4 + [True]
+    assert type(direct).default_episode_steps == type(direct)(reward_mode="terminal").episode_steps
 
 
 @pytest.mark.parametrize("env_id", EPISODIC_IDS)

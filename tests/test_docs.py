@@ -2,6 +2,7 @@
 
 import importlib.util
 import os
+import re
 
 import pytest
 
@@ -54,3 +55,29 @@ def test_agent_page_is_current(key):
     with open(path) as handle:
         assert handle.read() == generator.agent_page(key), f"{path} is stale: run python docs/generate.py"
     assert "| `horizon` |" in generator.agent_page(key)
+
+
+def python_blocks() -> list[tuple[str, int, str]]:
+    """Every ```python block of README.md and docs/**/*.md: (file, index in file, code)."""
+    paths = [os.path.join(ROOT, "README.md")]
+    for folder, _, files in os.walk(os.path.join(ROOT, "docs")):
+        paths += [os.path.join(folder, name) for name in sorted(files) if name.endswith(".md")]
+    blocks = []
+    for path in sorted(paths):
+        with open(path) as handle:
+            text = handle.read()
+        for index, code in enumerate(re.findall(r"^```python\n(.*?)^```", text, flags=re.S | re.M)):
+            blocks.append((os.path.relpath(path, ROOT), index, code))
+    return blocks
+
+
+def test_there_are_python_blocks_to_run():
+    files = {path for path, _, _ in python_blocks()}
+    assert {"README.md", os.path.join("docs", "agents", "gp_mpc.md")} <= files
+
+
+@pytest.mark.parametrize("path,index,code", python_blocks(), ids=lambda value: str(value)[:40] if isinstance(value, str) else str(value))
+def test_python_block_runs(path, index, code, tmp_path, monkeypatch, capsys):
+    """Run the block as a script would, in a scratch folder (blocks may write files)."""
+    monkeypatch.chdir(tmp_path)
+    exec(compile(code, f"{path}[block {index}]", "exec"), {"__name__": "__main__"})

@@ -1,4 +1,7 @@
-"""Tests for smc_agents.gp (exact GP core) against scikit-learn and finite differences."""
+"""Tests for smc_agents.gp (exact GP core) against scikit-learn and finite differences.
+
+scikit-learn is in the test extra: the tests that compare with it import it themselves and must run in CI.
+"""
 
 from __future__ import annotations
 
@@ -7,8 +10,6 @@ import pytest
 
 from smc_agents.gp import ExactGP, log_marginal_likelihood
 
-sklearn_gp = pytest.importorskip("sklearn.gaussian_process")
-kernels = pytest.importorskip("sklearn.gaussian_process.kernels")
 
 
 def _random_gp(rng, n=40, d=3, D=2, subtract_mean=False):
@@ -25,6 +26,9 @@ def _random_gp(rng, n=40, d=3, D=2, subtract_mean=False):
 
 
 def _sklearn_oracle(gp: ExactGP, o: int, y: np.ndarray):
+    from sklearn import gaussian_process as sklearn_gp
+    from sklearn.gaussian_process import kernels
+
     kernel = kernels.ConstantKernel(gp.signal_var[o], "fixed") * kernels.RBF(
         gp.lengthscales[o], "fixed"
     ) + kernels.WhiteKernel(gp.noise_var[o], "fixed")
@@ -53,6 +57,9 @@ def test_predict_matches_sklearn(subtract_mean):
 
 
 def test_lml_and_gradient_match_sklearn():
+    from sklearn import gaussian_process as sklearn_gp
+    from sklearn.gaussian_process import kernels
+
     rng = np.random.default_rng(1)
     gp = _random_gp(rng, subtract_mean=True)
     lml_cached = gp.log_marginal_likelihood()
@@ -147,6 +154,9 @@ def test_append_and_remove_match_refit():
 
 
 def test_fit_reaches_sklearn_optimum():
+    from sklearn import gaussian_process as sklearn_gp
+    from sklearn.gaussian_process import kernels
+
     rng = np.random.default_rng(5)
     n = 60
     X = rng.uniform(-3.0, 3.0, size=(n, 2))
@@ -229,3 +239,28 @@ def test_prior_without_data():
     gp.append(np.ones(2), np.arange(3.0))
     assert gp.n_points == 1
     np.testing.assert_allclose(gp.predict(np.ones(2))[0][0], np.arange(3.0))
+
+
+def test_state_dict_with_factors_rebuilds_a_gp_that_predicts_bit_for_bit(tmp_path):
+    """After incremental updates a refactor agrees with the caches only to rounding; the saved factors restore them exactly,
+    whatever the memory layout of the inputs the GP was given."""
+    rng = np.random.default_rng(9)
+    X = np.asfortranarray(rng.uniform(-2, 2, size=(40, 3)))
+    Y = np.stack([np.sin(X[:, 0]), X[:, 1] * X[:, 2]], axis=1)
+    gp = ExactGP(3, 2).fit(X, Y, n_restarts=0, rng=0)
+    for _ in range(15):
+        gp.append(rng.uniform(-2, 2, size=3), rng.normal(size=2))
+        gp.remove(int(rng.integers(gp.n_points)))
+    np.savez(tmp_path / "gp.npz", **gp.state_dict(include_factors=True))
+    with np.load(tmp_path / "gp.npz", allow_pickle=False) as data:
+        exact = ExactGP.from_state_dict(data)
+    refactored = ExactGP.from_state_dict(gp.state_dict())
+    Xq = rng.uniform(-2, 2, size=(7, 3))
+    for a, b in zip(gp.predict_with_grad(Xq), exact.predict_with_grad(Xq)):
+        np.testing.assert_array_equal(a, b)
+    for a, b in zip(gp.predict_with_grad(Xq[:1]), exact.predict_with_grad(Xq[:1])):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_allclose(refactored.predict(Xq)[0], gp.predict(Xq)[0], rtol=1e-7, atol=1e-9)
+    exact.append(Xq[0], np.ones(2))
+    gp.append(Xq[0], np.ones(2))
+    np.testing.assert_array_equal(exact.predict(Xq)[1], gp.predict(Xq)[1])

@@ -9,7 +9,8 @@ import pytest
 import smc_envs  # noqa: F401
 from smc_agents.gp import ExactGP
 from smc_agents.gp.data_manager import IncrementalGPDataset
-from smc_agents.gp.forward_model import GPForwardModel
+from smc_agents.gp.forward_model import GPForwardModel, cost_relevant_dims
+from smc_agents.gp_mpc import single_threaded
 
 
 def sine_dataset(n: int = 30, **kwargs) -> IncrementalGPDataset:
@@ -136,7 +137,8 @@ def arm_transitions(distractor_dims: int, steps: int = 300, seed: int = 0):
 def test_relevance_determination_drops_distractors_and_keeps_the_arm():
     env, states, actions, next_states = arm_transitions(distractor_dims=3)
     model = GPForwardModel(states.shape[1], 3, max_points=400)
-    model.fit(states[:200], actions[:200], next_states[:200], env.task_cost, np.random.default_rng(0), n_restarts=0, max_fit_points=200)
+    with single_threaded():  # BLAS threads on these small matrices stall on a busy 2-core machine (CI)
+        model.fit(states[:200], actions[:200], next_states[:200], env.task_cost, np.random.default_rng(0), n_restarts=0, max_fit_points=200)
     assert list(model.output_dims) == [0, 1, 2, 3, 4, 5]  # joint angles and velocities: what the cost needs
     assert list(model.input_state_dims) == [0, 1, 2, 3, 4, 5]  # distractors (9-11) and the static target (6-8) dropped
     assert list(model.input_action_dims) == [0, 1, 2]
@@ -165,3 +167,27 @@ def test_a_refit_keeps_the_dimensions_chosen_before_even_when_the_data_stops_exc
     # Then it was held at v = 0 (each step starts at rest): the position never moves in this data.
     model.fit(*transitions(120, 0.0), cost, rng, n_restarts=0, warm_start=True)
     assert list(model.output_dims) == [0, 1] and list(model.input_state_dims) == [1]
+
+
+def test_a_cost_with_a_nan_gradient_is_an_error_not_irrelevance():
+    """sqrt(sum(x**2)) has a NaN gradient at 0 (a state at its goal): before, the relevance test kept no output at all."""
+    import torch
+
+    rng = np.random.default_rng(1)
+    states, actions = rng.normal(size=(20, 3)), rng.normal(size=(20, 1))
+    states[7, :2] = 0.0  # exactly at the goal
+
+    def unsafe_distance(obs, action, next_obs):
+        return (next_obs[..., :2] ** 2).sum(-1) ** 0.5
+
+    def safe_distance(obs, action, next_obs):
+        return ((next_obs[..., :2] ** 2).sum(-1) + 1e-12) ** 0.5
+
+    with pytest.raises(ValueError, match=r"task cost .*unsafe_distance has a NaN or infinite gradient .*dimensions \[0, 1\] on 1 of 20"):
+        cost_relevant_dims(unsafe_distance, states, actions)
+    np.testing.assert_array_equal(cost_relevant_dims(safe_distance, states, actions), [True, True, False])
+    np.testing.assert_array_equal(cost_relevant_dims(lambda o, a, n: torch.linalg.vector_norm(n[..., :2], dim=-1), states, actions),
+                                  [True, True, False])  # torch's norm is safe at zero too
+    next_states = states + 0.1 * np.column_stack((actions, actions, np.zeros(20)))
+    with pytest.raises(ValueError, match="unsafe_distance"):
+        GPForwardModel(3, 1).fit(states, actions, next_states, unsafe_distance, rng, n_restarts=0)

@@ -221,7 +221,8 @@ def test_human_models_behave_as_documented():
         env = gym.make("SMC/BallBalance-v0", human=human)
         env.reset(seed=3, options={"ball_position": 0.3, "setpoint": -0.3, "ball_mass": 1e-3})
         env.unwrapped.model.dof_damping[env.unwrapped.model.joint("ball_slide").dofadr[0]] = 50.0
-        heights[human] = np.array([env.step(np.zeros(1))[0][5] for _ in range(60)])
+        steps = 200 if human == "noisy" else 60  # the noisy human picks a new intent every 20 steps on average
+        heights[human] = np.array([env.step(np.zeros(1))[0][5] for _ in range(steps)])
     assert np.abs(heights["passive"]).max() < 0.02  # tremor only
     assert heights["cooperative"][-1] > 0.03  # raises its end to send the ball back
     assert np.abs(heights["noisy"]).max() > 0.02

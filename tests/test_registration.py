@@ -63,11 +63,26 @@ def test_zero_reset_noise_gives_the_initial_configuration():
 
 
 @pytest.mark.parametrize("env_id", EPISODIC_IDS)
-def test_observation_structure_matches_the_observation(env_id):
+def test_observation_structure_has_the_v5_meaning_and_slices_cover_the_observation(env_id):
     env = gym.make(env_id).unwrapped
     obs, _ = env.reset(seed=0)
-    structure = env.observation_structure
-    covered = set()
-    for part in structure.values():
-        covered |= set(range(obs.shape[0])[part] if isinstance(part, slice) else [part])
-    assert covered == set(range(obs.shape[0]))
+    structure, slices = env.observation_structure, env.observation_slices
+    assert all(isinstance(size, int) for size in structure.values())  # part name -> number of elements, as in Ant-v5
+    assert sum(structure.values()) == obs.shape[0] == env.state_dim
+    assert list(slices) == list(structure)
+    covered = [index for part in slices.values() for index in range(obs.shape[0])[part]]
+    assert covered == list(range(obs.shape[0]))  # in order, each element once
+    assert all(len(range(obs.shape[0])[slices[name]]) == size for name, size in structure.items())
+
+
+def test_arm_observation_structure_counts_the_distractors():
+    env = gym.make("SMC/ArmDynamics-v0", distractor_dims=4).unwrapped
+    assert env.observation_structure == {"qpos": 3, "qvel": 3, "target": 3, "distractors": 4}
+    assert env.observation_slices["distractors"] == slice(9, 13)
+
+
+@pytest.mark.parametrize("env_id", EPISODIC_IDS)
+def test_task_lengths_agree_with_the_registry(env_id):
+    name = env_id.split("/")[1].split("-")[0]
+    cls = smc_envs.bandit.load_task_class(smc_envs.TASKS[name][0])
+    assert cls.default_episode_steps == smc_envs.TASKS[name][1] == gym.spec(env_id).max_episode_steps

@@ -3,6 +3,7 @@
 import json
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -67,13 +68,14 @@ def test_same_seed_gives_the_same_numbers(trained):
 
 
 def test_evaluate_reports_return_success_and_task_error(trained, capsys):
-    status, out, _ = run_cli(capsys, "evaluate", "--algo", "a2c", "--env", ENV, "-f", str(trained), "-n", "3", "--exp-id", "1")
+    status, out, _ = run_cli(capsys, "evaluate", "--algo", "a2c", "--env", ENV, "-f", str(trained), "--episodes", "3", "--exp-id", "1")
     assert status == 0
     assert f"{ENV_DIR}_1" in out and "return" in out and "success rate" in out and "task error" in out
     returns = float(re.search(r"return\s+(-?[\d.]+)", out).group(1))
-    again = run_cli(capsys, "evaluate", "--algo", "a2c", "--env", ENV, "-f", str(trained), "-n", "3", "--exp-id", "1")[1]
+    again = run_cli(capsys, "evaluate", "--algo", "a2c", "--env", ENV, "-f", str(trained), "-n", "300", "--exp-id", "1")[1]
+    assert "3 episodes, 300 steps" in again  # -n counts steps, as rl-baselines3-zoo's enjoy: 300 steps = 3 episodes of 100
     assert float(re.search(r"return\s+(-?[\d.]+)", again).group(1)) == returns  # seeded
-    status, out, _ = run_cli(capsys, "evaluate", "--algo", "a2c", "--env", ENV, "-f", str(trained), "--load-best", "-n", "1")
+    status, out, _ = run_cli(capsys, "evaluate", "--algo", "a2c", "--env", ENV, "-f", str(trained), "--load-best", "--episodes", "1")
     assert status == 0 and f"{ENV_DIR}_2/best_model.zip" in out  # exp-id 0: the latest run
 
 
@@ -89,7 +91,7 @@ def test_gp_mpc_trains_saves_and_evaluates_through_the_zoo(tmp_path, capsys):
     assert (run_dir / f"{ENV_DIR}.npz").exists() and (run_dir / "best_model.npz").exists()
     evals = load_npz(run_dir / "evaluations.npz")
     assert evals["checkpoints"].tolist() == [0, 50, 100, 150] and evals["episodes"].tolist() == [0, 0, 1, 1]
-    status, out, err = run_cli(capsys, "evaluate", "--algo", "gp_mpc", "--env", ENV, "-f", str(tmp_path), "-n", "1")
+    status, out, err = run_cli(capsys, "evaluate", "--algo", "gp_mpc", "--env", ENV, "-f", str(tmp_path), "--episodes", "1")
     assert status == 0, err
     assert f"{ENV_DIR}.npz" in out
 
@@ -146,8 +148,14 @@ def test_report_numbers_match_the_runs_evaluations(compared):
     assert "a2c/SMC-ArmDynamics-v0_seed0" in text and "wall time (s)" in text
 
 
-def test_report_and_plot_rebuild_the_same_report(compared, capsys):
-    before = (compared / "report.md").read_text()
+def copy_of(folder, tmp_path):
+    """A copy of a shared fixture's folder (mtimes kept) for a test that changes it: the fixture stays as it was, pass or fail."""
+    return shutil.copytree(folder, tmp_path / folder.name)
+
+
+def test_report_and_plot_rebuild_the_same_report(compared, capsys, tmp_path):
+    original, compared = compared, copy_of(compared, tmp_path)
+    before = (original / "report.md").read_text().replace(str(original), str(compared))  # the report names its folder
     status, out, _ = run_cli(capsys, "report", "-f", str(compared), "--algos", "a2c", "ppo")
     assert status == 0 and "report.md" in out
     assert (compared / "report.md").read_text() == before  # seeded bootstrap: identical
@@ -156,11 +164,12 @@ def test_report_and_plot_rebuild_the_same_report(compared, capsys):
     assert status == 0 and (compared / "plots" / "final_iqm.png").exists()
 
 
-def test_rerunning_compare_skips_finished_runs_and_redoes_missing_or_failed_ones(compared, capsys):
+def test_rerunning_compare_skips_finished_runs_and_redoes_missing_or_failed_ones(compared, capsys, tmp_path):
+    compared = copy_of(compared, tmp_path)
     dirs = run_dirs(compared)
     stamps = {key: os.path.getmtime(path / "run.json") for key, path in dirs.items()}
     status, out, err = run_cli(capsys, *COMPARE, "-f", str(compared))
-    assert status == 0 and "skipping 4 finished run(s)" in out + err
+    assert status == 0 and "skipping 4 finished runs" in out + err
     assert {key: os.path.getmtime(path / "run.json") for key, path in dirs.items()} == stamps
 
     os.remove(dirs[("ppo", 1)] / "run.json")  # killed half-way: no run.json
@@ -168,7 +177,7 @@ def test_rerunning_compare_skips_finished_runs_and_redoes_missing_or_failed_ones
     (dirs[("a2c", 0)] / "run.json").write_text(json.dumps({**record, "status": "failed", "error": "RuntimeError: boom"}))
     time.sleep(0.01)
     status, out, err = run_cli(capsys, *COMPARE, "-f", str(compared))
-    assert status == 0 and "skipping 2 finished run(s)" in out + err
+    assert status == 0 and "skipping 2 finished runs" in out + err
     assert os.path.getmtime(dirs[("a2c", 1)] / "run.json") == stamps[("a2c", 1)]
     assert os.path.getmtime(dirs[("ppo", 0)] / "run.json") == stamps[("ppo", 0)]
     redone = json.loads((dirs[("a2c", 0)] / "run.json").read_text())
@@ -239,7 +248,7 @@ def test_killing_compare_midway_loses_nothing_that_finished(tmp_path, capsys):
     assert not (second / "run.json").exists(), "the second run finished before the kill"
     stamp = os.path.getmtime(first)
     status, out, err = run_cli(capsys, *argv)
-    assert status == 0 and "skipping 1 finished run(s)" in out + err
+    assert status == 0 and "skipping 1 finished run" in out + err
     assert os.path.getmtime(first) == stamp
     assert json.loads((second / "run.json").read_text())["status"] == "finished"
     assert "| sac | 300 |" in (tmp_path / "report.md").read_text()
@@ -293,3 +302,144 @@ def test_episode_axis_interpolates_when_seeds_differ():
     curve = analyse(runs, reps=100)["envs"]["E-v0"]["per_algo"]["a"]["curves"]["success_vs_episodes"]
     assert curve["x"] == [0, 5, 10]
     np.testing.assert_allclose(curve["mean"], [0, (0.5 + 0.5) / 2, (1 + 1) / 2])
+
+
+# ---- evaluation seeds, evaluation off, picking runs, videos, perturbations ---------------------------
+
+
+def test_eval_seed_offset_gives_fresh_evaluation_seeds_recorded_in_the_run(tmp_path, capsys):
+    argv = ["train", "--algo", "a2c", "--env", ENV, "--seed", "3", "-n", "100", "--eval-freq", "100", "--eval-episodes", "2",
+            "-f", str(tmp_path)]
+    assert run_cli(capsys, *argv)[0] == 0
+    status, out, err = run_cli(capsys, *argv, "--eval-seed-offset", "20000")
+    assert status == 0, err
+    assert "seeds from 20003" in out
+    default, fresh = (json.loads((tmp_path / "a2c" / f"{ENV_DIR}_{n}" / "run.json").read_text()) for n in (1, 2))
+    assert default["eval_seed_offset"] == 10_000 and default["run"]["eval_seed_offset"] == 10_000
+    assert fresh["eval_seed_offset"] == 20_000 and fresh["run"]["eval_seed_offset"] == 20_000 and default["run"] != fresh["run"]
+    assert "--eval-seed-offset 20000" in (tmp_path / "a2c" / f"{ENV_DIR}_2" / ENV_DIR / "command.txt").read_text()
+    first, second = (load_npz(tmp_path / "a2c" / f"{ENV_DIR}_{n}" / "evaluations.npz") for n in (1, 2))
+    assert not np.array_equal(first["task_errors"][0], second["task_errors"][0])  # the same untrained policy, other episodes
+    plan = __import__("zoo.compare", fromlist=["plan"]).plan
+    runs = plan(["a2c"], [ENV], [0], 100, 50, 1, eval_seed_offset=20_000)
+    assert runs[0].key()["eval_seed_offset"] == 20_000 and runs[0].key() != plan(["a2c"], [ENV], [0], 100, 50, 1)[0].key()
+
+
+def test_eval_freq_minus_one_trains_without_evaluating(tmp_path, capsys):
+    status, out, err = run_cli(capsys, "train", "--algo", "a2c", "--env", ENV, "-n", "200", "--eval-freq", "-1", "-f", str(tmp_path), "-P")
+    assert status == 0, err
+    assert "no evaluation (--eval-freq -1)" in out and "not evaluated" in out and "evaluating" not in err
+    run_dir = tmp_path / "a2c" / f"{ENV_DIR}_1"
+    record = json.loads((run_dir / "run.json").read_text())
+    assert record["status"] == "finished" and record["final"] is None and record["eval_time_s"] == 0 and record["timesteps"] == 200
+    assert not (run_dir / "evaluations.npz").exists() and not (run_dir / "best_model.zip").exists()
+    status, out, _ = run_cli(capsys, "evaluate", "--algo", "a2c", "--env", ENV, "-f", str(tmp_path), "--episodes", "1")
+    assert status == 0 and "return" in out
+
+
+def test_evaluate_skips_failed_runs_and_says_which_it_picked(trained, capsys, tmp_path):
+    folder = copy_of(trained, tmp_path)
+    failed = folder / "a2c" / f"{ENV_DIR}_3"
+    failed.mkdir()
+    (failed / "run.json").write_text(json.dumps({"status": "failed", "algo": "a2c", "env": ENV, "error": "RuntimeError: boom"}))
+    (folder / "a2c" / f"{ENV_DIR}_4").mkdir()  # killed before it wrote run.json
+    status, out, err = run_cli(capsys, "evaluate", "--algo", "a2c", "--env", ENV, "-f", str(folder), "--episodes", "1")
+    assert status == 0, err
+    assert f"the latest run, {ENV_DIR}_4, has no run.json" in out and f"using {ENV_DIR}_2, the latest finished run" in out
+    assert f"{ENV_DIR}_2/{ENV_DIR}.zip" in out
+    status, _, err = run_cli(capsys, "evaluate", "--algo", "a2c", "--env", ENV, "-f", str(folder), "--exp-id", "3")
+    assert status == 2 and "failed (RuntimeError: boom" in err and "error.txt" in err
+    for n in (1, 2):
+        os.remove(folder / "a2c" / f"{ENV_DIR}_{n}" / "run.json")
+    status, _, err = run_cli(capsys, "evaluate", "--algo", "a2c", "--env", ENV, "-f", str(folder))
+    assert status == 2 and "no finished run of a2c" in err and f"{ENV_DIR}_4" in err
+
+
+def test_evaluate_records_a_video_next_to_the_run(trained, capsys, tmp_path):
+    folder = copy_of(trained, tmp_path)
+    status, out, err = run_cli(capsys, "evaluate", "--algo", "a2c", "--env", ENV, "-f", str(folder), "--exp-id", "1", "--episodes", "1",
+                               "--video", "1")
+    assert status == 0, err
+    path = re.search(r"video: (\S+)", out).group(1)
+    assert path.startswith(str(folder / "a2c" / f"{ENV_DIR}_1" / "videos")) and "100 frames" in out  # one 100-step episode
+    if path.endswith(".gif"):
+        from PIL import Image
+
+        with Image.open(path) as image:
+            assert image.n_frames == 100 and image.size == (320, 240)
+            frames = []
+            for index in (0, 60):
+                image.seek(index)
+                frames.append(np.asarray(image.convert("RGB")))
+    else:
+        import imageio
+
+        frames = imageio.mimread(path)
+        assert len(frames) == 100
+        frames = [frames[0], frames[60]]
+    assert frames[0].std() > 1 and not np.array_equal(frames[0], frames[1])  # a rendered scene that moves
+
+
+def test_a_run_under_a_perturbation_from_the_command_line(tmp_path, capsys):
+    argv = ["train", "--algo", "a2c", "--env", ENV, "-n", "100", "--eval-freq", "100", "--eval-episodes", "1", "-f", str(tmp_path)]
+    assert run_cli(capsys, *argv)[0] == 0
+    assert run_cli(capsys, *argv, "--reset-options", "payload_mass:2.0")[0] == 0
+    nominal, heavy = (tmp_path / "a2c" / f"{ENV_DIR}_{n}" for n in (1, 2))
+    import yaml
+
+    assert yaml.safe_load((heavy / ENV_DIR / "config.yml").read_text())["reset_options"] == {"payload_mass": 2.0}
+    assert "--reset-options payload_mass:2.0" in (heavy / ENV_DIR / "command.txt").read_text()
+    # training and evaluation ran on the perturbed arm: the same untrained policy ends elsewhere at step 0
+    assert not np.array_equal(load_npz(nominal / "evaluations.npz")["task_errors"][0], load_npz(heavy / "evaluations.npz")["task_errors"][0])
+    # evaluate uses the run's own reset options, and --reset-options lays others over them
+    outs = [run_cli(capsys, "evaluate", "--algo", "a2c", "--env", ENV, "-f", str(tmp_path), "--exp-id", "1", "--episodes", "1", *extra)[1]
+            for extra in ([], ["--reset-options", "payload_mass:2.0"])]
+    assert "reset options" not in outs[0] and "reset options {'payload_mass': 2.0}" in outs[1]
+    returns = [float(re.search(r"return\s+(-?[\d.]+)", out).group(1)) for out in outs]
+    assert returns[0] != returns[1]
+
+
+# ---- reports at small scale --------------------------------------------------------------------
+
+
+def test_one_seed_reports_say_intervals_need_two_seeds_and_omit_them():
+    runs = [fake_run("agent", 0, [0, 0.5, 1], baseline=False), fake_run("base", 0, [0, 0.2, 0.4])]
+    result = analyse(runs, reps=100)
+    text = report.markdown(result, "/runs", {})
+    assert "Intervals need 2+ seeds" in text and "2 runs in" in text
+    final = text.split("### Final performance")[1].split("<details>")[0].replace("[95% CI]", "")
+    assert "[" not in final  # no degenerate [x, x] intervals
+    assert "| agent | 200 | 10.00 | 10.00 | 1.00 | 0.000 | 1.00 |" in final
+    curves = text.split("<details>")[1]
+    assert "[" not in curves.split("</details>")[0].replace("[95% CI]", "")
+    runs.append(fake_run("base", 1, [0, 0.3, 0.6]))
+    text = report.markdown(analyse(runs, reps=100), "/runs", {})
+    assert "| base | 200 | 5.00 | 5.00 [4.00, 6.00] |" in text  # 2 seeds: the interval is back
+    assert "Intervals need 2+ seeds; they are omitted where only 1 seed ran (agent on E-v0)" in text
+
+
+def test_data_to_the_baselines_final_return_is_not_computed_when_it_got_worse():
+    runs = [fake_run("agent", s, [0.1, 0.5, 1], baseline=False) for s in (0, 1)] + [fake_run("base", s, [0.6, 0.3, 0.2]) for s in (0, 1)]
+    env = analyse(runs, reps=100)["envs"]["E-v0"]
+    assert env["best_baseline"] == "base"
+    assert env["per_algo"]["agent"]["to_baseline_return"]["not_improved"] and env["per_algo"]["agent"]["to_baseline_return"]["steps"] is None
+    text = report.markdown(analyse(runs, reps=100), "/runs", {})
+    section = text.split("### Data to reach the best baseline's final return")[1].split("###")[0]
+    assert "Not computed" in section and "no better than its 6.00 at step 0" in section and "| agent | 0 |" not in section
+
+
+def test_final_return_plot_draws_points_not_bars_from_zero(tmp_path, monkeypatch):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.axes import Axes
+
+    def no_bars(*args, **kwargs):
+        raise AssertionError("a bar from 0 makes the worse of two negative returns the longer bar")
+
+    monkeypatch.setattr(Axes, "barh", no_bars)
+    runs = [fake_run("agent", s, [0.1, 0.5, 1], baseline=False) for s in (0, 1)] + [fake_run("base", s, [0.6, 0.3, 0.2]) for s in (0, 1)]
+    for run in runs:
+        run.evals["results"] = run.evals["results"] - 20  # negative returns
+    written = report.plot(analyse(runs, reps=100), str(tmp_path))
+    assert os.path.getsize(written["final_iqm"]) > 5000

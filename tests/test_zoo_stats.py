@@ -1,4 +1,5 @@
-"""The report's statistics: IQM, probability of improvement and bootstrap intervals, as rliable defines them."""
+"""The report's statistics: IQM, probability of improvement and bootstrap intervals, as rliable defines them,
+checked against independent implementations (scipy's trim_mean, Mann-Whitney U and percentile bootstrap)."""
 
 import numpy as np
 import pytest
@@ -33,16 +34,34 @@ def test_bootstrap_intervals_are_seeded_and_contain_the_estimate():
     np.testing.assert_array_equal(one[1], one[2])  # one seed: no interval
 
 
-def test_matches_rliable_when_it_imports():
-    try:
-        from rliable import library as rly
-        from rliable import metrics
-    except Exception as error:  # noqa: BLE001 - rliable 1.2 fails to import with pandas 3
-        pytest.skip(f"rliable not importable: {error}")
+def test_probability_of_improvement_is_the_mann_whitney_u_statistic():
+    """rliable's definition, checked against scipy's Mann-Whitney U (an independent implementation): P(X > Y) + P(X = Y) / 2."""
     rng = np.random.default_rng(3)
-    x, y = rng.random((8, 3)), rng.random((6, 3))
-    assert stats.iqm(x) == pytest.approx(metrics.aggregate_iqm(x))
-    assert stats.probability_of_improvement(x, y) == pytest.approx(metrics.probability_of_improvement(x, y))
-    _, intervals = rly.get_interval_estimates({"x": x}, lambda s: np.array([metrics.aggregate_iqm(s)]), reps=4000)
-    _, lo, hi = stats.stratified_bootstrap_ci(x, stats.iqm, reps=4000)
-    assert lo == pytest.approx(intervals["x"][0, 0], abs=0.02) and hi == pytest.approx(intervals["x"][1, 0], abs=0.02)
+    x, y = rng.integers(0, 5, size=(8, 3)).astype(float), rng.integers(0, 5, size=(6, 3)).astype(float)  # ties included
+    per_task = [scipy_stats.mannwhitneyu(x[:, t], y[:, t]).statistic / (len(x) * len(y)) for t in range(3)]
+    assert stats.probability_of_improvement(x, y) == pytest.approx(np.mean(per_task))
+
+
+def test_bootstrap_interval_matches_scipys_percentile_bootstrap():
+    """One task: the stratified bootstrap is the ordinary one; scipy.stats.bootstrap (percentile method) is an independent implementation."""
+    rng = np.random.default_rng(4)
+    scores = rng.normal(size=12)
+    _, lo, hi = stats.stratified_bootstrap_ci(scores, stats.iqm, reps=20000, seed=0)
+    reference = scipy_stats.bootstrap((scores,), lambda s, axis=-1: scipy_stats.trim_mean(s, 0.25, axis=axis), n_resamples=20000,
+                                      method="percentile", confidence_level=0.95, random_state=1).confidence_interval
+    spread = scores.std() / np.sqrt(len(scores))
+    assert lo == pytest.approx(reference.low, abs=0.1 * spread) and hi == pytest.approx(reference.high, abs=0.1 * spread)
+    center, lo, hi = stats.bootstrap_mean_ci(scores, reps=20000, seed=0)
+    reference = scipy_stats.bootstrap((scores,), np.mean, n_resamples=20000, method="percentile", random_state=1).confidence_interval
+    assert lo[0] == pytest.approx(reference.low, abs=0.1 * spread) and hi[0] == pytest.approx(reference.high, abs=0.1 * spread)
+
+
+def test_bootstrap_is_stratified_by_task():
+    """Runs are redrawn within each task: with every task's runs equal to each other, each resample has the same mean (an
+    unstratified bootstrap over all entries would not), and resampling only one task's varied runs spreads only its share."""
+    scores = np.column_stack([np.zeros(6), np.ones(6)])
+    assert stats.stratified_bootstrap_ci(scores, stats.mean, reps=500) == (0.5, 0.5, 0.5)
+    scores[:, 0] = np.arange(6)  # task 0 varies: mean over tasks = (mean of task 0 + 1) / 2
+    _, lo, hi = stats.stratified_bootstrap_ci(scores, stats.mean, reps=4000, seed=2)
+    _, lo0, hi0 = stats.stratified_bootstrap_ci(scores[:, :1], stats.mean, reps=4000, seed=2)
+    assert lo == pytest.approx((lo0 + 1) / 2, abs=0.1) and hi == pytest.approx((hi0 + 1) / 2, abs=0.1)

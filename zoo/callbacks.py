@@ -15,9 +15,13 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.vec_env import VecNormalize, sync_envs_normalization
 
+from zoo import EVAL_OFF
+
 
 def checkpoint_grid(n_timesteps: int, eval_freq: int) -> list[int]:
-    """0, eval_freq, 2 eval_freq, ... and n_timesteps itself: the same for every algorithm."""
+    """0, eval_freq, 2 eval_freq, ... and n_timesteps itself: the same for every algorithm ([] for eval_freq -1: no evaluation)."""
+    if eval_freq == EVAL_OFF:
+        return []
     grid = list(range(0, n_timesteps, eval_freq))
     return grid + [n_timesteps]
 
@@ -59,6 +63,9 @@ class CheckpointEvalCallback(BaseCallback):
 
     `on_evaluation(timesteps, mean_return)`, if given, is called after every evaluation;
     returning False stops training there (`stopped_early`; used by `smc-zoo tune` to prune).
+    With `eval_freq` -1 it never evaluates (`eval_env` may be None) and writes nothing, but
+    still stops at the budget and counts episodes. `progress`, a StepProgressBar, is told
+    when an evaluation starts and ends, so that it shows evaluation as its own phase.
     """
 
     def __init__(
@@ -74,8 +81,10 @@ class CheckpointEvalCallback(BaseCallback):
         deterministic: bool = True,
         verbose: int = 0,
         on_evaluation: Callable[[int, float], bool] | None = None,
+        progress: StepProgressBar | None = None,
     ) -> None:
         super().__init__(verbose)
+        self.progress = progress
         self.eval_env = eval_env
         self.n_timesteps = n_timesteps
         self.grid = checkpoint_grid(n_timesteps, eval_freq)
@@ -98,12 +107,21 @@ class CheckpointEvalCallback(BaseCallback):
     def episodes(self) -> int:
         return int(sum(counter.episode_count for counter in self.counters))
 
+    @property
+    def eval_seconds(self) -> float:
+        """Seconds spent evaluating so far."""
+        return self._eval_seconds
+
     def _evaluate(self, checkpoint: int) -> None:
         start = time.perf_counter()
+        if self.progress is not None:
+            self.progress.start_evaluation(self.num_timesteps)
         if isinstance(self.eval_env, VecNormalize) and self.model.get_vec_normalize_env() is not None:
             sync_envs_normalization(self.model.get_env(), self.eval_env)
         result = evaluate_episodes(self.model, self.eval_env, self.n_eval_episodes, self.eval_seed, self.deterministic)
         self._eval_seconds += time.perf_counter() - start
+        if self.progress is not None:
+            self.progress.end_evaluation(time.perf_counter() - start)
         for key, value in (("checkpoints", checkpoint), ("timesteps", self.num_timesteps), ("episodes", self.episodes),
                            ("results", result["returns"]), ("ep_lengths", result["lengths"]), ("successes", result["successes"]),
                            ("task_errors", result["task_errors"]), ("wall_time", time.perf_counter() - self._start),
@@ -152,32 +170,59 @@ class CheckpointEvalCallback(BaseCallback):
     def _on_training_end(self) -> None:
         self._catch_up()  # also refreshes num_timesteps
         done = self.records["timesteps"]
-        if not self.stopped_early and (not done or done[-1] < self.num_timesteps):  # stopped before the last checkpoint
+        if self.grid and not self.stopped_early and (not done or done[-1] < self.num_timesteps):  # stopped before the last checkpoint
             self._evaluate(self.num_timesteps)
 
 
 class StepProgressBar(BaseCallback):
-    """A tqdm bar over environment steps (works with any algorithm that calls on_step)."""
+    """A tqdm bar over environment steps (works with any algorithm that calls on_step).
+
+    Evaluations show as their own phase ("evaluating at N steps" while they run), and the rate
+    is training steps per second of training time, evaluation time excluded."""
+
+    BAR_FORMAT = "{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}{postfix}]"
 
     def __init__(self, total: int, desc: str = "", position: int = 0, leave: bool = True) -> None:
         super().__init__()
         self.total, self.desc, self.position, self.leave = total, desc, position, leave
         self.bar = None
         self._last = 0
+        self._start = 0.0
+        self._eval_seconds = 0.0
 
     def _on_training_start(self) -> None:
         from tqdm import tqdm
 
         self.bar = tqdm(total=self.total, desc=self.desc, position=self.position, leave=self.leave,
-                        unit="step", dynamic_ncols=True, mininterval=0.5)
+                        unit="step", dynamic_ncols=True, mininterval=0.5, bar_format=self.BAR_FORMAT)
         self._last = self.num_timesteps
+        self._start = time.perf_counter()
+
+    def training_rate(self) -> float:
+        """Environment steps per second of training (evaluation time excluded)."""
+        seconds = time.perf_counter() - self._start - self._eval_seconds
+        return self._last / seconds if seconds > 0 else 0.0
+
+    def start_evaluation(self, timesteps: int) -> None:
+        if self.bar is not None:
+            self.bar.set_postfix_str(f"evaluating at {timesteps} steps", refresh=True)
+
+    def end_evaluation(self, seconds: float) -> None:
+        self._eval_seconds += seconds
+        if self.bar is not None:
+            self.bar.set_postfix_str(self._training_text(), refresh=True)
+
+    def _training_text(self) -> str:
+        return f"training {self.training_rate():.0f} steps/s, evaluation {self._eval_seconds:.0f} s"
 
     def _on_step(self) -> bool:
         if self.bar is not None:
             self.bar.update(min(self.num_timesteps, self.total) - self._last)
             self._last = min(self.num_timesteps, self.total)
+            self.bar.set_postfix_str(self._training_text(), refresh=False)
         return True
 
     def _on_training_end(self) -> None:
         if self.bar is not None:
+            self.bar.set_postfix_str(self._training_text(), refresh=True)
             self.bar.close()

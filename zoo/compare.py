@@ -4,14 +4,21 @@ Runs live in `LOGDIR/ALGO/ENV_seed<S>/` (the train layout with the seed as run i
 counts as done when its `run.json` says "finished" and was made with the same settings
 (`RunSpec.key()`); anything else (missing, failed, killed half-way) is redone from
 scratch. A crash is recorded in the run's `run.json` and `error.txt`; the others go on.
+While runs execute, `LOGDIR/.smc-zoo.lock` holds the log folder (`LogFolderLock`), so that a
+second `compare` on the same folder stops at once instead of deleting the first one's runs.
 """
 
 from __future__ import annotations
 
+import datetime
 import io
+import json
 import multiprocessing
 import os
+import posixpath
 import shutil
+import socket
+import sys
 import tarfile
 import tempfile
 import traceback
@@ -19,12 +26,91 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict
 from typing import Any
 
-from zoo import registry
+from zoo import plural, registry
 from zoo.envs import check_env_id, env_name
 from zoo.hyperparams import get_hyperparams
-from zoo.train import RunSpec, read_run, resolve, train
+from zoo.train import EVAL_OFF, EVAL_SEED_OFFSET, RunSpec, read_run, resolve, train
 
 RAY_MISSING = "the ray backend needs Ray: pip install 'smc-gym[ray]'  (or: pip install 'ray>=2.9')"
+LOCK_FILE = ".smc-zoo.lock"
+KEY_DEFAULTS = {"eval_seed_offset": EVAL_SEED_OFFSET, "reset_options": {}}  # RunSpec fields added after runs were made
+
+
+class LogFolderBusy(ValueError):
+    """Another process holds the log folder's lock."""
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # exists, owned by another user
+        return True
+    return True
+
+
+class LogFolderLock:
+    """An exclusive lock on a log folder: the file LOGDIR/.smc-zoo.lock, created with O_CREAT | O_EXCL,
+    holding the holder's pid, host, start time and command.
+
+    A lock left by a process that is gone (same host, pid no longer running) is stale and taken
+    over; any other existing lock raises LogFolderBusy naming its holder. Use as a context manager.
+    """
+
+    def __init__(self, log_folder: str, command: str | None = None) -> None:
+        self.path = os.path.join(log_folder, LOCK_FILE)
+        self.command = command or " ".join(sys.argv)
+        self.held = False
+
+    def holder(self) -> dict[str, Any] | None:
+        """The lock file's contents, {} if unreadable, None if there is no lock."""
+        try:
+            with open(self.path) as handle:
+                data = json.load(handle)
+            return data if isinstance(data, dict) else {}
+        except FileNotFoundError:
+            return None
+        except (OSError, ValueError):
+            return {}
+
+    def acquire(self) -> None:
+        os.makedirs(os.path.dirname(self.path) or ".", exist_ok=True)
+        me = {"pid": os.getpid(), "host": socket.gethostname(), "started_at": datetime.datetime.now().isoformat(timespec="seconds"),
+              "command": self.command}
+        for _ in range(3):
+            try:
+                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+            except FileExistsError:
+                holder = self.holder()
+                if holder is None:
+                    continue  # released meanwhile: try again
+                if holder.get("host") == me["host"] and isinstance(holder.get("pid"), int) and not _pid_alive(holder["pid"]):
+                    os.remove(self.path)  # stale: its process is gone
+                    continue
+                who = (f"pid {holder.get('pid')} on {holder.get('host')} since {holder.get('started_at')}: {holder.get('command')}"
+                       if holder else "a lock file that cannot be read")
+                raise LogFolderBusy(f"log folder {os.path.dirname(self.path) or '.'} is in use by {who}. Wait for it to finish, use "
+                                    f"another -f LOGDIR, or delete {self.path} if that process is gone") from None
+            with os.fdopen(fd, "w") as handle:
+                json.dump(me, handle)
+            self.held = True
+            return
+        raise LogFolderBusy(f"could not take the lock {self.path} (it keeps changing hands)")
+
+    def release(self) -> None:
+        if self.held:
+            holder = self.holder()
+            if holder and holder.get("pid") == os.getpid():
+                os.remove(self.path)
+            self.held = False
+
+    def __enter__(self) -> LogFolderLock:
+        self.acquire()
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.release()
 
 
 def run_dir_of(log_folder: str, run: RunSpec) -> str:
@@ -44,10 +130,13 @@ def default_budget(algos: list[str], env_id: str, hyperparams: dict[str, Any]) -
 def plan(
     algos: list[str], envs: list[str], seeds: list[int], n_timesteps: int | None = None, eval_freq: int | None = None,
     eval_episodes: int = 5, hyperparams: dict[str, Any] | None = None, env_kwargs: dict[str, Any] | None = None,
+    eval_seed_offset: int = EVAL_SEED_OFFSET, reset_options: dict[str, Any] | None = None,
 ) -> list[RunSpec]:
     """The run list (validated: unknown or unavailable algorithms and envs, bad budgets raise)."""
     if not algos or not envs or not seeds:
         raise ValueError("compare needs at least one algorithm (--algos), one env (--envs) and one seed (--seeds N)")
+    if eval_freq == EVAL_OFF:
+        raise ValueError("compare needs evaluations for its report: --eval-freq -1 (no evaluation) is for train only")
     for algo in algos:
         registry.get_available(algo)
     envs = [check_env_id(env) for env in envs]
@@ -59,7 +148,8 @@ def plan(
         for algo in algos:
             for seed in seeds:
                 run = RunSpec(algo=algo, env=env, seed=seed, n_timesteps=budget, eval_freq=eval_freq, eval_episodes=eval_episodes,
-                              hyperparams=dict(hyperparams or {}), env_kwargs=dict(env_kwargs or {}))
+                              hyperparams=dict(hyperparams or {}), env_kwargs=dict(env_kwargs or {}),
+                              eval_seed_offset=eval_seed_offset, reset_options=dict(reset_options or {}))
                 resolve(run)  # fail at once on bad hyperparameters, budgets, frequencies
                 runs.append(run)
     return runs
@@ -72,7 +162,8 @@ def status(log_folder: str, run: RunSpec) -> str:
         return "missing"
     if record.get("status") != "finished":
         return "failed"
-    return "finished" if record.get("run") == run.key() else "different"
+    stored = {**KEY_DEFAULTS, **(record.get("run") or {})}  # runs from before these settings existed had their defaults
+    return "finished" if stored == run.key() else "different"
 
 
 def execute(run: dict[str, Any], log_folder: str, progress_position: int | None = None, num_threads: int = 1) -> dict[str, Any]:
@@ -120,33 +211,80 @@ def _ray_execute(run: dict[str, Any], num_threads: int) -> tuple[dict[str, Any],
         return record, buffer.getvalue()
 
 
-def _unpack(data: bytes, run_dir: str) -> None:
-    if os.path.exists(run_dir):
-        shutil.rmtree(run_dir)
-    os.makedirs(run_dir)
+def _inside(name: str) -> bool:
+    """Whether a relative archive path stays inside the folder it is extracted to."""
+    normal = posixpath.normpath(name.replace("\\", "/"))
+    return not (name.startswith(("/", "\\")) or os.path.isabs(name) or normal == ".." or normal.startswith("../")
+                or (len(name) > 1 and name[1] == ":"))
+
+
+def checked_members(tar: tarfile.TarFile) -> list[tarfile.TarInfo]:
+    """Every member of `tar`, refusing (ValueError) absolute paths, '..', links that leave the folder,
+    and anything but files, folders and such links: the check made on every Python version,
+    before tarfile's own "data" filter where it exists."""
+    members = tar.getmembers()
+    for member in members:
+        if not _inside(member.name):
+            raise ValueError(f"refusing to extract {member.name!r}: it would land outside the run folder")
+        if member.issym() or member.islnk():
+            # a hard link names a member of the archive; a symbolic link is relative to its own folder
+            target = member.linkname if member.islnk() else posixpath.join(posixpath.dirname(member.name), member.linkname)
+            if posixpath.isabs(member.linkname) or not _inside(target):
+                raise ValueError(f"refusing to extract {member.name!r}: a link to {member.linkname!r}, outside the run folder")
+        elif not (member.isfile() or member.isdir()):
+            raise ValueError(f"refusing to extract {member.name!r}: not a file or folder")
+    return members
+
+
+def safe_extract(data: bytes, folder: str) -> None:
+    """Extract a tar.gz into `folder` after `checked_members` (with filter="data" too where tarfile has it)."""
     with tarfile.open(fileobj=io.BytesIO(data), mode="r:gz") as tar:
+        members = checked_members(tar)
         if hasattr(tarfile, "data_filter"):  # Python >= 3.10.12 / 3.11.4
-            tar.extractall(run_dir, filter="data")
+            tar.extractall(folder, members=members, filter="data")
         else:
-            tar.extractall(run_dir)  # noqa: S202 - our own worker's archive
+            tar.extractall(folder, members=members)  # noqa: S202 - every member checked above
+
+
+def _unpack(data: bytes, run_dir: str) -> None:
+    """Replace `run_dir` with a Ray worker's archive of it (extracted beside it first, so a refused archive changes nothing)."""
+    parent = os.path.dirname(run_dir) or "."
+    os.makedirs(parent, exist_ok=True)
+    staging = tempfile.mkdtemp(prefix=".unpack-", dir=parent)
+    try:
+        safe_extract(data, staging)
+        if os.path.exists(run_dir):
+            shutil.rmtree(run_dir)
+        os.replace(staging, run_dir)
+    finally:
+        if os.path.exists(staging):
+            shutil.rmtree(staging)
 
 
 def run_all(
     runs: list[RunSpec], log_folder: str, backend: str = "local", n_jobs: int = 1, ray_address: str | None = None,
-    progress: bool = True, overwrite: bool = False, num_threads: int = 1,
+    progress: bool = True, overwrite: bool = False, num_threads: int = 1, command: str | None = None,
 ) -> list[dict[str, Any]]:
-    """Run what is not finished yet; return one record per run (finished, failed or skipped)."""
-    from tqdm import tqdm
+    """Run what is not finished yet; return one record per run (finished, failed or skipped).
 
+    Holds the log folder's lock (LogFolderLock) throughout; LogFolderBusy if another process has it."""
     if backend not in ("local", "ray"):
         raise ValueError(f"unknown backend {backend!r}; accepted: local, ray")
     if n_jobs < 1:
         raise ValueError(f"--n-jobs must be >= 1, got {n_jobs}")
+    with LogFolderLock(log_folder, command):
+        return _run_all_locked(runs, log_folder, backend, n_jobs, ray_address, progress, overwrite, num_threads)
+
+
+def _run_all_locked(runs: list[RunSpec], log_folder: str, backend: str, n_jobs: int, ray_address: str | None, progress: bool,
+                    overwrite: bool, num_threads: int) -> list[dict[str, Any]]:
+    from tqdm import tqdm
+
     states = {id(run): status(log_folder, run) for run in runs}
     different = [run for run in runs if states[id(run)] == "different"]
     if different and not overwrite:
         names = ", ".join(run_dir_of(log_folder, run) for run in different[:3])
-        raise ValueError(f"{len(different)} run folder(s) hold finished runs made with other settings ({names}, ...): "
+        raise ValueError(f"{plural(len(different), 'run folder')} hold finished runs made with other settings ({names}, ...): "
                          f"use another -f LOGDIR, or --overwrite to redo them")
     records: dict[int, dict[str, Any]] = {id(run): read_run(run_dir_of(log_folder, run)) for run in runs if states[id(run)] == "finished"}
     todo = [run for run in runs if states[id(run)] != "finished"]
@@ -158,7 +296,7 @@ def run_all(
     bar = tqdm(total=len(runs), initial=len(runs) - len(todo), desc="runs", unit="run", position=0, disable=not progress,
                dynamic_ncols=True)
     if len(runs) > len(todo):
-        bar.write(f"skipping {len(runs) - len(todo)} finished run(s) in {log_folder}")
+        bar.write(f"skipping {plural(len(runs) - len(todo), 'finished run')} in {log_folder}")
 
     def done(run: RunSpec, record: dict[str, Any]) -> None:
         records[id(run)] = record

@@ -36,6 +36,37 @@ def run_episode(env: gym.Env, seed: int, policy: str) -> dict[str, float]:
     return {"return": total, "steps": steps, "success": float(info["is_success"]), "task_error": info["task_error"]}
 
 
+def demo_task(name: str, seed: int, episodes: int, out: str) -> list[str]:
+    """One task's demo (episodes, bandit decision, picture); returns its markdown lines. Every env is closed, even on failure."""
+    env_id = f"SMC/{name}-v0"
+    start = time.perf_counter()
+    lines = []
+    with gym.make(env_id) as env:
+        results = [("random", e, run_episode(env, seed + e, "random")) for e in range(episodes)]
+        results.append(("zero", 0, run_episode(env, seed, "zero")))
+        unit = env.unwrapped.task_error_unit
+    for policy, episode, result in results:
+        print(f"{env_id:24s} {policy:6s} episode {episode}: return {result['return']:9.2f} over {result['steps']:3d} steps, "
+              f"success {bool(result['success'])}, task error {result['task_error']:.3f} {unit}")
+        lines.append(f"| {env_id} | {policy} | {episode} | {result['return']:.2f} | {result['steps']} | {bool(result['success'])} | {result['task_error']:.3f} |")
+    with gym.make(f"SMC/{name}Bandit-v0") as bandit:
+        bandit.reset(seed=seed)
+        bandit.action_space.seed(seed)
+        _, reward, _, _, info = bandit.step(bandit.action_space.sample() * 0.2)
+        shape = bandit.action_space.shape
+    print(f"{'SMC/' + name + 'Bandit-v0':24s} one trajectory {shape}: terminal reward {reward:.3f}, {info['rollout_steps']} steps rolled out")
+    lines.append(f"| SMC/{name}Bandit-v0 | random trajectory x 0.2 | 0 | {reward:.2f} | {info['rollout_steps']} | {info['is_success']} | {info['task_error']:.3f} |")
+    with gym.make(env_id, render_mode="rgb_array", width=480, height=320) as viewer:
+        viewer.reset(seed=seed)
+        viewer.action_space.seed(seed)
+        for _ in range(10):
+            viewer.step(viewer.action_space.sample())
+        picture = os.path.join(out, f"{name}.png")
+        Image.fromarray(viewer.render()).save(picture)
+    print(f"{env_id:24s} picture: {picture} ({time.perf_counter() - start:.1f} s)")
+    return lines + ["", f"![{name}]({name}.png)", ""]
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", default="demo_output", help="folder for the pictures and demo.md")
@@ -46,36 +77,7 @@ def main(argv: list[str] | None = None) -> None:
     lines = ["# SMC Gym demo", "", f"Seed {args.seed}; random actions unless noted.", "",
              "| env | policy | episode | return | steps | success | task error |", "|---|---|---:|---:|---:|---:|---:|"]
     for name in smc_envs.TASKS:
-        env_id = f"SMC/{name}-v0"
-        start = time.perf_counter()
-        env = gym.make(env_id)
-        results = [("random", e, run_episode(env, args.seed + e, "random")) for e in range(args.episodes)]
-        results.append(("zero", 0, run_episode(env, args.seed, "zero")))
-        for policy, episode, result in results:
-            print(f"{env_id:24s} {policy:6s} episode {episode}: return {result['return']:9.2f} over {result['steps']:3d} steps, "
-                  f"success {bool(result['success'])}, task error {result['task_error']:.3f} {env.unwrapped.task_error_unit}")
-            lines.append(f"| {env_id} | {policy} | {episode} | {result['return']:.2f} | {result['steps']} | {bool(result['success'])} | {result['task_error']:.3f} |")
-        bandit = gym.make(f"SMC/{name}Bandit-v0")
-        bandit.reset(seed=args.seed)
-        bandit.action_space.seed(args.seed)
-        _, reward, _, _, info = bandit.step(bandit.action_space.sample() * 0.2)
-        print(f"{'SMC/' + name + 'Bandit-v0':24s} one trajectory {bandit.action_space.shape}: terminal reward {reward:.3f}, "
-              f"{info['rollout_steps']} steps rolled out")
-        lines.append(f"| SMC/{name}Bandit-v0 | random trajectory x 0.2 | 0 | {reward:.2f} | {info['rollout_steps']} | {info['is_success']} | {info['task_error']:.3f} |")
-
-        viewer = gym.make(env_id, render_mode="rgb_array", width=480, height=320)
-        viewer.reset(seed=args.seed)
-        viewer.action_space.seed(args.seed)
-        for _ in range(10):
-            viewer.step(viewer.action_space.sample())
-        picture = os.path.join(args.out, f"{name}.png")
-        Image.fromarray(viewer.render()).save(picture)
-        viewer.close()
-        env.close()
-        print(f"{env_id:24s} picture: {picture} ({time.perf_counter() - start:.1f} s)")
-        lines.append("")
-        lines.append(f"![{name}]({name}.png)")
-        lines.append("")
+        lines += demo_task(name, args.seed, args.episodes, args.out)
     report = os.path.join(args.out, "demo.md")
     with open(report, "w") as handle:
         handle.write("\n".join(lines) + "\n")

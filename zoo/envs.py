@@ -10,6 +10,7 @@ from typing import Any
 import gymnasium as gym
 
 import smc_envs  # noqa: F401  (registers the SMC/ ids)
+from zoo.hyperparams import EnvSettings
 
 
 def import_packages(packages: list[str] | None) -> None:
@@ -67,17 +68,29 @@ def info_keywords(env_id: str, env_kwargs: dict[str, Any]) -> tuple[str, ...]:
     return tuple(key for key in ("is_success", "task_error") if key in info)
 
 
-def make_single_env(env_id: str, env_kwargs: dict[str, Any], monitor_file: str | None, keywords: tuple[str, ...]) -> tuple[gym.Env, EpisodeCounter]:
-    """One env: gym.make -> EpisodeCounter -> Monitor. Returns the env and its counter."""
+def make_env(env_id: str, settings: EnvSettings, **make_kwargs: Any) -> gym.Env:
+    """gym.make(env_id, **env_kwargs, **make_kwargs), then the run's reset options and env_wrapper list.
+
+    The env is closed again if a wrapper fails."""
+    env = gym.make(env_id, **settings.env_kwargs, **make_kwargs)
+    try:
+        return settings.wrap(env)
+    except BaseException:
+        env.close()
+        raise
+
+
+def make_single_env(env_id: str, settings: EnvSettings, monitor_file: str | None, keywords: tuple[str, ...]) -> tuple[gym.Env, EpisodeCounter]:
+    """One env: make_env -> EpisodeCounter -> Monitor. Returns the env and its counter."""
     from stable_baselines3.common.monitor import Monitor
 
-    counter = EpisodeCounter(gym.make(env_id, **env_kwargs))
+    counter = EpisodeCounter(make_env(env_id, settings))
     return Monitor(counter, filename=monitor_file, info_keywords=keywords), counter
 
 
 def make_train_env(
     env_id: str,
-    env_kwargs: dict[str, Any],
+    settings: EnvSettings,
     n_envs: int,
     single_env: bool,
     normalize: dict[str, Any] | None,
@@ -85,41 +98,53 @@ def make_train_env(
 ) -> tuple[Any, list[EpisodeCounter]]:
     """The training env (a DummyVecEnv, or a plain env for `single_env` algorithms) and its counters.
 
-    Seeding is left to the algorithm (`seed=` seeds the envs it is given, as SB3 does).
+    Seeding is left to the algorithm (`seed=` seeds the envs it is given, as SB3 does). If
+    building one of the envs fails, the ones already made are closed.
     """
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
-    keywords = info_keywords(env_id, env_kwargs)
+    keywords = info_keywords(env_id, settings.env_kwargs)
     counters: list[EpisodeCounter] = []
 
     def monitor_file(rank: int) -> str | None:
         return None if log_dir is None else os.path.join(log_dir, f"{rank}")
 
     if single_env:
-        env, counter = make_single_env(env_id, env_kwargs, monitor_file(0), keywords)
+        env, counter = make_single_env(env_id, settings, monitor_file(0), keywords)
         return env, [counter]
 
     def factory(rank: int):
         def make() -> gym.Env:
-            env, counter = make_single_env(env_id, env_kwargs, monitor_file(rank), keywords)
+            env, counter = make_single_env(env_id, settings, monitor_file(rank), keywords)
             counters.append(counter)
             return env
 
         return make
 
-    vec_env = DummyVecEnv([factory(rank) for rank in range(n_envs)])
-    if normalize is not None:
-        vec_env = VecNormalize(vec_env, **normalize)
+    try:
+        vec_env = DummyVecEnv([factory(rank) for rank in range(n_envs)])
+        if normalize is not None:
+            vec_env = VecNormalize(vec_env, **normalize)
+    except BaseException:
+        for counter in counters:
+            counter.close()
+        raise
     return vec_env, counters
 
 
-def make_eval_env(env_id: str, env_kwargs: dict[str, Any], normalize: dict[str, Any] | None):
-    """A one-env DummyVecEnv (Monitor-wrapped) for evaluation; VecNormalize in test mode if used."""
+def make_eval_env(env_id: str, settings: EnvSettings, normalize: dict[str, Any] | None, **make_kwargs: Any) -> Any:
+    """A one-env DummyVecEnv (Monitor-wrapped) for evaluation; VecNormalize in test mode if used.
+
+    `make_kwargs` go to gym.make as well (e.g. render_mode="rgb_array" for videos)."""
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
-    vec_env = DummyVecEnv([lambda: Monitor(gym.make(env_id, **env_kwargs))])
+    vec_env = DummyVecEnv([lambda: Monitor(make_env(env_id, settings, **make_kwargs))])
     if normalize is not None:
         kwargs = {k: v for k, v in normalize.items() if k not in ("norm_reward",)}
-        vec_env = VecNormalize(vec_env, training=False, norm_reward=False, **kwargs)
+        try:
+            vec_env = VecNormalize(vec_env, training=False, norm_reward=False, **kwargs)
+        except BaseException:
+            vec_env.close()
+            raise
     return vec_env

@@ -17,7 +17,7 @@ import time
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from zoo import compare, registry, report  # noqa: E402
+from zoo import compare, plural, registry, report  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -64,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
                   f"steps to {result['threshold']:g} success: {report._threshold_cell(info['to_threshold'], 'steps')}"
                   + (f" (x{report._ratio_text(ratio)} the best baseline)" if ratio and ratio["value"] is not None else ""))
     failed = [r for r in records if r.get("status") != "finished"]
-    print(f"{len(records) - len(failed)} of {len(records)} runs finished in {time.perf_counter() - start:.0f} s"
+    print(f"{len(records) - len(failed)} of {plural(len(records), 'run')} finished in {time.perf_counter() - start:.0f} s"
           + (f"; {len(failed)} failed (see the report)" if failed else ""))
     print(f"report: {written['report']}")
     return 1 if failed else 0

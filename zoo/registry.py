@@ -43,8 +43,8 @@ class AlgoSpec:
             else the path without suffix (as given to `save`).
         hyperparams_file: the YAML file keyed by env id (default `zoo/hyperparams/<name>.yml`).
         description: one line for `smc-zoo list`.
-        make: optional factory `make(env, seed, verbose, hyperparams) -> model`
-            replacing the default construction.
+        make: optional factory `make(env, seed=..., verbose=..., **hyperparams) -> model`
+            replacing the default construction (the hyperparameters' `policy` is not passed).
         load: optional loader `load(path, env) -> model` replacing `Class.load(path, env=env)`.
     """
 
@@ -126,6 +126,17 @@ class AlgoSpec:
         excluded = {"self", "policy", "env", "seed", "verbose"}
         return sorted(name for name in parameters if name not in excluded)
 
+    def hyperparam_hints(self) -> dict[str, Any]:
+        """The constructor's annotations by argument name ({} with a `make` factory): the types values are checked against."""
+        if self.make is not None:
+            return {}
+        from zoo.hyperparams import signature_hints
+
+        try:
+            return signature_hints(self.load_class())
+        except ImportError:
+            return {}
+
 
 def _sb3(name: str, cls: str, description: str) -> AlgoSpec:
     return AlgoSpec(name=name, target=f"stable_baselines3:{cls}", baseline=True, description=description)
@@ -136,6 +147,13 @@ BUILTIN: tuple[AlgoSpec, ...] = (
     _sb3("ppo", "PPO", "Stable-Baselines3 PPO (baseline)"),
     _sb3("sac", "SAC", "Stable-Baselines3 SAC (baseline)"),
     _sb3("td3", "TD3", "Stable-Baselines3 TD3 (baseline)"),
+    AlgoSpec(
+        name="her",
+        target="stable_baselines3:SAC",
+        baseline=True,
+        default_policy="MultiInputPolicy",
+        description="Stable-Baselines3 SAC + HerReplayBuffer on goal observations (obs_mode=goal; baseline)",
+    ),
     AlgoSpec(
         name="gp_mpc",
         target="smc_agents.gp_mpc:GPMPC",

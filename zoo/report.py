@@ -5,7 +5,8 @@ against training episodes (mean over seeds, 95% seeded bootstrap interval); envi
 steps and episodes to reach the success threshold and to reach the best baseline's final
 return, with ratios against the best baseline; final performance (IQM with stratified-bootstrap intervals, probability of
 improvement over the best baseline); wall-clock time per run. Across envs: IQM of the
-final success rate. Everything also goes to `report.json`.
+final success rate. Everything also goes to `report.json`. Intervals need 2+ seeds: with one
+seed the report gives point values only and says so.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from zoo import stats
+from zoo import plural, stats
 from zoo.envs import env_name
 from zoo.train import RUN_FILE, read_run
 
@@ -167,7 +168,9 @@ def analyse(runs: list[Run], threshold: float = DEFAULT_THRESHOLD, reps: int = 2
                  "eval_time_s": run.record.get("eval_time_s")}
         result["runs"].append(entry)
         if not run.finished:
-            result["failed"].append({**entry, "error": run.record.get("error") or "no evaluations.npz"})
+            unevaluated = run.record.get("status") == "finished" and run.record.get("eval_freq") == -1
+            result["failed"].append({**entry, "error": run.record.get("error")
+                                     or ("trained without evaluation (--eval-freq -1)" if unevaluated else "no evaluations.npz")})
     env_ids = _order(sorted({run.env for run in finished}), env_order)
     result["env_order"] = env_ids
     for env_id in env_ids:
@@ -226,13 +229,19 @@ def analyse(runs: list[Run], threshold: float = DEFAULT_THRESHOLD, reps: int = 2
             }
         if best is not None:  # data to match the best baseline's final return (on the seed-mean curve)
             target = per_algo[best]["final"]["return_mean"]
-            for algo in algos:
-                per_algo[algo]["to_baseline_return"] = _to_return(per_algo[algo]["curves"], target)
-            ref = per_algo[best]["to_baseline_return"]
-            for algo in algos:
-                info = per_algo[algo]["to_baseline_return"]
-                info["steps_ratio"] = info["steps"] / ref["steps"] if info["steps"] is not None and ref["steps"] else None
-                info["episodes_ratio"] = info["episodes"] / ref["episodes"] if info["episodes"] is not None and ref["episodes"] else None
+            start = per_algo[best]["curves"]["return_vs_steps"]["mean"][0]
+            if target <= start:  # the baseline ended no better than it started: every algorithm would "reach" it at once
+                for algo in algos:
+                    per_algo[algo]["to_baseline_return"] = {"target": target, "start": start, "not_improved": True, "steps": None,
+                                                            "episodes": None, "steps_ratio": None, "episodes_ratio": None}
+            else:
+                for algo in algos:
+                    per_algo[algo]["to_baseline_return"] = _to_return(per_algo[algo]["curves"], target)
+                ref = per_algo[best]["to_baseline_return"]
+                for algo in algos:
+                    info = per_algo[algo]["to_baseline_return"]
+                    info["steps_ratio"] = info["steps"] / ref["steps"] if info["steps"] is not None and ref["steps"] else None
+                    info["episodes_ratio"] = info["episodes"] / ref["episodes"] if info["episodes"] is not None and ref["episodes"] else None
         budgets = sorted({per_algo[a]["budget"] for a in algos})
         result["envs"][env_id] = {"algos": algos, "best_baseline": best, "per_algo": per_algo,
                                   "budgets_differ": len(budgets) > 1}
@@ -267,8 +276,16 @@ def _colors(algos: list[str]) -> dict[str, Any]:
     return {algo: cmap(i % 10) for i, algo in enumerate(algos)}
 
 
+def _dot(ax: Any, row: int, triple: Any, n_seeds: int, color: Any) -> None:
+    """A point estimate with its interval as a whisker (no bar from 0: with negative returns a bar
+    would make the worse algorithm the longer one); no whisker for one seed."""
+    point, lo, hi = triple
+    xerr = [[point - lo], [hi - point]] if n_seeds >= 2 else None
+    ax.errorbar([point], [row], xerr=xerr, fmt="o", color=color, capsize=4, markersize=7)
+
+
 def plot(result: dict[str, Any], out_dir: str) -> dict[str, str]:
-    """Write the PNGs; returns {name: path relative to out_dir's parent}."""
+    """Write the PNGs into `out_dir`; returns {env id or "final_iqm": the PNG's path}."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -291,8 +308,9 @@ def plot(result: dict[str, Any], out_dir: str) -> dict[str, str]:
             for algo in env["algos"]:
                 curve = env["per_algo"][algo]["curves"][key]
                 n = len(env["per_algo"][algo]["seeds"])
-                ax.plot(curve["x"], curve["mean"], color=colors[algo], label=f"{algo} ({n} seeds)", marker="o", markersize=3)
-                ax.fill_between(curve["x"], curve["low"], curve["high"], color=colors[algo], alpha=0.2, linewidth=0)
+                ax.plot(curve["x"], curve["mean"], color=colors[algo], label=f"{algo} ({plural(n, 'seed')})", marker="o", markersize=3)
+                if n >= 2:
+                    ax.fill_between(curve["x"], curve["low"], curve["high"], color=colors[algo], alpha=0.2, linewidth=0)
             if key.startswith("success"):
                 ax.axhline(result["threshold"], color="grey", linestyle="--", linewidth=1)
                 ax.set_ylim(-0.05, 1.05)
@@ -300,7 +318,8 @@ def plot(result: dict[str, Any], out_dir: str) -> dict[str, str]:
             ax.set_ylabel(ylabel)
             ax.grid(alpha=0.3)
         axes[0, 0].legend(loc="best", fontsize=8)
-        fig.suptitle(f"{env_id}: mean over seeds, 95% bootstrap interval")
+        several = min(len(env["per_algo"][a]["seeds"]) for a in env["algos"]) >= 2
+        fig.suptitle(f"{env_id}: mean over seeds, " + ("95% bootstrap interval" if several else "no interval where 1 seed ran (2+ needed)"))
         fig.tight_layout()
         path = os.path.join(out_dir, f"{env_name(env_id)}_curves.png")
         fig.savefig(path, dpi=100)
@@ -313,18 +332,18 @@ def plot(result: dict[str, Any], out_dir: str) -> dict[str, str]:
         for ax, env_id in zip(axes[0], result["env_order"]):
             env = result["envs"][env_id]
             for i, algo in enumerate(env["algos"]):
-                point, lo, hi = env["per_algo"][algo]["final"]["return_iqm"]
-                ax.barh(i, point, xerr=[[point - lo], [hi - point]], color=colors[algo], capsize=4)
+                _dot(ax, i, env["per_algo"][algo]["final"]["return_iqm"], len(env["per_algo"][algo]["seeds"]), colors[algo])
             ax.set_yticks(range(len(env["algos"])), env["algos"])
-            ax.set_title(f"{env_id}\nfinal return IQM", fontsize=9)
+            ax.set_ylim(-0.6, len(env["algos"]) - 0.4)
+            ax.set_title(f"{env_id}\nfinal return IQM (right is better)", fontsize=9)
             ax.grid(axis="x", alpha=0.3)
         if result["aggregate"]:
             ax = axes[0][-1]
             algos = list(result["aggregate"])
             for i, algo in enumerate(algos):
-                point, lo, hi = result["aggregate"][algo]["success_iqm"]
-                ax.barh(i, point, xerr=[[point - lo], [hi - point]], color=colors[algo], capsize=4)
+                _dot(ax, i, result["aggregate"][algo]["success_iqm"], result["aggregate"][algo]["runs_per_env"], colors[algo])
             ax.set_yticks(range(len(algos)), algos)
+            ax.set_ylim(-0.6, len(algos) - 0.4)
             ax.set_xlim(0, 1)
             ax.set_title("all envs\nfinal success rate IQM", fontsize=9)
             ax.grid(axis="x", alpha=0.3)
@@ -349,10 +368,13 @@ def _count(x: float) -> str:
     return f"{x:.0f}" if float(x).is_integer() else f"{x:.1f}"
 
 
-def _interval(triple: Any, digits: int = 2) -> str:
+def _interval(triple: Any, digits: int = 2, n_seeds: int = 2) -> str:
+    """'point [low, high]'; the point alone with fewer than 2 seeds (an interval needs 2+)."""
     if triple is None:
         return "-"
     point, lo, hi = triple
+    if n_seeds < 2:
+        return _num(point, digits)
     return f"{_num(point, digits)} [{_num(lo, digits)}, {_num(hi, digits)}]"
 
 
@@ -376,13 +398,18 @@ def markdown(result: dict[str, Any], log_folder: str, plots: dict[str, str], tit
     algos = sorted({r["algo"] for r in result["runs"]})
     seeds = sorted({r["seed"] for r in result["runs"]})
     lines = [f"# {title}", "",
-             f"{n_runs} runs in `{log_folder}`: {n_runs - n_failed} finished, {n_failed} failed. "
+             f"{plural(n_runs, 'run')} in `{log_folder}`: {n_runs - n_failed} finished, {n_failed} failed. "
              f"Algorithms: {', '.join(algos)}. Envs: {', '.join(sorted({r['env'] for r in result['runs']}))}. Seeds: {', '.join(map(str, seeds))}.",
              "",
              f"Curves: mean over seeds of the mean over evaluation episodes, with a 95% percentile bootstrap interval over seeds "
              f"({result['bootstrap_reps']} resamples, seed {result['bootstrap_seed']}). Success threshold: success rate >= "
              f"{result['threshold']:g} at an evaluation checkpoint. IQM and probability of improvement as rliable defines them, "
              f"with stratified-bootstrap intervals (`zoo/stats.py`).", ""]
+    one_seed = sorted({f"{algo} on {env_id}" for env_id in result["env_order"] for algo, info in result["envs"][env_id]["per_algo"].items()
+                       if len(info["seeds"]) < 2})
+    if one_seed:
+        notes = [*(notes or []), f"Intervals need 2+ seeds; they are omitted where only 1 seed ran ({', '.join(one_seed)}): "
+                 "the numbers there are single runs."]
     for note in notes or []:
         lines += [f"> {note}", ""]
     for env_id in result["env_order"]:
@@ -404,7 +431,12 @@ def markdown(result: dict[str, Any], log_folder: str, plots: dict[str, str], tit
             vs = info["vs_best_baseline"]
             lines.append(f"| {algo} | {_threshold_cell(t, 'steps')} | {_threshold_cell(t, 'episodes')} | {t['reached']}/{t['seeds']} | "
                          f"{_ratio_text(vs['steps_ratio']) if vs else '-'} | {_ratio_text(vs['episodes_ratio']) if vs else '-'} |")
-        if best is not None:
+        if best is not None and env["per_algo"][best]["to_baseline_return"].get("not_improved"):
+            info = env["per_algo"][best]["to_baseline_return"]
+            lines += ["", "### Data to reach the best baseline's final return", "",
+                      f"Not computed: **{best}** ended with a mean return of {info['target']:.2f}, no better than its "
+                      f"{info['start']:.2f} at step 0, so every algorithm would \"reach\" it at once."]
+        elif best is not None:
             target = env["per_algo"][best]["to_baseline_return"]["target"]
             lines += ["", f"### Data to reach the best baseline's final return ({target:.2f})", "",
                       f"The first checkpoint at which the mean return over seeds reaches the final mean return of **{best}**; "
@@ -424,9 +456,11 @@ def markdown(result: dict[str, Any], log_folder: str, plots: dict[str, str], tit
         for algo in env["algos"]:
             info = env["per_algo"][algo]
             final, vs = info["final"], info["vs_best_baseline"]
-            poi = _interval(vs["poi_return"]) if vs and algo != best else "-"
-            lines.append(f"| {algo} | {info['budget']} | {_num(final['return_mean'])} | {_interval(final['return_iqm'])} | "
-                         f"{_interval(final['success_iqm'])} | {_num(final['task_error_mean'], 3)} | {poi} |")
+            n = len(info["seeds"])
+            poi_seeds = min(n, len(env["per_algo"][best]["seeds"])) if best else 0
+            poi = _interval(vs["poi_return"], n_seeds=poi_seeds) if vs and algo != best else "-"
+            lines.append(f"| {algo} | {info['budget']} | {_num(final['return_mean'])} | {_interval(final['return_iqm'], n_seeds=n)} | "
+                         f"{_interval(final['success_iqm'], n_seeds=n)} | {_num(final['task_error_mean'], 3)} | {poi} |")
         lines += ["", "<details><summary>Learning-curve numbers (mean [95% CI] at each checkpoint)</summary>", ""]
         for key, label in (("return_vs_steps", "return"), ("success_vs_steps", "success rate")):
             lines += [f"{label} against environment steps:", "", "| env steps | " + " | ".join(env["algos"]) + " |",
@@ -438,7 +472,8 @@ def markdown(result: dict[str, Any], log_folder: str, plots: dict[str, str], tit
                     curve = env["per_algo"][algo]["curves"][key]
                     if x in curve["x"]:
                         i = curve["x"].index(x)
-                        cells.append(_interval((curve["mean"][i], curve["low"][i], curve["high"][i])))
+                        cells.append(_interval((curve["mean"][i], curve["low"][i], curve["high"][i]),
+                                               n_seeds=len(env["per_algo"][algo]["seeds"])))
                     else:
                         cells.append("")
                 lines.append(f"| {x} | " + " | ".join(cells) + " |")
@@ -457,7 +492,7 @@ def markdown(result: dict[str, Any], log_folder: str, plots: dict[str, str], tit
         lines += ["IQM of the final success rate over every (seed, env) run, stratified bootstrap over seeds within each env.", "",
                   "| algorithm | runs per env | success IQM [95% CI] |", "|---|---:|---:|"]
         for algo, info in result["aggregate"].items():
-            lines.append(f"| {algo} | {info['runs_per_env']} | {_interval(info['success_iqm'])} |")
+            lines.append(f"| {algo} | {info['runs_per_env']} | {_interval(info['success_iqm'], n_seeds=info['runs_per_env'])} |")
         lines.append("")
     if result["failed"]:
         lines += ["## Failed runs", "", "Rerun the same `smc-zoo compare` command to redo them (finished runs are kept).", "",

@@ -5,8 +5,9 @@ and give the same point estimates: IQM is the 25%-trimmed mean over all runs and
 (`scipy.stats.trim_mean(scores, 0.25, axis=None)`), the probability of improvement is the
 Mann-Whitney U statistic over run pairs, averaged over tasks, and intervals are percentile
 intervals of a stratified bootstrap (runs resampled within each task). They are written
-here with numpy because rliable 1.2 pulls in `arch<8`, which fails to import with pandas 3
-(the zoo test checks the numbers against rliable when rliable imports).
+here with numpy because rliable 1.2 pulls in `arch<8`, which fails to import with pandas 3.
+tests/test_zoo_stats.py checks them against independent implementations: scipy's
+`trim_mean`, Mann-Whitney U and percentile `bootstrap`.
 """
 
 from __future__ import annotations

@@ -28,6 +28,7 @@ from typing import Any, Callable
 import numpy as np
 import yaml
 
+from zoo import EVAL_OFF
 from zoo.envs import check_env_id, env_name
 from zoo.hyperparams import get_hyperparams
 from zoo.train import RunSpec, resolve, train
@@ -142,8 +143,11 @@ def tune(
     env_kwargs: dict[str, Any] | None = None,
     num_threads: int = 1,
     log: Callable[[str], None] = print,
+    reset_options: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Run (or resume) a study until it holds `n_trials` finished or pruned trials; returns its summary."""
+    """Run (or resume) a study until it holds `n_trials` finished or pruned trials; returns its summary.
+
+    A trial that crashes is recorded as failed (its run's envs are closed by `train`)."""
     try:
         import optuna
     except ImportError:
@@ -157,7 +161,10 @@ def tune(
     env_id = check_env_id(env_id)
     if algo not in SEARCH_SPACES:
         raise ValueError(f"no search space for algo {algo!r}; algorithms with one: {sorted(SEARCH_SPACES)}")
-    probe = resolve(RunSpec(algo, env_id, seed, n_timesteps, eval_freq, eval_episodes, {}, dict(env_kwargs or {})))
+    if eval_freq == EVAL_OFF:
+        raise ValueError("tune scores trials by their evaluations: --eval-freq -1 (no evaluation) is for train only")
+    probe = resolve(RunSpec(algo, env_id, seed, n_timesteps, eval_freq, eval_episodes, {}, dict(env_kwargs or {}),
+                            reset_options=dict(reset_options or {})))
     base, entry = get_hyperparams(probe.spec.hyperparams_path(), env_id)
     folder = study_dir(log_folder, algo, env_id)
     os.makedirs(folder, exist_ok=True)
@@ -176,7 +183,8 @@ def tune(
 
     def objective(trial: Any) -> float:
         params = sample_hyperparams(algo, trial, base)
-        run = RunSpec(algo, env_id, seed, n_timesteps, eval_freq, eval_episodes, params, dict(env_kwargs or {}))
+        run = RunSpec(algo, env_id, seed, n_timesteps, eval_freq, eval_episodes, params, dict(env_kwargs or {}),
+                      reset_options=dict(reset_options or {}))
         returns: list[float] = []
 
         def on_evaluation(timesteps: int, mean_return: float) -> bool:
@@ -260,7 +268,8 @@ def _plot(trials: list[Any], path: str, title: str) -> None:
     ax.set_xlabel("trial")
     ax.set_ylabel("learning-curve score (mean eval return)")
     ax.set_title(title)
-    ax.legend(fontsize=8)
+    if scored or pruned:
+        ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)

@@ -38,6 +38,16 @@ logger = logging.getLogger(__name__)
 RULES = ("add", "replace", "adapt", "forget")
 
 
+def check_settings(max_points: int, replace: str, adapt_max_remove: int | None) -> None:
+    """Raise a ValueError naming the setting if one of the data manager's settings is out of range."""
+    if replace not in ("closest", "oldest"):
+        raise ValueError(f"replace={replace!r} is not accepted; accepted values: ('closest', 'oldest')")
+    if max_points < 1:
+        raise ValueError(f"max_points must be >= 1, got {max_points}")
+    if adapt_max_remove is not None and adapt_max_remove < 1:
+        raise ValueError(f"adapt_max_remove must be >= 1 or None, got {adapt_max_remove}")
+
+
 @dataclass
 class Decision:
     """What the data manager did with one point, and why."""
@@ -77,13 +87,26 @@ class IncrementalGPDataset:
         noise_threshold: float = 2.0,
         adapt_max_remove: int | None = 10,
     ) -> None:
-        if replace not in ("closest", "oldest"):
-            raise ValueError(f"replace={replace!r} is not accepted; accepted values: ('closest', 'oldest')")
-        if max_points < 1:
-            raise ValueError(f"max_points must be >= 1, got {max_points}")
-        if adapt_max_remove is not None and adapt_max_remove < 1:
-            raise ValueError(f"adapt_max_remove must be >= 1 or None, got {adapt_max_remove}")
         self.gp = gp
+        self.configure(max_points=max_points, variance_threshold=variance_threshold, adapt_threshold=adapt_threshold,
+                       neighbour_correlation=neighbour_correlation, replace=replace, noise_threshold=noise_threshold,
+                       adapt_max_remove=adapt_max_remove)
+        self.ids = np.empty(0, dtype=np.int64)  # insertion order of every stored point
+        self._next_id = 0
+        self.counts = {rule: 0 for rule in RULES}
+
+    def configure(
+        self,
+        max_points: int,
+        variance_threshold: float,
+        adapt_threshold: float,
+        neighbour_correlation: float,
+        replace: str,
+        noise_threshold: float,
+        adapt_max_remove: int | None,
+    ) -> None:
+        """Set the rules' settings (validated); they take effect at the next decision."""
+        check_settings(max_points=max_points, replace=replace, adapt_max_remove=adapt_max_remove)
         self.max_points = int(max_points)
         self.variance_threshold = float(variance_threshold)
         self.adapt_threshold = float(adapt_threshold)
@@ -91,9 +114,6 @@ class IncrementalGPDataset:
         self.neighbour_correlation = float(neighbour_correlation)
         self.replace = replace
         self.adapt_max_remove = None if adapt_max_remove is None else int(adapt_max_remove)
-        self.ids = np.empty(0, dtype=np.int64)  # insertion order of every stored point
-        self._next_id = 0
-        self.counts = {rule: 0 for rule in RULES}
 
     def __len__(self) -> int:
         return self.gp.n_points
@@ -197,8 +217,9 @@ class IncrementalGPDataset:
         self.ids = np.delete(self.ids, positions)
 
     # ---- persistence ---------------------------------------------------------------------
-    def state_dict(self) -> dict[str, np.ndarray | int | float | str]:
-        state = {f"gp_{key}": value for key, value in self.gp.state_dict().items()}
+    def state_dict(self, include_factors: bool = False) -> dict[str, np.ndarray | int | float]:
+        """Arrays and numbers that load_state_dict restores; `include_factors` as in ExactGP.state_dict."""
+        state = {f"gp_{key}": value for key, value in self.gp.state_dict(include_factors).items()}
         state.update(ids=self.ids, next_id=self._next_id, counts=np.array([self.counts[r] for r in RULES]))
         return state
 

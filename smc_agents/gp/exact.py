@@ -484,13 +484,16 @@ class ExactGP:
         return mask if per_output else mask.any(axis=0)
 
     # ------------------------------------------------------------------ serialisation
-    def state_dict(self) -> dict[str, Any]:
+    def state_dict(self, include_factors: bool = False) -> dict[str, Any]:
         """Plain dict (numpy arrays, floats, ints) that ``from_state_dict`` rebuilds from.
 
-        Suitable for ``np.savez(path, **gp.state_dict())``; caches are not stored, they are
-        re-factored on load.
+        Suitable for ``np.savez(path, **gp.state_dict())``. Without ``include_factors`` the
+        caches are not stored and are re-factored on load, which agrees with the saved GP to
+        rounding only (incremental updates accumulate it). ``include_factors`` also stores
+        the Cholesky factors, ``K^-1`` (2 D n^2 floats), the jitter and the input centre,
+        so that the rebuilt GP predicts bit for bit what this one does (an exact resume).
         """
-        return {
+        state = {
             "version": STATE_DICT_VERSION,
             "input_dim": self.input_dim,
             "output_dim": self.output_dim,
@@ -505,6 +508,10 @@ class ExactGP:
             "log_signal_var": self.log_signal_var.copy(),
             "log_noise_var": self.log_noise_var.copy(),
         }
+        if include_factors:
+            state.update(factor_R=self._R.copy(), factor_Kinv=self._Kinv.copy(), factor_jitter=self._jitter.copy(),
+                         factor_center=self._center.copy())
+        return state
 
     @classmethod
     def from_state_dict(cls, state: Mapping[str, Any]) -> "ExactGP":
@@ -524,12 +531,24 @@ class ExactGP:
         gp.log_lengthscales = np.array(state["log_lengthscales"], dtype=np.float64)
         gp.log_signal_var = np.array(state["log_signal_var"], dtype=np.float64)
         gp.log_noise_var = np.array(state["log_noise_var"], dtype=np.float64)
-        return gp.set_data(np.array(state["X"]), np.array(state["Y"]))
+        if "factor_R" not in state:
+            return gp.set_data(np.array(state["X"]), np.array(state["Y"]))
+        gp.X, gp.Y = gp._check_xy(state["X"], state["Y"])
+        n, D = gp.n_points, gp.output_dim
+        gp._R = np.array(state["factor_R"], dtype=np.float64).reshape(D, n, n)
+        gp._Kinv = np.array(state["factor_Kinv"], dtype=np.float64).reshape(D, n, n)
+        gp._jitter = np.array(state["factor_jitter"], dtype=np.float64).reshape(D)
+        gp._center = np.array(state["factor_center"], dtype=np.float64).reshape(gp.input_dim)
+        gp._update_targets()
+        gp._update_query_cache()
+        return gp
 
     # ------------------------------------------------------------------ internals
     def _check_xy(self, X: np.ndarray, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        X = np.array(X, dtype=np.float64, ndmin=2)
-        Y = np.array(Y, dtype=np.float64)
+        # C order whatever the caller's layout: reductions over rows then give the same bits
+        # for the same values (a GP rebuilt from a saved one predicts exactly as the original).
+        X = np.array(X, dtype=np.float64, ndmin=2, order="C")
+        Y = np.array(Y, dtype=np.float64, order="C")
         if X.shape[1] != self.input_dim:
             raise ValueError(f"X has {X.shape[1]} columns, expected {self.input_dim}")
         Y = Y.reshape(X.shape[0], self.output_dim)

@@ -21,7 +21,7 @@ from typing import Any, Callable
 import numpy as np
 import torch
 
-from smc_agents.gp.data_manager import Decision, IncrementalGPDataset
+from smc_agents.gp.data_manager import Decision, IncrementalGPDataset, check_settings
 from smc_agents.gp.exact import ExactGP
 
 CostFn = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
@@ -49,10 +49,25 @@ class _GPPosterior(torch.autograd.Function):
 
 
 def cost_relevant_dims(cost_fn: CostFn, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
-    """State dimensions of next_obs whose value changes the task cost (gradient test on data)."""
+    """State dimensions of next_obs whose value changes the task cost (gradient test on data).
+
+    A NaN or infinite gradient is an error, not "irrelevant": a norm at zero (a state at its
+    goal) has one, and comparing NaN with 0 would silently drop every output it touches.
+    """
     next_states = torch.tensor(states, dtype=torch.float64, requires_grad=True)
     cost = cost_fn(torch.tensor(states), torch.tensor(actions), next_states)
     (grad,) = torch.autograd.grad(cost.sum(), next_states)
+    finite = torch.isfinite(grad).numpy()
+    if not finite.all():
+        rows = np.flatnonzero(~finite.all(axis=1))
+        dims = np.flatnonzero(~finite.all(axis=0)).tolist()
+        name = getattr(cost_fn, "__qualname__", None) or repr(cost_fn)
+        raise ValueError(
+            f"the task cost {name} has a NaN or infinite gradient with respect to next_obs dimensions {dims} "
+            f"on {len(rows)} of {len(states)} transitions (first: state {states[rows[0]].tolist()}): the forward model "
+            "cannot tell which dimensions the cost depends on. Make the cost differentiable on the data, e.g. a norm "
+            "that is safe at zero (sqrt(sum(x**2) + eps))"
+        )
     return (grad.abs().sum(dim=0) > 0).numpy()
 
 
@@ -90,6 +105,7 @@ class GPForwardModel:
         self.manager_kwargs = dict(max_points=max_points, variance_threshold=variance_threshold,
                                    adapt_threshold=adapt_threshold, neighbour_correlation=neighbour_correlation, replace=replace,
                                    noise_threshold=noise_threshold, adapt_max_remove=adapt_max_remove)
+        check_settings(max_points=max_points, replace=replace, adapt_max_remove=adapt_max_remove)
         # Filled by fit():
         self.output_dims = np.arange(self.state_dim)  # modelled state dimensions
         self.input_state_dims = np.arange(self.state_dim)  # state dimensions used as inputs
@@ -97,6 +113,20 @@ class GPForwardModel:
         self.linear_weights = np.zeros((self.state_dim + self.action_dim + 1, self.state_dim))
         self.data: IncrementalGPDataset | None = None
         self._transitions: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+    def configure(self, relevance_threshold: float | None = None, **manager_settings: Any) -> None:
+        """Change settings after construction: the relevance threshold (used at the next fit) and
+        data manager settings (IncrementalGPDataset.configure's arguments, used at the next decision)."""
+        if relevance_threshold is not None:
+            self.relevance_threshold = float(relevance_threshold)
+        unknown = set(manager_settings) - set(self.manager_kwargs)
+        if unknown:
+            raise ValueError(f"unknown data manager settings {sorted(unknown)}; accepted: {sorted(self.manager_kwargs)}")
+        settings = {**self.manager_kwargs, **manager_settings}
+        check_settings(max_points=settings["max_points"], replace=settings["replace"], adapt_max_remove=settings["adapt_max_remove"])
+        self.manager_kwargs = settings
+        if self.data is not None:
+            self.data.configure(**settings)
 
     # ---- inputs and targets ----------------------------------------------------------------
     def inputs(self, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
@@ -315,9 +345,10 @@ class GPForwardModel:
         return next_states.numpy(), ratio.numpy()
 
     # ---- persistence -------------------------------------------------------------------------------
-    def state_dict(self) -> dict[str, Any]:
+    def state_dict(self, include_factors: bool = False) -> dict[str, Any]:
+        """Arrays and numbers that load_state_dict restores; `include_factors` as in ExactGP.state_dict."""
         self._require_data()
-        state = {f"data_{key}": value for key, value in self.data.state_dict().items()}
+        state = {f"data_{key}": value for key, value in self.data.state_dict(include_factors).items()}
         states, actions, next_states = self.stored_transitions()
         state.update(output_dims=self.output_dims, input_state_dims=self.input_state_dims,
                      input_action_dims=self.input_action_dims, linear_weights=self.linear_weights,

@@ -17,7 +17,9 @@
     <geom contype="0" conaffinity="0"/>
   </default>
   <worldbody>
-    <camera name="observer" pos="0.5 -1.6 1.25" xyaxes="1 0 0 0 0.2 1" fovy="45"/>
+    <!-- The pixel observation's camera: the plank fills the frame, seen from above its front edge so
+         that the ball's position along it and the set-point marker read at 64x64. -->
+    <camera name="observer" pos="0.5 -1.0 1.75" xyaxes="1 0 0 0 0.77 1" fovy="48"/>
     <geom name="robot_base" type="box" pos="-0.15 0 0.45" size="0.08 0.08 0.45" material="robot"/>
     <geom name="human_body" type="capsule" fromto="1.2 0 0.1 1.2 0 1.5" size="0.1" material="human"/>
     <body name="robot_hand" pos="0 0 1.0">
@@ -32,9 +34,13 @@
         <geom name="groove_right" type="box" pos="0.5 -0.035 0.02" size="0.5 0.006 0.01" mass="0" material="wood"/>
         <site name="human_grip" pos="1.0 0 0" size="0.01"/>
         <geom name="human_hand" type="sphere" pos="1.02 0 0" size="0.04" mass="0" material="human"/>
+        <!-- The human's set-point: moved along the plank (site_pos x = 0.5 + set-point) when it changes. -->
+        <site name="setpoint_marker" type="box" pos="0.5 0 0.045" size="0.015 0.055 0.04" material="setpoint"/>
         <body name="ball" pos="0.5 0 0.035">
           <joint name="ball_slide" type="slide" axis="1 0 0" damping="0.002" armature="0.04"/>
           <geom name="ball" type="sphere" size="0.025" mass="0.1" material="ball"/>
+          <!-- Drawn only in pixel observations (geom group 3): the ball at a size that reads at 64x64. -->
+          <geom name="ball_marker" type="sphere" size="0.045" mass="0" group="3" material="ball"/>
         </body>
       </body>
     </body>

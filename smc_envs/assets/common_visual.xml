@@ -13,6 +13,7 @@
     <material name="robot" rgba="0.25 0.35 0.55 1" reflectance="0"/>
     <material name="joint" rgba="0.15 0.15 0.18 1" reflectance="0"/>
     <material name="target" rgba="0.2 0.8 0.3 0.35" reflectance="0"/>
+    <material name="setpoint" rgba="0.1 0.85 0.25 1" reflectance="0"/>
     <material name="wood" rgba="0.70 0.52 0.32 1" reflectance="0"/>
     <material name="ball" rgba="0.90 0.25 0.15 1" reflectance="0"/>
     <material name="human" rgba="0.85 0.65 0.50 1" reflectance="0"/>

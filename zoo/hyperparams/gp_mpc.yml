@@ -10,11 +10,11 @@ SMC/ArmDynamics-v0:
 
 # The ball is a triple integrator of the robot's velocity command: plan 1.5 s ahead, keep
 # the first 2 planned steps in the trust region, and babble gently (the ball stays on the
-# plank longer) for at least 200 steps. A balancing episode adds ~150 points, and the data
-# about recovering from large deviations is the oldest: a cap of 1,500 keeps 10 episodes'
-# worth (benchmarks/gp_mpc_learning.py: with the default 500, balancing was lost once the
-# cap began to forget). smoothness stays at 1.0, the value these settings were measured with
-# (the default became 3.0 for ArmDynamics, where it stops the arm chattering under a payload).
+# plank longer) for at least 200 steps. The data about recovering from large deviations is
+# the oldest, so the dataset cap is raised from the default 500 to 1,500, to keep it longer
+# (a choice made by hand: no committed script compares caps). smoothness stays at 1.0, the
+# value benchmarks/gp_mpc_learning.py measures these settings with (the default became 3.0
+# for ArmDynamics, where it stops the arm chattering under a payload).
 SMC/BallBalance-v0:
   n_timesteps: 3000
   horizon: 15

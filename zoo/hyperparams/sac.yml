@@ -17,7 +17,7 @@ default: &sac-default
   gradient_steps: 8
   policy_kwargs: {net_arch: [256, 256]}
 
-# 3-joint arm, 100-step episodes, dense reward -|q - q*|.
+# 3-joint arm, 100-step episodes, dense reward -||q - q*|| - 0.01 ||dq||^2 - 0.01 ||a||^2.
 # Tuned by `smc-zoo tune --algo sac --env SMC/ArmDynamics-v0` on 2026-12-14: best of 8 trials (trial 6, learning-curve score -27.51, 5000 steps per trial);
 # the keys it changed come last (scripts/tune_baselines.sh reproduces the search).
 SMC/ArmDynamics-v0:

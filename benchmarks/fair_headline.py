@@ -1,0 +1,319 @@
+"""The headline comparison: GP-MPC against tuned SB3 baselines, steps to 80% success, over fresh seeds.
+
+    python benchmarks/fair_headline.py [--envs SMC/ArmDynamics-v0 SMC/BallBalance-v0] [--jobs 2] [-f logs/headline] [--no-write]
+
+Everything runs through the zoo's `compare` machinery (the runs `smc-zoo compare` makes), in two stages:
+
+1. *Choice of settings* (development seeds 0-2): every baseline runs with its tuned entry of
+   `zoo/hyperparams/ALGO.yml` and with the file's `default` entry (the tuned keys put back to the
+   default values), on a shorter budget; the variant with the larger area under its success curve
+   (mean over seeds and checkpoints; where both stay under 0.1, the larger mean evaluation return
+   over the checkpoints) is used in stage 2, and the page says which.
+2. *Headline* (fresh seeds): every algorithm, 5 seeds starting at `HEADLINE_SEED_OFFSET`, whose
+   evaluation episodes (seeds + 10,000, the zoo's evaluation offset) were never used while the
+   agents and envs were developed (development and tuning used seeds 0-2 and their evaluation
+   seeds 10,000-10,002; the GP-MPC benchmarks use evaluation seeds 100-102, 500-502, 1000-1009).
+   Every algorithm is evaluated on the same checkpoint grid (every `eval_freq` steps, 10 episodes);
+   budgets differ only where an algorithm's cost forbids more (GP-MPC's budget is far larger than
+   the steps it needs): a longer budget can only help the baselines.
+
+Steps to 80% success: the first checkpoint whose success rate (10 episodes) is at least 0.8. A
+seed that never reaches it counts at its budget (so a mean including one is a lower bound, and the
+table says how many reached). Intervals: 95% percentile bootstrap over seeds (10,000 resamples);
+the ratio's interval resamples the seeds of both algorithms independently.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import inspect
+import os
+import sys
+import time
+from dataclasses import dataclass
+from typing import Any
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import numpy as np  # noqa: E402
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from bench_envs import REPORT, write_section  # noqa: E402
+
+START, END = "<!-- bench-headline:start -->", "<!-- bench-headline:end -->"
+THRESHOLD = 0.8
+EVAL_EPISODES = 10
+CHECK_SEEDS = [0, 1, 2]
+HEADLINE_SEED_OFFSET = 200
+HEADLINE_SEEDS = 5
+BOOTSTRAP_REPS = 10_000
+
+
+@dataclass
+class Setup:
+    """One env's comparison: the checkpoint grid and each algorithm's budget."""
+
+    eval_freq: int
+    budgets: dict[str, int]  # algo -> headline budget (environment steps)
+    check_budgets: dict[str, int]  # baseline -> budget of the settings check
+    check_eval_freq: int  # the settings check's checkpoint grid
+
+
+SETUPS = {
+    "SMC/ArmDynamics-v0": Setup(
+        eval_freq=500,
+        budgets={"gp_mpc": 3000, "sac": 20000, "td3": 20000, "her": 20000, "ppo": 50000},
+        check_budgets={"sac": 10000, "td3": 10000, "ppo": 30000},
+        check_eval_freq=1000,
+    ),
+    "SMC/BallBalance-v0": Setup(
+        eval_freq=1500,
+        budgets={"gp_mpc": 4500, "sac": 30000, "td3": 30000, "ppo": 60000},
+        check_budgets={"sac": 15000, "td3": 15000, "ppo": 30000},
+        check_eval_freq=1500,
+    ),
+}
+BASELINES = ("sac", "td3", "ppo")  # the ones with a tuned and a default variant
+
+
+def default_overrides(algo: str, env_id: str) -> dict[str, Any]:
+    """Hyperparameter overrides that turn the env's tuned entry back into the file's `default` entry."""
+    from zoo import registry
+    from zoo.hyperparams import get_hyperparams, load_file
+
+    spec = registry.get_available(algo)
+    tuned, _ = get_hyperparams(spec.hyperparams_path(), env_id, {})
+    default = load_file(spec.hyperparams_path()).get("default", {})
+    signature = inspect.signature(spec.load_class().__init__).parameters
+    overrides = {}
+    for key, value in tuned.items():
+        if key == "n_timesteps":
+            continue
+        if key in default:
+            if default[key] != value:
+                overrides[key] = default[key]
+        elif key in signature and signature[key].default is not inspect.Parameter.empty:
+            overrides[key] = signature[key].default  # a key only the tuned entry sets: the library default
+    return overrides
+
+
+def run_compare(log_folder: str, algo: str, env_id: str, seeds: list[int], budget: int, eval_freq: int,
+                hyperparams: dict[str, Any], env_kwargs: dict[str, Any], jobs: int) -> list[dict[str, Any]]:
+    """The runs `smc-zoo compare --algos ALGO --envs ENV ...` makes (resumable: finished runs are kept)."""
+    from zoo import compare
+
+    runs = compare.plan([algo], [env_id], seeds, budget, eval_freq, EVAL_EPISODES, hyperparams, env_kwargs)
+    print(f"[{time.strftime('%H:%M:%S')}] {algo} on {env_id}: seeds {seeds}, {budget} steps, grid {eval_freq} -> {log_folder}", flush=True)
+    compare.run_all(runs, log_folder, "local", jobs, None, False, False, 1)
+    return [load_run(log_folder, run) for run in runs]
+
+
+def load_run(log_folder: str, run: Any) -> dict[str, Any]:
+    """A finished run's checkpoints: steps, success rate and mean return per checkpoint."""
+    from zoo.compare import run_dir_of
+    from zoo.train import read_run
+
+    run_dir = run_dir_of(log_folder, run)
+    record = read_run(run_dir) or {}
+    if record.get("status") != "finished":
+        raise RuntimeError(f"run {run_dir} did not finish: {record.get('error')}")
+    with np.load(os.path.join(run_dir, "evaluations.npz")) as data:
+        steps = data["timesteps"].astype(int)
+        success = np.nanmean(data["successes"], axis=1)
+        returns = data["results"].mean(axis=1)
+    return {"seed": run.seed, "steps": steps, "success": success, "returns": returns, "budget": run.n_timesteps,
+            "wall_s": record.get("wall_time_s")}
+
+
+def steps_to_threshold(run: dict[str, Any]) -> int | None:
+    hits = np.flatnonzero(run["success"] >= THRESHOLD)
+    return int(run["steps"][hits[0]]) if len(hits) else None
+
+
+def success_area(run: dict[str, Any], budget: int) -> float:
+    """Mean success rate over the checkpoints up to `budget` (the settings check's score)."""
+    inside = run["steps"] <= budget
+    return float(np.mean(run["success"][inside]))
+
+
+def bootstrap_mean(values: np.ndarray, rng: np.random.Generator) -> tuple[float, float, float]:
+    samples = rng.choice(values, size=(BOOTSTRAP_REPS, len(values))).mean(axis=1)
+    return float(values.mean()), float(np.percentile(samples, 2.5)), float(np.percentile(samples, 97.5))
+
+
+def bootstrap_ratio(numerator: np.ndarray, denominator: np.ndarray, rng: np.random.Generator) -> tuple[float, float, float]:
+    top = rng.choice(numerator, size=(BOOTSTRAP_REPS, len(numerator))).mean(axis=1)
+    bottom = rng.choice(denominator, size=(BOOTSTRAP_REPS, len(denominator))).mean(axis=1)
+    ratios = top / bottom
+    return float(numerator.mean() / denominator.mean()), float(np.percentile(ratios, 2.5)), float(np.percentile(ratios, 97.5))
+
+
+def choose_settings(env_id: str, setup: Setup, log_folder: str, jobs: int, only: str | None = None) -> dict[str, dict[str, Any]]:
+    """Stage 1: tuned or default entry for each baseline, by the success-curve area on the development seeds."""
+    choices = {}
+    for algo in BASELINES:
+        if algo not in setup.budgets or (only is not None and algo != only):
+            continue
+        budget = setup.check_budgets[algo]
+        scores = {}
+        overrides = {"tuned": {}, "default": default_overrides(algo, env_id)}
+        for variant, hyperparams in overrides.items():
+            folder = os.path.join(log_folder, "check", f"{algo}_{variant}")
+            runs = run_compare(folder, algo, env_id, CHECK_SEEDS, budget, setup.check_eval_freq, hyperparams, {}, jobs)
+            scores[variant] = (float(np.mean([success_area(r, budget) for r in runs])), float(np.mean([r["returns"].mean() for r in runs])))
+        if max(score[0] for score in scores.values()) >= 0.1:
+            best = max(scores, key=lambda v: scores[v])
+        else:  # neither succeeds yet at the check's budget: the return curve tells them apart
+            best = max(scores, key=lambda v: scores[v][1])
+        choices[algo] = {"variant": best, "hyperparams": overrides[best], "scores": scores, "budget": budget}
+        print(f"  {algo}: {best} (success area tuned {scores['tuned'][0]:.3f}, default {scores['default'][0]:.3f})", flush=True)
+    return choices
+
+
+def plot(env_id: str, results: dict[str, list[dict[str, Any]]], path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    for algo, runs in results.items():
+        grid = runs[0]["steps"]
+        length = min(len(r["success"]) for r in runs)
+        success = np.array([r["success"][:length] for r in runs])
+        mean = success.mean(axis=0)
+        ax.plot(grid[:length], mean, label=algo, linewidth=1.6)
+        ax.fill_between(grid[:length], success.min(axis=0), success.max(axis=0), alpha=0.15)
+    ax.axhline(THRESHOLD, color="grey", linestyle="--", linewidth=1)
+    ax.set_xscale("log")
+    ax.set_xlabel("environment steps (log scale)")
+    ax.set_ylabel(f"success rate ({EVAL_EPISODES} episodes)")
+    ax.set_title(f"{env_id}: mean over {len(next(iter(results.values())))} seeds (band: min-max)", fontsize=9)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def env_section(env_id: str, setup: Setup, choices: dict[str, dict[str, Any]], results: dict[str, list[dict[str, Any]]],
+                image: str) -> tuple[list[str], tuple[str, float, float, float, str] | None]:
+    rng = np.random.default_rng(0)
+    seeds = [r["seed"] for r in next(iter(results.values()))]
+    lines = [f"### {env_id}", "",
+             f"Seeds {seeds[0]}-{seeds[-1]} (evaluation seeds {seeds[0] + 10_000}-{seeds[-1] + 10_000}); checkpoints every "
+             f"{setup.eval_freq:,} steps, {EVAL_EPISODES} episodes each.", "",
+             "| algorithm | settings | budget | steps to 80% per seed | reached | mean steps [95% CI] | final success (mean) |",
+             "|---|---|---:|---|---:|---|---:|"]
+    summary = {}
+    for algo, runs in results.items():
+        reach = [steps_to_threshold(r) for r in runs]
+        counted = np.array([s if s is not None else r["budget"] for s, r in zip(reach, runs)], dtype=float)
+        mean, lo, hi = bootstrap_mean(counted, rng)
+        reached = sum(s is not None for s in reach)
+        summary[algo] = (counted, reached)
+        if algo in choices:
+            c = choices[algo]
+            tuned, default = c["scores"]["tuned"], c["scores"]["default"]
+            settings = (f"{c['variant']} entry (check, {c['budget']:,} steps: success area {tuned[0]:.2f} tuned, {default[0]:.2f} default; "
+                        f"mean return {tuned[1]:.1f} tuned, {default[1]:.1f} default)")
+        elif algo == "her":
+            settings = "zoo/hyperparams/her.yml (SAC + HerReplayBuffer, `obs_mode=\"goal\"`)"
+        else:
+            settings = "zoo/hyperparams/gp_mpc.yml"
+        per_seed = ", ".join(f"{s:,}" if s is not None else f">{r['budget']:,}" for s, r in zip(reach, runs))
+        bound = "" if reached == len(runs) else " (lower bound)"
+        final = np.mean([r["success"][-1] for r in runs])
+        lines.append(f"| {algo} | {settings} | {runs[0]['budget']:,} | {per_seed} | {reached}/{len(runs)} | "
+                     f"{mean:,.0f} [{lo:,.0f}, {hi:,.0f}]{bound} | {final:.0%} |")
+    lines.append("")
+    if "gp_mpc" in summary:
+        ours, ours_reached = summary["gp_mpc"]
+        baselines = [a for a in summary if a != "gp_mpc"]
+        # the best baseline: most seeds reaching, then fewest mean steps
+        best = min(baselines, key=lambda a: (-summary[a][1], summary[a][0].mean()))
+        theirs, theirs_reached = summary[best]
+        ratio, lo, hi = bootstrap_ratio(theirs, ours, rng)
+        caveat = ""
+        if theirs_reached < len(theirs):
+            caveat = (f" {len(theirs) - theirs_reached} of {len(theirs)} {best} seeds did not reach 80% and count at the budget, "
+                      "so the ratio is a lower bound.")
+        if ours_reached < len(ours):
+            caveat += f" {len(ours) - ours_reached} GP-MPC seeds did not reach 80% and count at GP-MPC's budget."
+        lines.append(f"**GP-MPC needs {ratio:.1f}x fewer environment steps than the best baseline ({best}) to reach 80% "
+                     f"success** (95% CI [{lo:.1f}, {hi:.1f}]; {theirs.mean():,.0f} against {ours.mean():,.0f} steps, "
+                     f"mean over {len(ours)} seeds).{caveat}")
+        lines.append("")
+        summary_line = (env_id, ratio, lo, hi, best)
+    else:
+        summary_line = None
+    lines += [f"![success against steps](images/{os.path.basename(image)})", ""]
+    return lines, summary_line
+
+
+def run_pieces(args: argparse.Namespace) -> int:
+    """Only the runs of `--algos` (settings check first for a baseline); a later full run reuses them."""
+    seeds = list(range(HEADLINE_SEED_OFFSET, HEADLINE_SEED_OFFSET + HEADLINE_SEEDS))
+    for env_id in args.envs:
+        setup = SETUPS[env_id]
+        env_folder = os.path.join(args.log_folder, env_id.replace("/", "-"))
+        for algo in args.algos:
+            if algo not in setup.budgets:
+                continue
+            hyperparams = {}
+            if algo in BASELINES:
+                hyperparams = choose_settings(env_id, setup, env_folder, args.jobs, only=algo)[algo]["hyperparams"]
+            run_compare(env_folder, algo, env_id, seeds, setup.budgets[algo], setup.eval_freq, hyperparams, {}, args.jobs)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--envs", nargs="+", default=list(SETUPS), choices=list(SETUPS))
+    parser.add_argument("--jobs", type=int, default=2, help="runs at once (one thread each)")
+    parser.add_argument("-f", "--log-folder", default=os.path.join("logs", "headline"))
+    parser.add_argument("--algos", nargs="+", default=None, help="only these algorithms' runs, no report (to run pieces in parallel)")
+    parser.add_argument("--no-write", action="store_true", help="print the section instead of writing docs/benchmarks.md")
+    args = parser.parse_args(argv)
+    if args.algos:
+        return run_pieces(args)
+
+    started = time.perf_counter()
+    lines = ["## Headline: GP-MPC against tuned baselines", ""]
+    command = "python benchmarks/fair_headline.py --envs " + " ".join(args.envs) + f" --jobs {args.jobs}"
+    headline_seeds = list(range(HEADLINE_SEED_OFFSET, HEADLINE_SEED_OFFSET + HEADLINE_SEEDS))
+    summaries = []
+    for env_id in args.envs:
+        setup = SETUPS[env_id]
+        env_folder = os.path.join(args.log_folder, env_id.replace("/", "-"))
+        choices = choose_settings(env_id, setup, env_folder, args.jobs)
+        results = {}
+        for algo, budget in setup.budgets.items():
+            hyperparams = choices[algo]["hyperparams"] if algo in choices else {}
+            results[algo] = run_compare(env_folder, algo, env_id, headline_seeds, budget, setup.eval_freq, hyperparams, {}, args.jobs)
+        image = os.path.join(ROOT, "docs", "images", f"bench_headline_{env_id.split('/')[1].split('-')[0].lower()}.png")
+        plot(env_id, results, image)
+        section, summary = env_section(env_id, setup, choices, results, image)
+        lines += section
+        if summary:
+            summaries.append(summary)
+    minutes = (time.perf_counter() - started) / 60
+    intro = [f"Measured {datetime.date.today().isoformat()} by `{command}` ({minutes:.0f} min, {args.jobs} runs at once, one thread each) "
+             "through the zoo's `compare`. " + " ".join(inspect.cleandoc(__doc__).split("\n\n")[2].split()), ""]
+    intro += ["Steps to 80% success: " + " ".join(inspect.cleandoc(__doc__).split("\n\n")[3].split()), ""]
+    for env_id, ratio, lo, hi, best in summaries:
+        intro.append(f"- {env_id}: **{ratio:.1f}x** fewer steps than {best} (95% CI [{lo:.1f}, {hi:.1f}])")
+    intro.append("")
+    text = "\n".join(lines[:2] + intro + lines[2:])
+    if args.no_write:
+        print(text)
+    else:
+        write_section(f"{START}\n{text}\n{END}", START, END)
+        print(f"wrote {REPORT}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
