@@ -1,9 +1,9 @@
-"""What GP-MPC learns, measured over seeds: success, adaptation, ball balancing, and SAC for scale.
+"""What GP-MPC learns, measured over seeds: success, adaptation, ball balancing.
 
-    python benchmarks/gp_mpc_learning.py [--seeds 0 1 2] [--sac-seeds 0 1 2] [--jobs 2] [--sac-budget 40000] [--no-write]
+    python benchmarks/gp_mpc_learning.py [--seeds 0 1 2] [--jobs 2] [--parts arm ball] [--no-write]
 
 In one run, on one machine, written into docs/benchmarks.md (each seed is a separate,
-single-threaded task; `--jobs` run at once):
+single-threaded task; `--jobs` run at once; `--parts arm` is 1 and 2, `--parts ball` is 3, each its own section):
 1. SMC/ArmDynamics-v0: GP-MPC (default settings) trains in chunks of 5 episodes up to 20;
    after each chunk, 10 evaluation episodes (seeds 1000-1009, no learning) give the success
    rate (goal: >= 80% after at most 20 training episodes).
@@ -16,10 +16,8 @@ single-threaded task; `--jobs` run at once):
    training episode by episode; after 6, 8 and 10 episodes, 3 evaluation episodes (seeds
    500-502): an episode holds the ball when it lasts the full 300 steps with the ball within
    5 cm of the set-point for at least 80% of the last 100 (goal: held after at most 10 episodes).
-4. SB3 SAC with default settings on ArmDynamics (`--sac-seeds`, default: the same seeds),
-   evaluated every 5,000 steps on the same 10 episodes, up to `--sac-budget` steps:
-   environment steps to 80% success. The ratio is conservative: SAC's fastest seed against
-   GP-MPC's slowest.
+The comparison with the SB3 baselines (tuned, on fresh evaluation seeds, through the zoo) is
+benchmarks/fair_headline.py; this script measures GP-MPC alone.
 """
 
 from __future__ import annotations
@@ -49,7 +47,8 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 from bench_envs import REPORT, write_section  # noqa: E402
 
-START, END = "<!-- bench-gp-mpc-learning:start -->", "<!-- bench-gp-mpc-learning:end -->"
+START, END = "<!-- bench-gp-mpc-learning:start -->", "<!-- bench-gp-mpc-learning:end -->"  # parts 1 and 2
+BALL_START, BALL_END = "<!-- bench-gp-mpc-ball:start -->", "<!-- bench-gp-mpc-ball:end -->"  # part 3
 ARM, BALL = "SMC/ArmDynamics-v0", "SMC/BallBalance-v0"
 EVAL_SEEDS = range(1000, 1010)
 BALL_EVAL_SEEDS = range(500, 503)
@@ -172,30 +171,12 @@ def ball_checkpoints(agent: GPMPC, evaluation: gym.Env, seed: int, checkpoints: 
                   f"within 5 cm {['%.0f%%' % (100 * f) for f in fractions]}", flush=True)
 
 
-def sac_task(seed: int, budget: int, every: int = 5000) -> dict:
-    """SB3 SAC, default settings, on ArmDynamics: success every `every` steps until 80% or the budget."""
-    from stable_baselines3 import SAC
-
-    torch.set_num_threads(1)
-    model = SAC("MlpPolicy", gym.make(ARM), seed=seed, verbose=0)
-    rates = []
-    with contextlib.closing(model.env):
-        for steps in range(every, budget + 1, every):
-            model.learn(every, reset_num_timesteps=False)
-            rate, error = success_rate(model, ARM)
-            print(f"SAC seed {seed} {steps} steps: success {rate:.0%}, final error {error:.3f}", flush=True)
-            rates.append((steps, rate))
-            if rate >= 0.8:
-                break
-    return {"seed": seed, "rates": rates, "steps_to_80": next((s for s, r in rates if r >= 0.8), None)}
-
-
 def _run(task: tuple) -> dict:
     name, args = task
-    return {"arm": arm_task, "ball": ball_task, "sac": sac_task}[name](*args)
+    return {"arm": arm_task, "ball": ball_task}[name](*args)
 
 
-def arm_section(arms: list[dict], sacs: list[dict], budget: int) -> tuple[list[str], int | None]:
+def arm_section(arms: list[dict]) -> list[str]:
     lines = ["### SMC/ArmDynamics-v0: success after training episodes (goal: >= 80% within 20)", "",
              "Success rate on the 10 evaluation episodes, per seed, and the mean final error (rad) over seeds.", "",
              "| training episodes | env steps | " + " | ".join(f"seed {a['seed']}" for a in arms) + " | mean final error | dataset (mean) |",
@@ -206,25 +187,9 @@ def arm_section(arms: list[dict], sacs: list[dict], budget: int) -> tuple[list[s
         dataset = np.mean([a["chunks"][i]["dataset"] for a in arms])
         lines.append(f"| {chunk['episodes']} | {chunk['steps']} | {rates} | {error:.3f} | {dataset:.0f} |")
     reached = [next((c["steps"] for c in a["chunks"] if c["success"] >= 0.8), None) for a in arms]
-    worst = None if None in reached else max(reached)
     lines += ["", f"Environment steps to 80% success, per seed: {', '.join(str(r) if r else 'not reached' for r in reached)}."]
-    lines.append("")
-    for sac in sacs:
-        rates = "; ".join(f"{steps:,}: {rate:.0%}" for steps, rate in sac["rates"])
-        reached_at = f"{sac['steps_to_80']:,} steps" if sac["steps_to_80"] else f"not reached within {budget:,} steps"
-        lines.append(f"- SAC seed {sac['seed']}: 80% {reached_at} (success by steps: {rates})")
-    sac_reached = [sac["steps_to_80"] for sac in sacs if sac["steps_to_80"]]
-    missed = len(sacs) - len(sac_reached)
-    if not worst:
-        lines += ["", "Not every GP-MPC seed reached 80% within 20 episodes, so there is no ratio."]
-    elif sac_reached:
-        fastest = min(sac_reached)
-        lines += ["", f"SAC's fastest seed needed {fastest:,} steps: **{fastest / worst:.0f}x** GP-MPC's slowest seed ({worst:,})"
-                  + (f"; {missed} of {len(sacs)} SAC seeds did not reach 80% within {budget:,} steps." if missed else ".")]
-    else:
-        lines += ["", f"No SAC seed reached 80% within {budget:,} steps: more than **{budget / worst:.0f}x** GP-MPC's slowest "
-                  f"seed ({worst:,})."]
-    return lines, worst
+    lines += ["", "How that compares with tuned SB3 baselines: the headline section, benchmarks/fair_headline.py."]
+    return lines
 
 
 def adaptation_section(arms: list[dict]) -> list[str]:
@@ -275,39 +240,34 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--jobs", type=int, default=2, help="tasks at once (each single-threaded)")
-    parser.add_argument("--sac-seeds", type=int, nargs="+", default=None, help="SAC seeds (default: --seeds)")
-    parser.add_argument("--sac-budget", type=int, default=40000)
+    parser.add_argument("--parts", nargs="+", choices=("arm", "ball"), default=["arm", "ball"])
     parser.add_argument("--no-write", action="store_true")
     args = parser.parse_args(argv)
     start = time.perf_counter()
-    sac_seeds = args.sac_seeds if args.sac_seeds is not None else args.seeds
-    tasks = ([("sac", (s, args.sac_budget)) for s in sac_seeds] + [("ball", (s,)) for s in args.seeds]
-             + [("arm", (s,)) for s in args.seeds])
+    tasks = [(part, (seed,)) for part in args.parts for seed in args.seeds]
     with multiprocessing.get_context("spawn").Pool(args.jobs, maxtasksperchild=1) as pool:
-        results = pool.map(_run, tasks, chunksize=1)
-    n_sac, n = len(sac_seeds), len(args.seeds)
-    sacs, balls, arms = results[:n_sac], results[n_sac: n_sac + n], results[n_sac + n:]
-    arm_lines, _ = arm_section(arms, sacs, args.sac_budget)
-    section = "\n".join([
-        START,
-        "## GP-MPC learning",
-        "",
-        f"Measured {datetime.date.today().isoformat()} by `python benchmarks/gp_mpc_learning.py --seeds "
-        f"{' '.join(map(str, args.seeds))} --sac-seeds {' '.join(map(str, sac_seeds))} --sac-budget {args.sac_budget}` ({(time.perf_counter() - start) / 60:.0f} min, {args.jobs} tasks at once, "
-        "one thread each). Default GPMPC settings (RRT* off) on ArmDynamics. Evaluation: 10 episodes with seeds "
-        "1000-1009, success = `info['is_success']` at the end.",
-        "",
-        *arm_lines,
-        "",
-        *adaptation_section(arms),
-        "",
-        *ball_section(balls),
-        END,
-    ])
-    print(section)
-    if not args.no_write:
-        write_section(section, START, END)
-        print(f"wrote {REPORT}")
+        outputs = pool.map(_run, tasks, chunksize=1)
+    results = {(part, seed): output for (part, (seed,)), output in zip(tasks, outputs)}
+    minutes = (time.perf_counter() - start) / 60
+    measured = (f"Measured {datetime.date.today().isoformat()} by `python benchmarks/gp_mpc_learning.py --seeds "
+                f"{' '.join(map(str, args.seeds))} --parts {' '.join(args.parts)}` ({minutes:.0f} min for the parts run together, "
+                f"{args.jobs} tasks at once, one thread each).")
+    sections = []
+    if "arm" in args.parts:
+        arms = [results[("arm", seed)] for seed in args.seeds]
+        sections.append((START, END, "\n".join([
+            START, "## GP-MPC learning", "",
+            f"{measured} Default GPMPC settings (RRT* off) on ArmDynamics. Evaluation: 10 episodes with seeds "
+            "1000-1009, success = `info['is_success']` at the end.", "",
+            *arm_section(arms), "", *adaptation_section(arms), END])))
+    if "ball" in args.parts:
+        balls = [results[("ball", seed)] for seed in args.seeds]
+        sections.append((BALL_START, BALL_END, "\n".join([BALL_START, "## GP-MPC ball balancing", "", measured, "", *ball_section(balls), BALL_END])))
+    for start_marker, end_marker, section in sections:
+        print(section)
+        if not args.no_write:
+            write_section(section, start_marker, end_marker)
+            print(f"wrote {REPORT}")
     return 0
 
 

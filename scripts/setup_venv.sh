@@ -11,14 +11,15 @@ TORCH_CPU_INDEX=${SMC_TORCH_INDEX:-https://download.pytorch.org/whl/cpu}
 python3 -m venv .venv
 . .venv/bin/activate
 python -m pip install --quiet --upgrade pip
-if ! python -c "import torch, sys; sys.exit(torch.__version__.split('+')[0] != '$TORCH_VERSION')" 2>/dev/null; then
+installed_torch() { python -c "import importlib.metadata as m; print(m.version('torch'))" 2>/dev/null || true; }
+if [[ "$(installed_torch)" != "$TORCH_VERSION"* ]]; then
     if ! python -m pip install --quiet --timeout 20 --retries 1 --index-url "$TORCH_CPU_INDEX" "torch==$TORCH_VERSION"; then
         echo "setup: $TORCH_CPU_INDEX not reachable; installing torch==$TORCH_VERSION from the configured index" \
              "(on a stock Linux machine that is the CUDA build)" >&2
         python -m pip install --quiet "torch==$TORCH_VERSION"
     fi
 fi
-python -c "import torch; print(f'setup: torch {torch.__version__} (CUDA build: {torch.version.cuda or \"no\"})')"
+echo "setup: torch $(installed_torch) (a version without +cpu is a CUDA build)"
 EXTRAS=${1:-}
 python -m pip install --quiet -e ".${EXTRAS:+[$EXTRAS]}"
 export MUJOCO_GL=egl

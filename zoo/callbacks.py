@@ -1,4 +1,4 @@
-"""SB3 callbacks: evaluation at fixed environment-step checkpoints, and a step progress bar.
+"""SB3 callbacks: evaluation at fixed environment-step checkpoints, a recorder of training episodes, and a step progress bar.
 
 Both work for SB3 algorithms and for this project's agents, which call SB3 callbacks once
 per environment step and keep `num_timesteps` (the ARS pattern).
@@ -172,6 +172,64 @@ class CheckpointEvalCallback(BaseCallback):
         done = self.records["timesteps"]
         if self.grid and not self.stopped_early and (not done or done[-1] < self.num_timesteps):  # stopped before the last checkpoint
             self._evaluate(self.num_timesteps)
+
+
+class EpisodeRecorder(BaseCallback):
+    """Record every finished training episode and stop training after `max_episodes` of them.
+
+    Each row comes from the Monitor's info at the episode's end: `episode` (1-based, in the
+    order they finish), `timesteps` (environment steps done then), `return`, `length`, and the
+    info keys of `info_keys` (None where missing). For agents that count their data rules
+    (GP-MPC's `total_rules`), `rule_<name>` holds that rule's firings during the episode.
+    `on_episodes(n)` is called after each env step at which episodes finished, with the count.
+    With several training envs, episodes that finish at the same step are all recorded, so the
+    count may pass `max_episodes`.
+    """
+
+    def __init__(self, max_episodes: int, info_keys: tuple[str, ...], on_episodes: Callable[[int], None] | None = None,
+                 progress: bool = False, desc: str = "") -> None:
+        super().__init__()
+        self.max_episodes, self.info_keys, self.on_episodes = max_episodes, info_keys, on_episodes
+        self.progress, self.desc = progress, desc
+        self.rows: list[dict[str, Any]] = []
+        self.bar = None
+        self._rules: dict[str, int] | None = None
+
+    def agent_rules(self) -> dict[str, int] | None:
+        """The agent's cumulative data-rule counts (GP-MPC's `total_rules`), or None if it keeps none."""
+        rules = getattr(self.model, "total_rules", None)
+        return dict(rules) if isinstance(rules, dict) else None
+
+    def _on_training_start(self) -> None:
+        self._rules = self.agent_rules()
+        if self.progress:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=self.max_episodes, desc=self.desc, unit="episode", dynamic_ncols=True)
+
+    def _on_step(self) -> bool:
+        finished = [i for i, done in enumerate(self.locals["dones"]) if done]
+        for index in finished:
+            info = self.locals["infos"][index]
+            episode = info.get("episode", {})
+            row = {"episode": len(self.rows) + 1, "timesteps": int(self.num_timesteps), "return": float(episode.get("r", np.nan)),
+                   "length": int(episode.get("l", 0))}
+            row.update({key: info.get(key) for key in self.info_keys})
+            rules = self.agent_rules()
+            if rules is not None and self._rules is not None:
+                row.update({f"rule_{name}": count - self._rules.get(name, 0) for name, count in rules.items()})
+                self._rules = rules
+            self.rows.append(row)
+        if finished:
+            if self.bar is not None:
+                self.bar.update(len(finished))
+            if self.on_episodes is not None:
+                self.on_episodes(len(self.rows))
+        return len(self.rows) < self.max_episodes
+
+    def _on_training_end(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
 
 
 class StepProgressBar(BaseCallback):

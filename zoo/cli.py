@@ -1,9 +1,10 @@
-"""`smc-zoo` (also `python -m zoo`): list, train, evaluate, compare, plot, report, tune, bench.
+"""`smc-zoo` (also `python -m zoo`): list, train, evaluate, compare, adapt, plot, report, tune, bench.
 
     smc-zoo list
     smc-zoo train --algo sac --env SMC/ArmDynamics-v0 -n 20000 --seed 0 -f logs
     smc-zoo evaluate --algo sac --env SMC/ArmDynamics-v0 -f logs --episodes 10 [--video 2]
     smc-zoo compare --algos gp_mpc sac her --envs SMC/ArmDynamics-v0 --seeds 2 -n 2000 -f logs/compare
+    smc-zoo adapt --algo gp_mpc --env SMC/ArmDynamics-v0 --perturbation payload_mass:0.5 --nominal-episodes 10 --perturbed-episodes 10
     smc-zoo report -f logs/compare
     smc-zoo tune --algo sac --env SMC/ArmDynamics-v0 --n-trials 20 -n 5000
     smc-zoo bench envs [--write-docs] [--check]
@@ -130,6 +131,25 @@ def build_parser() -> argparse.ArgumentParser:
     _add_report_options(p)
     _add_run_options(p)
 
+    p = sub.add_parser("adapt", help="the adaptation experiment: train nominal for N episodes, then on under a perturbation for M",
+                       description=ADAPT_DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--algo", required=True)
+    p.add_argument("--env", required=True)
+    p.add_argument("--perturbation", nargs="+", required=True, metavar="KEY:VALUE",
+                   help="reset options added to every episode after the change, e.g. payload_mass:0.5 (the env's perturbations: see its page)")
+    p.add_argument("--nominal-episodes", type=_positive_int, required=True, metavar="N", help="training episodes before the change")
+    p.add_argument("--perturbed-episodes", type=_positive_int, required=True, metavar="M", help="training episodes after it")
+    p.add_argument("--seeds", type=_positive_int, default=3, help="number of seeds (from --seed-offset); default 3")
+    p.add_argument("--seed-offset", type=int, default=0)
+    p.add_argument("-f", "--log-folder", default="logs", help="runs go to LOGDIR/adapt/ALGO/ENV_seedS, the report to LOGDIR/adapt")
+    _add_env_options(p)
+    p.add_argument("-params", "--hyperparams", nargs="+", default=None, metavar="KEY:VALUE", help="override hyperparameters (YAML values)")
+    p.add_argument("--overwrite", action="store_true", help="redo runs finished with other settings")
+    p.add_argument("-P", "--progress", action="store_true", help="progress bar over training episodes")
+    p.add_argument("--verbose", type=int, default=0)
+    p.add_argument("--gym-packages", nargs="+", default=[])
+    p.add_argument("--num-threads", type=int, default=1, help="torch threads (default: 1; 0 leaves torch's default)")
+
     for name, text in (("report", "rebuild plots and report.md from finished runs"), ("plot", "rebuild the plots only")):
         p = sub.add_parser(name, help=text)
         p.add_argument("-f", "--log-folder", default="logs")
@@ -177,6 +197,13 @@ EVALUATE_DESCRIPTION = """Evaluate a trained agent of LOGDIR/ALGO/ENV_N on seede
 Only load runs you trust: the model files (SB3 .zip archives hold pickles) and
 ENV/vecnormalize.pkl are unpickled, and unpickling runs code, so a run folder from
 someone else can run anything on this machine."""
+
+
+ADAPT_DESCRIPTION = """Train an agent on the nominal task for --nominal-episodes training episodes, then keep training
+the same agent (one learn call: no reset of its model, data, optimiser or schedules) for
+--perturbed-episodes more, with --perturbation in the reset options of every episode after the
+change. Records every training episode (return, success, task error, whether perturbed) in
+LOGDIR/adapt/ALGO/ENV_seedS/episodes.csv and rebuilds LOGDIR/adapt/report.md with its plots."""
 
 
 def _add_report_options(parser: argparse.ArgumentParser) -> None:
@@ -319,6 +346,45 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
+def cmd_adapt(args: argparse.Namespace) -> int:
+    from zoo import adapt
+    from zoo.envs import import_packages
+    from zoo.hyperparams import parse_kv
+
+    import_packages(args.gym_packages)
+    seeds = list(range(args.seed_offset, args.seed_offset + args.seeds))
+    try:
+        perturbation = parse_kv(args.perturbation, "--perturbation")
+        specs = [adapt.AdaptSpec(algo=args.algo, env=args.env, perturbation=perturbation, nominal_episodes=args.nominal_episodes,
+                                 perturbed_episodes=args.perturbed_episodes, seed=seed, hyperparams=parse_kv(args.hyperparams, "--hyperparams"),
+                                 env_kwargs=parse_kv(args.env_kwargs, "--env-kwargs"), reset_options=parse_kv(args.reset_options, "--reset-options"))
+                 for seed in seeds]
+        plan = adapt.prepare(specs)
+        print(f"adapt: {args.algo} on {plan.specs[0].env}, seeds {seeds}: {plural(args.nominal_episodes, 'nominal episode')}, then "
+              f"{args.perturbed_episodes} with {perturbation} (hyperparameters: '{plan.resolved.entry}' entry of "
+              f"{plan.resolved.spec.hyperparams_path()})")
+        records = adapt.run_all(plan, args.log_folder, args.overwrite, args.progress, args.verbose, args.num_threads, args.command_line)
+    except ValueError as error:
+        raise UsageError(str(error)) from error
+    failed = [r for r in records if r.get("status") != "finished"]
+    for record in records:
+        if record.get("status") != "finished":
+            print(f"  seed {record['seed']}: failed ({record.get('error')}; see {os.path.join(record['run_dir'], 'error.txt')})")
+            continue
+        summary = record["summary"]
+        first = summary["first_success_after_change"]
+        print(f"  seed {record['seed']}: {summary['nominal_episodes']} nominal + {summary['perturbed_episodes']} perturbed episodes"
+              + (" (kept from an earlier run)" if record.get("kept") else "")
+              + f"; success rate last nominal {_fmt(summary['success_rate']['last_nominal'])}, first perturbed "
+              f"{_fmt(summary['success_rate']['first_perturbed'])}, last perturbed {_fmt(summary['success_rate']['last_perturbed'])}; "
+              + (f"first success after the change: perturbed episode {first['perturbed_episode']}" if first else "no success after the change")
+              + (f"; adapt rule {summary['rule_adapt']['nominal']} / {summary['rule_adapt']['perturbed']}" if "rule_adapt" in summary else ""))
+    if len(failed) < len(records):
+        written = adapt.build_report(os.path.join(args.log_folder, adapt.ADAPT_DIR))
+        print(f"report: {written['report']}")
+    return 1 if failed else 0
+
+
 def cmd_report(args: argparse.Namespace) -> int:
     from zoo import report
 
@@ -396,7 +462,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 1 if status and args.check else 0
 
 
-COMMANDS = {"list": cmd_list, "train": cmd_train, "evaluate": cmd_evaluate, "enjoy": cmd_evaluate, "compare": cmd_compare,
+COMMANDS = {"list": cmd_list, "train": cmd_train, "evaluate": cmd_evaluate, "enjoy": cmd_evaluate, "compare": cmd_compare, "adapt": cmd_adapt,
             "report": cmd_report, "plot": cmd_report, "tune": cmd_tune, "bench": cmd_bench}
 
 

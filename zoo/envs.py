@@ -58,14 +58,20 @@ class EpisodeCounter(gym.Wrapper):
         return obs, reward, terminated, truncated, info
 
 
+# info keys logged at each training episode's end, where the env reports them: success, task error,
+# BallBalance's safety interventions (counted within the episode, so the last step has the episode's total),
+# and whether a perturbation was in effect
+MONITOR_INFO_KEYS = ("is_success", "task_error", "safety_interventions", "perturbation_active")
+
+
 def info_keywords(env_id: str, env_kwargs: dict[str, Any]) -> tuple[str, ...]:
-    """The episode-end info keys Monitor should log: `is_success`/`task_error` if the env has them."""
+    """The episode-end info keys Monitor should log: those of MONITOR_INFO_KEYS the env's reset info has."""
     env = gym.make(env_id, **env_kwargs)
     try:
         _, info = env.reset(seed=0)
     finally:
         env.close()
-    return tuple(key for key in ("is_success", "task_error") if key in info)
+    return tuple(key for key in MONITOR_INFO_KEYS if key in info)
 
 
 def make_env(env_id: str, settings: EnvSettings, **make_kwargs: Any) -> gym.Env:

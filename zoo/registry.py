@@ -163,6 +163,15 @@ BUILTIN: tuple[AlgoSpec, ...] = (
         load_with_suffix=False,
         description="GP-MPC: incremental GP forward model + planning (thesis ch. 3)",
     ),
+    AlgoSpec(
+        name="gp_q",
+        target="smc_agents.gp_q:GPQ",
+        takes_policy=False,
+        single_env=True,
+        model_suffixes=(".npz",),
+        load_with_suffix=False,
+        description="GP-Q: GP Q-function trained on GP-model imagination, uncertainty-penalised actions (thesis 3.3)",
+    ),
 )
 
 _REGISTRY: dict[str, AlgoSpec] = {}

@@ -5,12 +5,15 @@ against training episodes (mean over seeds, 95% seeded bootstrap interval); envi
 steps and episodes to reach the success threshold and to reach the best baseline's final
 return, with ratios against the best baseline; final performance (IQM with stratified-bootstrap intervals, probability of
 improvement over the best baseline); wall-clock time per run. Across envs: IQM of the
-final success rate. Everything also goes to `report.json`. Intervals need 2+ seeds: with one
+final success rate. Where the env counts safety interventions (BallBalance's
+`info["safety_interventions"]`), their total over all training episodes of each run, from the
+runs' Monitor logs: mean over seeds with a bootstrap interval. Everything also goes to `report.json`. Intervals need 2+ seeds: with one
 seed the report gives point values only and says so.
 """
 
 from __future__ import annotations
 
+import csv
 import glob
 import json
 import os
@@ -50,11 +53,31 @@ class Run:
     def finished(self) -> bool:
         return self.record.get("status") == "finished" and "checkpoints" in self.evals
 
+    def safety_interventions(self) -> int | None:
+        """Safety interventions summed over the run's finished training episodes (the Monitor logs, `*.monitor.csv`),
+        or None if the env does not report them. The env counts them within an episode, so an episode's last
+        step holds its total."""
+        totals = [training_column_sum(path, "safety_interventions") for path in sorted(glob.glob(os.path.join(glob.escape(self.dir), "*.monitor.csv")))]
+        totals = [total for total in totals if total is not None]
+        return int(sum(totals)) if totals else None
+
     def curve(self, key: str) -> np.ndarray:
         """Per-checkpoint mean over evaluation episodes of `results`, `successes` or `task_errors`."""
         values = np.asarray(self.evals[key], dtype=np.float64)
         with stats._quiet():
             return np.nanmean(values, axis=1) if values.ndim == 2 else values
+
+
+def training_column_sum(monitor_file: str, column: str) -> float | None:
+    """The sum of one info column of an SB3 Monitor log (a `#{...}` line, then a csv), or None if it has no such column."""
+    with open(monitor_file, newline="") as handle:
+        first = handle.readline()
+        if not first.startswith("#"):
+            handle.seek(0)
+        reader = csv.DictReader(handle)
+        if column not in (reader.fieldnames or []):
+            return None
+        return float(sum(float(row[column]) for row in reader if row[column] not in ("", None)))
 
 
 def load_runs(log_folder: str, algos: list[str] | None = None, envs: list[str] | None = None,
@@ -63,8 +86,8 @@ def load_runs(log_folder: str, algos: list[str] | None = None, envs: list[str] |
     runs = []
     for path in sorted(glob.glob(os.path.join(glob.escape(log_folder), "*", "*", RUN_FILE))):
         record = read_run(os.path.dirname(path))
-        if record is None or "algo" not in record or "env" not in record:
-            continue
+        if record is None or "algo" not in record or "env" not in record or record.get("kind") == "adapt":
+            continue  # adapt runs have their own report (zoo.adapt)
         if (algos and record["algo"] not in algos) or (envs and record["env"] not in envs) or (seeds is not None and record.get("seed") not in seeds):
             continue
         run = Run(os.path.dirname(path), record)
@@ -209,6 +232,7 @@ def analyse(runs: list[Run], threshold: float = DEFAULT_THRESHOLD, reps: int = 2
                     "task_error_mean": float(np.nanmean(final_error)) if np.isfinite(final_error).any() else None,
                 },
                 "wall_time_s": [run.record.get("wall_time_s") for run in group],
+                "safety_interventions": _safety(group, reps, seed),
             }
         baselines = [a for a in algos if per_algo[a]["baseline"]]
         best = None
@@ -244,9 +268,22 @@ def analyse(runs: list[Run], threshold: float = DEFAULT_THRESHOLD, reps: int = 2
                     info["episodes_ratio"] = info["episodes"] / ref["episodes"] if info["episodes"] is not None and ref["episodes"] else None
         budgets = sorted({per_algo[a]["budget"] for a in algos})
         result["envs"][env_id] = {"algos": algos, "best_baseline": best, "per_algo": per_algo,
-                                  "budgets_differ": len(budgets) > 1}
+                                  "budgets_differ": len(budgets) > 1,
+                                  "reports_safety": any(per_algo[a]["safety_interventions"] is not None for a in algos)}
     result["aggregate"] = _aggregate(result, reps, seed)
     return result
+
+
+def _safety(group: list[Run], reps: int, seed: int) -> dict[str, Any] | None:
+    """Safety interventions over all training episodes of each seed, their mean over seeds with a bootstrap interval
+    (None when no run of the group has them; seeds without them are left out and counted in `missing`)."""
+    per_run = {run.dir: run.safety_interventions() for run in group}
+    counted = [value for value in per_run.values() if value is not None]
+    if not counted:
+        return None
+    center, lo, hi = stats.bootstrap_mean_ci(np.array(counted, dtype=np.float64), reps, seed)
+    return {"per_seed": [per_run[run.dir] for run in group], "per_run": per_run, "mean": (float(center[0]), float(lo[0]), float(hi[0])),
+            "seeds": len(counted), "missing": [run.seed for run in group if per_run[run.dir] is None]}
 
 
 def _aggregate(result: dict[str, Any], reps: int, seed: int) -> dict[str, Any]:
@@ -378,6 +415,14 @@ def _interval(triple: Any, digits: int = 2, n_seeds: int = 2) -> str:
     return f"{_num(point, digits)} [{_num(lo, digits)}, {_num(hi, digits)}]"
 
 
+def _safety_cell(safety: dict[str, Any] | None) -> str:
+    """'mean [low, high]' of a run group's safety interventions ('-' if not reported; no interval under 2 seeds)."""
+    if safety is None:
+        return "-"
+    text = _interval(safety["mean"], digits=1, n_seeds=safety["seeds"])
+    return text + (f" ({len(safety['missing'])} seeds without counts)" if safety["missing"] else "")
+
+
 def _ratio_text(ratio: dict[str, Any]) -> str:
     if ratio["value"] is None:
         return "-"
@@ -448,11 +493,15 @@ def markdown(result: dict[str, Any], log_folder: str, plots: dict[str, str], tit
                 lines.append(f"| {algo} | {info['steps'] if info['steps'] is not None else never} | "
                              f"{_count(info['episodes']) if info['episodes'] is not None else '-'} | "
                              f"{_num(info['steps_ratio'])} | {_num(info['episodes_ratio'])} |")
+        safety = env.get("reports_safety", False)
         lines += ["", "### Final performance", "",
                   "At the last checkpoint (budget in env steps). Return: mean and IQM [95% CI] over seeds; success rate: IQM [95% CI]; "
-                  "P(> best baseline): probability that a run of the algorithm ends with a higher return than a run of the best baseline.", "",
-                  "| algorithm | budget | return mean | return IQM [95% CI] | success IQM [95% CI] | final task error | P(> best baseline) |",
-                  "|---|---:|---:|---:|---:|---:|---:|"]
+                  "P(> best baseline): probability that a run of the algorithm ends with a higher return than a run of the best baseline."
+                  + (" Safety interventions: the env's safety layer stepping in, summed over all finished training episodes of a run; "
+                     "mean over seeds [95% bootstrap CI]." if safety else ""), "",
+                  "| algorithm | budget | return mean | return IQM [95% CI] | success IQM [95% CI] | final task error | P(> best baseline) |"
+                  + (" safety interventions in training |" if safety else ""),
+                  "|---|---:|---:|---:|---:|---:|---:|" + ("---:|" if safety else "")]
         for algo in env["algos"]:
             info = env["per_algo"][algo]
             final, vs = info["final"], info["vs_best_baseline"]
@@ -460,7 +509,8 @@ def markdown(result: dict[str, Any], log_folder: str, plots: dict[str, str], tit
             poi_seeds = min(n, len(env["per_algo"][best]["seeds"])) if best else 0
             poi = _interval(vs["poi_return"], n_seeds=poi_seeds) if vs and algo != best else "-"
             lines.append(f"| {algo} | {info['budget']} | {_num(final['return_mean'])} | {_interval(final['return_iqm'], n_seeds=n)} | "
-                         f"{_interval(final['success_iqm'], n_seeds=n)} | {_num(final['task_error_mean'], 3)} | {poi} |")
+                         f"{_interval(final['success_iqm'], n_seeds=n)} | {_num(final['task_error_mean'], 3)} | {poi} |"
+                         + (f" {_safety_cell(info['safety_interventions'])} |" if safety else ""))
         lines += ["", "<details><summary>Learning-curve numbers (mean [95% CI] at each checkpoint)</summary>", ""]
         for key, label in (("return_vs_steps", "return"), ("success_vs_steps", "success rate")):
             lines += [f"{label} against environment steps:", "", "| env steps | " + " | ".join(env["algos"]) + " |",
@@ -479,11 +529,14 @@ def markdown(result: dict[str, Any], log_folder: str, plots: dict[str, str], tit
                 lines.append(f"| {x} | " + " | ".join(cells) + " |")
             lines.append("")
         lines += ["</details>", ""]
-        lines += ["### Runs", "", "| algorithm | seed | status | env steps | episodes | wall time (s) | training (s) | evaluation (s) | folder |",
-                  "|---|---:|---|---:|---:|---:|---:|---:|---|"]
+        lines += ["### Runs", "", "| algorithm | seed | status | env steps | episodes | wall time (s) | training (s) | evaluation (s) | "
+                  + ("safety interventions | " if safety else "") + "folder |",
+                  "|---|---:|---|---:|---:|---:|---:|---:|" + ("---:|" if safety else "") + "---|"]
         for run in sorted([r for r in result["runs"] if r["env"] == env_id], key=lambda r: (r["algo"], r["seed"])):
+            count = (env["per_algo"].get(run["algo"], {}).get("safety_interventions") or {}).get("per_run", {}).get(run["dir"])
             lines.append(f"| {run['algo']} | {run['seed']} | {run['status']} | {run['timesteps'] or '-'} | {run['episodes'] if run['episodes'] is not None else '-'} | "
-                         f"{_num(run['wall_time_s'], 1)} | {_num(run['train_time_s'], 1)} | {_num(run['eval_time_s'], 1)} | [{rel(run['dir'])}]({rel(run['dir'])}) |")
+                         f"{_num(run['wall_time_s'], 1)} | {_num(run['train_time_s'], 1)} | {_num(run['eval_time_s'], 1)} | "
+                         + (f"{count if count is not None else '-'} | " if safety else "") + f"[{rel(run['dir'])}]({rel(run['dir'])}) |")
         lines.append("")
     if result["aggregate"]:
         lines += ["## All envs", ""]

@@ -205,7 +205,7 @@ def versions() -> dict[str, str]:
             "stable_baselines3": stable_baselines3.__version__, "gymnasium": gymnasium.__version__, "mujoco": mujoco.__version__}
 
 
-def _write_json(path: str, data: dict[str, Any]) -> None:
+def write_json(path: str, data: dict[str, Any]) -> None:
     tmp = path + ".tmp"
     with open(tmp, "w") as handle:
         json.dump(data, handle, indent=2, sort_keys=True, default=float)
@@ -224,7 +224,7 @@ def read_run(run_dir: str) -> dict[str, Any] | None:
         return None
 
 
-def _close(*envs: Any) -> None:
+def close_envs(*envs: Any) -> None:
     """Close every env given (None skipped); a failing close is a warning, so the others still close."""
     for env in envs:
         if env is None:
@@ -233,6 +233,27 @@ def _close(*envs: Any) -> None:
             env.close()
         except Exception as error:  # noqa: BLE001 - closing must not hide the run's own error
             warnings.warn(f"closing {type(env).__name__} failed: {type(error).__name__}: {error}", stacklevel=2)
+
+
+def write_run_files(run_dir: str, env_id: str, hyperparams: dict[str, Any], args: dict[str, Any], command: str) -> str:
+    """Write RUN/ENV/config.yml (the hyperparameters used), args.yml (the run's arguments) and command.txt; returns RUN/ENV."""
+    config_dir = os.path.join(run_dir, env_name(env_id))
+    os.makedirs(config_dir, exist_ok=True)
+    with open(os.path.join(config_dir, "config.yml"), "w") as handle:
+        yaml.safe_dump(json.loads(json.dumps(hyperparams, default=str)), handle, sort_keys=True)
+    with open(os.path.join(config_dir, "args.yml"), "w") as handle:
+        yaml.safe_dump(json.loads(json.dumps(args, default=str)), handle, sort_keys=True)
+    with open(os.path.join(config_dir, "command.txt"), "w") as handle:
+        handle.write(command + "\n")
+    return config_dir
+
+
+def record_failure(run_dir: str, record: dict[str, Any], error: BaseException, start: float) -> None:
+    """Record a crashed run: run.json with status "failed" and the error, error.txt with the traceback (call inside `except`)."""
+    record.update(status="failed", error=f"{type(error).__name__}: {error}".strip(), wall_time_s=time.perf_counter() - start)
+    with open(os.path.join(run_dir, "error.txt"), "w") as handle:
+        handle.write(traceback.format_exc())
+    write_json(os.path.join(run_dir, RUN_FILE), record)
 
 
 def train(
@@ -265,17 +286,11 @@ def train(
     name = env_name(run.env)
     if run_dir is None:
         run_dir = create_run_dir(os.path.join(log_folder, run.algo), name)
-    config_dir = os.path.join(run_dir, name)
-    os.makedirs(config_dir, exist_ok=True)
-    used = {**resolved.hyperparams, "n_timesteps": resolved.n_timesteps}  # the budget this run used (-n or the file's)
-    with open(os.path.join(config_dir, "config.yml"), "w") as handle:
-        yaml.safe_dump(json.loads(json.dumps(used, default=str)), handle, sort_keys=True)
-    args = {**run.key(), "n_timesteps": resolved.n_timesteps, "eval_freq": resolved.eval_freq, "log_folder": log_folder,
-            "num_threads": num_threads, "hyperparams_entry": resolved.entry, "hyperparams_file": spec.hyperparams_path()}
-    with open(os.path.join(config_dir, "args.yml"), "w") as handle:
-        yaml.safe_dump(args, handle, sort_keys=True)
-    with open(os.path.join(config_dir, "command.txt"), "w") as handle:
-        handle.write((command or run.train_command()) + "\n")
+    config_dir = write_run_files(
+        run_dir, run.env, {**resolved.hyperparams, "n_timesteps": resolved.n_timesteps},  # the budget this run used (-n or the file's)
+        {**run.key(), "n_timesteps": resolved.n_timesteps, "eval_freq": resolved.eval_freq, "log_folder": log_folder,
+         "num_threads": num_threads, "hyperparams_entry": resolved.entry, "hyperparams_file": spec.hyperparams_path()},
+        command or run.train_command())
 
     record: dict[str, Any] = {"status": "running", "run": run.key(), "algo": run.algo, "env": run.env, "seed": run.seed,
                               "n_timesteps": resolved.n_timesteps, "eval_freq": resolved.eval_freq,
@@ -306,13 +321,10 @@ def train(
         if config.normalize is not None:
             model.get_vec_normalize_env().save(os.path.join(config_dir, "vecnormalize.pkl"))
     except BaseException as error:
-        record.update(status="failed", error=f"{type(error).__name__}: {error}".strip(), wall_time_s=time.perf_counter() - start)
-        with open(os.path.join(run_dir, "error.txt"), "w") as handle:
-            handle.write(traceback.format_exc())
-        _write_json(os.path.join(run_dir, RUN_FILE), record)
+        record_failure(run_dir, record, error, start)
         raise
     finally:
-        _close(env, eval_env)
+        close_envs(env, eval_env)
     wall = time.perf_counter() - start
     final = None
     if evaluation.records["timesteps"]:
@@ -332,7 +344,7 @@ def train(
         model=os.path.basename(spec.model_file(os.path.join(run_dir, name)) or name),
         finished_at=datetime.datetime.now().isoformat(timespec="seconds"),
     )
-    _write_json(os.path.join(run_dir, RUN_FILE), record)
+    write_json(os.path.join(run_dir, RUN_FILE), record)
     return {**record, "run_dir": run_dir}
 
 
@@ -447,7 +459,7 @@ def evaluate(algo: str, env_id: str, log_folder: str, exp_id: str | int = 0, n_e
             video = record_video(model, env_id, settings, stats_path if os.path.exists(stats_path) else None, video_episodes, seed,
                                  deterministic, os.path.join(run_dir, "videos", f"{'best_model' if load_best else name}-seed{seed}"))
     finally:
-        _close(eval_env)
+        close_envs(eval_env)
     successes, errors = result["successes"], result["task_errors"]
     return {
         "run_dir": run_dir, "note": note, "model": model_path, "episodes": n_episodes, "steps": int(result["lengths"].sum()),
