@@ -147,7 +147,10 @@ def page_path(name: str) -> str:
 
 
 # Agent pages: module docstring (the method), constructor table, logger keys, measured figures.
-AGENTS = {"gp_mpc": ("smc_agents.gp_mpc", "GPMPC", ("bench-gp-mpc-learning", "bench-gp-mpc-rrt", "bench-gp"))}
+AGENTS = {
+    "gp_mpc": ("smc_agents.gp_mpc", "GPMPC", ("bench-headline", "bench-gp-mpc-learning", "bench-gp-mpc-ball", "bench-gp-mpc-rrt", "bench-gp")),
+    "gp_q": ("smc_agents.gp_q", "GPQ", ("bench-gp-q-learning",)),
+}
 AGENT_DIR = os.path.join(DOCS_DIR, "agents")
 
 

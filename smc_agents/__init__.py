@@ -1,9 +1,9 @@
-"""Learning agents for the smc-gym tasks: the GP core (`smc_agents.gp`), the planners and GP-MPC.
+"""Learning agents for the smc-gym tasks: the GP core (`smc_agents.gp`), the planners, GP-MPC and GP-Q.
 
-    from smc_agents import GPMPC, ExactGP, GPForwardModel
+    from smc_agents import GPMPC, GPQ, ExactGP, GPForwardModel
 
 The names are imported on first use (a module `__getattr__`), so `import smc_agents` stays
-light: GP-MPC brings in torch and Stable-Baselines3, the GP core scipy.
+light: GP-MPC and GP-Q bring in torch and Stable-Baselines3, the GP core scipy.
 """
 
 from __future__ import annotations
@@ -19,6 +19,8 @@ except metadata.PackageNotFoundError:  # a source tree that is not installed
 
 _EXPORTS = {  # public name -> the module that defines it
     "GPMPC": "smc_agents.gp_mpc",
+    "GPQ": "smc_agents.gp_q",
+    "GPQFunction": "smc_agents.q_function",
     "ExactGP": "smc_agents.gp.exact",
     "IncrementalGPDataset": "smc_agents.gp.data_manager",
     "GPForwardModel": "smc_agents.gp.forward_model",

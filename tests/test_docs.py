@@ -47,14 +47,14 @@ def test_every_argument_is_documented():
             assert not row.endswith("|  |"), f"{name}: undocumented argument in {row}"
 
 
-@pytest.mark.parametrize("key", ["gp_mpc"])
-def test_agent_page_is_current(key):
+@pytest.mark.parametrize("key,parameter", [("gp_mpc", "horizon"), ("gp_q", "omega")])
+def test_agent_page_is_current(key, parameter):
     generator = load_generator()
     path = generator.agent_path(key)
     assert os.path.exists(path), f"{path} missing: run python docs/generate.py"
     with open(path) as handle:
         assert handle.read() == generator.agent_page(key), f"{path} is stale: run python docs/generate.py"
-    assert "| `horizon` |" in generator.agent_page(key)
+    assert f"| `{parameter}` |" in generator.agent_page(key)
 
 
 def python_blocks() -> list[tuple[str, int, str]]:

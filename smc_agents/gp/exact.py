@@ -376,6 +376,46 @@ class ExactGP:
         dmean = -(Zq * mean[..., None] - ka @ self._Z) * self._inv_ls[:, None, :]
         return mean.T + self.y_mean, np.swapaxes(dmean, 0, 1)
 
+    def predict_mean_uncertain(self, means: np.ndarray, input_vars: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Expected predictive mean under Gaussian inputs, and its gradient with respect to the input mean.
+
+        For a query x ~ N(m, diag(v)) (``means`` and ``input_vars`` both (m, d)), returns
+        E[mean(x)] (m, D) and d E[mean(x)] / d m (m, D, d). Exact for the SE kernel (the
+        moment matching of PILCO): E[k(x, x_i)] = sf^2 prod_j (l_j^2 / (l_j^2 + v_j))^(1/2)
+        exp(-1/2 sum_j (m_j - x_ij)^2 / (l_j^2 + v_j)). With ``input_vars`` zero it is ``predict``'s mean.
+        """
+        M = np.atleast_2d(np.asarray(means, dtype=np.float64)) - self._center
+        V = np.broadcast_to(np.asarray(input_vars, dtype=np.float64), M.shape)
+        if np.any(V < 0.0):
+            raise ValueError("input_vars must be >= 0")
+        X = self.X - self._center
+        mean = np.empty((M.shape[0], self.output_dim))
+        grad = np.empty((M.shape[0], self.output_dim, self.input_dim))
+        for o in range(self.output_dim):
+            widths = np.exp(2.0 * self.log_lengthscales[o])[None, :] + V  # (m, d): l^2 + v per query
+            scale = self.signal_var[o] * np.sqrt(np.prod(np.exp(2.0 * self.log_lengthscales[o])[None, :] / widths, axis=1))
+            inv = 1.0 / widths
+            sq = np.sum(M * M * inv, axis=1)[:, None] - 2.0 * (M * inv) @ X.T + inv @ (X * X).T  # (m, n)
+            np.maximum(sq, 0.0, out=sq)
+            weights = scale[:, None] * np.exp(-0.5 * sq) * self._alpha[o][None, :]  # (m, n)
+            total = weights.sum(axis=1)
+            mean[:, o] = total + self.y_mean[o]
+            grad[:, o, :] = -(M * total[:, None] - weights @ X) * inv
+        return mean, grad
+
+    def set_targets(self, Y: np.ndarray) -> "ExactGP":
+        """Replace the training targets, keeping the inputs and the factorisation: O(D n^2).
+
+        For targets that change while the inputs stay (the bootstrapped targets of a GP
+        Q-function after a fitted-Q sweep).
+        """
+        Y = np.array(Y, dtype=np.float64, order="C").reshape(self.n_points, self.output_dim)
+        if not np.all(np.isfinite(Y)):
+            raise ValueError("training targets must be finite")
+        self.Y = Y
+        self._update_targets()
+        return self
+
     def log_marginal_likelihood(self) -> np.ndarray:
         """Log marginal likelihood of each output at the current hyperparameters, (D,)."""
         n = self.n_points

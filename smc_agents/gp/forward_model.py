@@ -337,6 +337,25 @@ class GPForwardModel:
             result["ratio"] = np.full(batch, np.nan)
         return result
 
+    def predict_distribution(self, states: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The predictive distribution of the next state: mean (B, S), per-dimension variance (B, S), and
+        the normalised variance ratio (B,) of `step` (the trust-region measure).
+
+        The variance is the GP's (noise included: the next observation carries it) on the
+        modelled dimensions and 0 on those carried over; the outputs are independent GPs, so
+        the covariance is diagonal. For agents that take expectations over the next state (GP-Q).
+        """
+        self._require_data()
+        states, actions = np.atleast_2d(states).astype(np.float64), np.atleast_2d(actions).astype(np.float64)
+        inputs = self.inputs(states, actions)
+        gp = self.data.gp
+        mean, var = gp.predict(inputs)
+        next_states = states.copy()
+        next_states[:, self.output_dims] += self._linear(inputs) + mean
+        variances = np.zeros_like(next_states)
+        variances[:, self.output_dims] = var + gp.noise_var
+        return next_states, variances, (var / gp.signal_var).mean(axis=1)
+
     def predict(self, states: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """numpy version of step: next states and normalised variances."""
         with torch.no_grad():

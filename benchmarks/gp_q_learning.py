@@ -1,0 +1,238 @@
+"""What GP-Q learns, next to GP-MPC and SAC: ball balancing, safety while learning, arm reaching, latency, memory.
+
+    python benchmarks/gp_q_learning.py [--seeds 0 1 2] [--jobs 2] [--steps 3000] [--arm-episodes 20] [--no-write]
+
+In one run, on one machine, written into docs/benchmarks.md (each seed and agent is a
+separate, single-threaded process; `--jobs` run at once):
+1. SMC/BallBalance-v0 with the cooperative, passive and noisy human: GP-Q and GP-MPC (the
+   settings of zoo/hyperparams/gp_q.yml and gp_mpc.yml) and SB3 SAC (defaults) train for
+   `--steps` environment steps (3000 = 5 minutes at 10 Hz); then 3 evaluation episodes
+   (seeds 500-502, no learning) give the hold fraction: the fraction of the 300 steps with
+   the ball within 5 cm of the set-point (steps after the ball left the plank count as not
+   held). Goal for GP-Q with the cooperative human: at least 80%.
+2. Safety while learning, same runs: the safety layer's interventions summed over all
+   training episodes (`info["safety_interventions"]` at each episode's end: acceleration,
+   angle and height limits) and the height/angle limit hits among them. Goal: GP-Q's count
+   at most a tenth of SAC's. The layer guarantees that no executed command exceeds a limit.
+3. SMC/ArmDynamics-v0: GP-Q and GP-MPC (default settings) train in chunks of 5 episodes up
+   to `--arm-episodes`; after each chunk, 10 evaluation episodes (seeds 1000-1009) give the
+   success rate.
+4. Decision latency of `predict` (median, 95th percentile) during the BallBalance evaluation
+   and the peak resident memory of each process (it holds the agent at its data caps).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import datetime
+import multiprocessing
+import os
+import resource
+import sys
+import time
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import gymnasium as gym  # noqa: E402
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+from stable_baselines3 import SAC  # noqa: E402
+from stable_baselines3.common.callbacks import BaseCallback  # noqa: E402
+from stable_baselines3.common.logger import configure  # noqa: E402
+
+import smc_envs  # noqa: E402, F401
+from smc_agents.gp_mpc import GPMPC  # noqa: E402
+from smc_agents.gp_q import GPQ  # noqa: E402
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+from bench_envs import REPORT, write_section  # noqa: E402
+
+START, END = "<!-- bench-gp-q-learning:start -->", "<!-- bench-gp-q-learning:end -->"
+ARM, BALL = "SMC/ArmDynamics-v0", "SMC/BallBalance-v0"
+HUMANS = ("cooperative", "passive", "noisy")
+BALL_EVAL_SEEDS = (500, 501, 502)
+ARM_EVAL_SEEDS = range(1000, 1010)
+AGENTS = ("gp_q", "gp_mpc", "sac")
+
+
+class SafetyCount(BaseCallback):
+    """Sums the safety layer's per-episode counts over every training episode (read at each episode's end)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.interventions, self.limit_hits, self.episodes = 0, 0, 0
+
+    def _on_step(self) -> bool:
+        for info, done in zip(self.locals["infos"], self.locals["dones"]):
+            if done:
+                self.episodes += 1
+                self.interventions += int(info["safety_interventions"])
+                self.limit_hits += int(info["safety_angle"]) + int(info["safety_height"])
+        return True
+
+
+def zoo_hyperparams(algo: str, env_id: str) -> dict:
+    """The zoo's entry for `algo` on `env_id`, without the zoo's own keys."""
+    from zoo.hyperparams import get_hyperparams, preprocess
+    from zoo.registry import get
+
+    hyperparams, _ = get_hyperparams(get(algo).hyperparams_path(), env_id)
+    return preprocess(hyperparams).algo_kwargs
+
+
+def make_agent(algo: str, env: gym.Env, seed: int, env_id: str):
+    if algo == "sac":
+        agent = SAC("MlpPolicy", env, seed=seed, verbose=0)
+    else:
+        agent = {"gp_q": GPQ, "gp_mpc": GPMPC}[algo](env, seed=seed, **zoo_hyperparams(algo, env_id))
+    agent.set_logger(configure(None, []))
+    return agent
+
+
+def evaluate(agent, env: gym.Env, seed: int) -> tuple[dict, list[float]]:
+    """One episode of deterministic actions, no learning: return, length, hold fraction, success; predict latencies."""
+    obs, _ = env.reset(seed=seed)
+    start, done, errors, latencies, episode_return = True, False, [], [], 0.0
+    while not done:
+        began = time.perf_counter()
+        action, _ = agent.predict(obs, episode_start=np.array([start]), deterministic=True)
+        latencies.append(time.perf_counter() - began)
+        start = False
+        obs, reward, terminated, truncated, info = env.step(action)
+        errors.append(info["task_error"])
+        episode_return += float(reward)
+        done = terminated or truncated
+    steps = env.spec.max_episode_steps or len(errors)
+    held = float(np.sum(np.array(errors) < 0.05)) / steps
+    return {"return": episode_return, "length": len(errors), "held": held, "success": bool(info["is_success"])}, latencies
+
+
+def ball_task(algo: str, human: str, seed: int, steps: int) -> dict:
+    torch.set_num_threads(1)
+    env = gym.make(BALL, human=human)
+    agent = make_agent(algo, env, seed, BALL)
+    safety = SafetyCount()
+    began = time.perf_counter()
+    agent.learn(steps, callback=safety)
+    train_s = time.perf_counter() - began
+    episodes, latencies = [], []
+    with contextlib.closing(gym.make(BALL, human=human)) as evaluation:
+        for s in BALL_EVAL_SEEDS:
+            episode, times = evaluate(agent, evaluation, s)
+            episodes.append(episode)
+            latencies += times
+    env.close()
+    result = {"algo": algo, "human": human, "seed": seed, "episodes": episodes, "interventions": safety.interventions,
+              "limit_hits": safety.limit_hits, "train_episodes": safety.episodes, "train_s": train_s,
+              "latency_ms": 1e3 * np.array(latencies), "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+    print(f"{algo} {human} seed {seed}: held {[round(e['held'], 2) for e in episodes]}, interventions {safety.interventions}, "
+          f"limit hits {safety.limit_hits}, {train_s:.0f} s", flush=True)
+    return result
+
+
+def arm_task(algo: str, seed: int, episodes: int) -> dict:
+    torch.set_num_threads(1)
+    agent = make_agent(algo, gym.make(ARM), seed, ARM)
+    chunks = []
+    with contextlib.closing(gym.make(ARM)) as evaluation:
+        for chunk in range(max(episodes // 5, 1)):
+            agent.learn(5 * 100 if episodes >= 5 else episodes * 100, reset_num_timesteps=chunk == 0)
+            results = [evaluate(agent, evaluation, s)[0] for s in ARM_EVAL_SEEDS]
+            chunks.append({"episodes": agent._episode_num, "success": float(np.mean([r["success"] for r in results]))})
+            print(f"{algo} ArmDynamics seed {seed}: {agent._episode_num} episodes, success {chunks[-1]['success']:.0%}", flush=True)
+    agent.env.close()
+    return {"algo": algo, "seed": seed, "chunks": chunks}
+
+
+def _run(task: tuple) -> dict:
+    name, args = task
+    return {"ball": ball_task, "arm": arm_task}[name](*args)
+
+
+def ball_section(balls: list[dict], steps: int) -> list[str]:
+    lines = [f"### SMC/BallBalance-v0 after {steps} training steps: hold fraction and safety while learning", "",
+             "Hold: fraction of each evaluation episode's 300 steps with the ball within 5 cm of the set-point (seeds 500-502; "
+             "mean over seeds and episodes, worst episode in brackets). Interventions: the safety layer's, summed over every "
+             "training episode (mean over seeds); limit hits: its angle and height interventions among them.", "",
+             "| human | agent | hold (worst) | interventions | limit hits | training episodes | training time (s) |",
+             "|:---|:---|---:|---:|---:|---:|---:|"]
+    for human in HUMANS:
+        for algo in AGENTS:
+            runs = [b for b in balls if b["human"] == human and b["algo"] == algo]
+            if not runs:
+                continue
+            held = [e["held"] for b in runs for e in b["episodes"]]
+            lines.append(f"| {human} | {algo} | {np.mean(held):.0%} ({min(held):.0%}) | {np.mean([b['interventions'] for b in runs]):.0f} | "
+                         f"{np.mean([b['limit_hits'] for b in runs]):.0f} | {np.mean([b['train_episodes'] for b in runs]):.0f} | "
+                         f"{np.mean([b['train_s'] for b in runs]):.0f} |")
+    return lines
+
+
+def latency_section(balls: list[dict]) -> list[str]:
+    lines = ["### Decision latency and memory (BallBalance evaluation, at the data caps)", "",
+             "| agent | median latency (ms) | 95th percentile (ms) | peak process memory (MB) |", "|:---|---:|---:|---:|"]
+    for algo in AGENTS:
+        runs = [b for b in balls if b["algo"] == algo]
+        if runs:
+            latency = np.concatenate([b["latency_ms"] for b in runs])
+            lines.append(f"| {algo} | {np.median(latency):.1f} | {np.percentile(latency, 95):.1f} | "
+                         f"{max(b['peak_rss_mb'] for b in runs):.0f} |")
+    return lines
+
+
+def arm_section(arms: list[dict]) -> list[str]:
+    seeds = sorted({a["seed"] for a in arms})
+    lines = ["### SMC/ArmDynamics-v0: success against training episodes, GP-Q next to GP-MPC", "",
+             "Success rate on 10 evaluation episodes (seeds 1000-1009) per seed.", "",
+             "| training episodes | " + " | ".join(f"gp_q seed {s}" for s in seeds) + " | " + " | ".join(f"gp_mpc seed {s}" for s in seeds) + " |",
+             "|---:|" + "---:|" * (2 * len(seeds))]
+    by = {(a["algo"], a["seed"]): a for a in arms}
+    for i, chunk in enumerate(by[("gp_q", seeds[0])]["chunks"]):
+        cells = [f"{by[(algo, s)]['chunks'][i]['success']:.0%}" for algo in ("gp_q", "gp_mpc") for s in seeds]
+        lines.append(f"| {chunk['episodes']} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--jobs", type=int, default=2, help="tasks at once (each single-threaded)")
+    parser.add_argument("--steps", type=int, default=3000, help="BallBalance training steps per run")
+    parser.add_argument("--arm-episodes", type=int, default=20, help="ArmDynamics training episodes (chunks of 5)")
+    parser.add_argument("--humans", nargs="+", default=list(HUMANS), choices=HUMANS)
+    parser.add_argument("--no-write", action="store_true", help="print only, leave docs/benchmarks.md alone")
+    args = parser.parse_args(argv)
+    start = time.perf_counter()
+    tasks = [("ball", (algo, human, seed, args.steps)) for human in args.humans for algo in AGENTS for seed in args.seeds]
+    tasks += [("arm", (algo, seed, args.arm_episodes)) for algo in ("gp_q", "gp_mpc") for seed in args.seeds]
+    with multiprocessing.get_context("spawn").Pool(args.jobs, maxtasksperchild=1) as pool:
+        results = pool.map(_run, tasks, chunksize=1)
+    balls = [r for r in results if "human" in r]
+    arms = [r for r in results if "chunks" in r]
+    section = "\n".join([
+        START,
+        "## GP-Q learning",
+        "",
+        f"Measured {datetime.date.today().isoformat()} by `python benchmarks/gp_q_learning.py --seeds {' '.join(map(str, args.seeds))} "
+        f"--steps {args.steps} --arm-episodes {args.arm_episodes} --humans {' '.join(args.humans)}` ({(time.perf_counter() - start) / 60:.0f} min, {args.jobs} tasks "
+        "at once, one thread each). GP-Q and GP-MPC with the settings of zoo/hyperparams/gp_q.yml and gp_mpc.yml, SAC with SB3's defaults.",
+        "",
+        *ball_section(balls, args.steps),
+        "",
+        *latency_section(balls),
+        "",
+        *arm_section(arms),
+        END,
+    ])
+    print(section)
+    if not args.no_write:
+        write_section(section, START, END)
+        print(f"wrote {REPORT}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,442 @@
+"""GP-Q: model-based Q-learning with a GP Q-function and uncertainty-penalised actions (thesis 3.3, paper D).
+
+The forward model is GP-MPC's (`GPForwardModel`, the same data manager and refits); instead
+of planning through it, GP-Q learns an action-value function Q(s, a), a GP over (state,
+action), from transitions the model imagines, and acts on it. Per environment step:
+1. act: maximise the upper-confidence objective of equation 3.6,
+   `mu_q(s, a) - omega * sigma_q(s, a)` (sigma_q the Q-function's predictive standard
+   deviation, so unknown actions look worse, not better), by L-BFGS-B within the action
+   bounds with the GP's analytic input gradients, from the `action_restarts` best of a fixed
+   set of `action_candidates` actions and the previous action. The action taken is the best
+   of these whose transition the forward model knows (normalised variance under
+   `variance_bound`, GP-MPC's trust region); when none is, the known candidate of best
+   objective, or failing that the one nearest to the model's data;
+2. learn the model from the transition (add / replace / adapt / forget), then give the
+   Q-function new points: the real (s, a), and `imagined_rollouts` rollouts of
+   `imagined_horizon` steps through the model's mean from states sampled from its data
+   (greedy candidate actions plus Gaussian noise `imagined_noise`; a rollout stops where the
+   model leaves its trust region). The Q data are kept bounded with the same add / replace /
+   adapt / forget rules (`q_max_points`, `q_variance_threshold`);
+3. every `target_refresh` steps, `q_sweeps` fitted-Q sweeps recompute every stored target
+   (bootstrapped targets go stale as Q changes); at every model (re)fit (episode ends, as
+   GP-MPC's `refit_every`), the stored backups are recomputed with the new model, the Q
+   hyperparameters are refitted and `refit_sweeps` sweeps follow.
+
+Targets, equation 3.4: `Q(s, a) <- E[r(s, a, s')] + gamma * max_a' E[mu_q(s', a')]` with
+s' ~ N(m', diag(v')) the model's predictive distribution (the outputs are independent GPs):
+- `E[mu_q(s', a')]` is analytic for the SE kernel (equation 3.5, moment matching:
+  `ExactGP.predict_mean_uncertain`); the max over a' starts from the candidate set and is
+  refined by `value_steps` projected gradient steps. V(s') is the value of the greedy mean
+  (eq. 3.4 as written), not of the pessimistic acting rule; targets are clipped to the
+  discounted range of the stored expected rewards;
+- `E[r]` is the env's `task_cost` (a black-box torch function: a norm, an indicator) by the
+  unscented transform: 2k + 1 sigma points over the k modelled dimensions (exact for a cost
+  quadratic in s').
+The Q-function's inputs are the state dimensions the model uses or the cost reads (a goal,
+a set-point), and the action in [-1, 1] units. The first `exploration_episodes` episodes
+(and at least `exploration_steps` steps) babble, as in GP-MPC.
+
+Status: in progress. Every piece above is implemented and unit-tested (the Q update against a
+hand-computed case, the closed-form expectation against Monte Carlo, the action and value
+gradients against finite differences, the save/load round trip), but the agent does not learn
+the plank task yet: in seeded smoke runs on SMC/BallBalance-v0 it does worse than holding
+still. Use GP-MPC for results until the learning benchmark (benchmarks/gp_q_learning.py) says otherwise.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import scipy.optimize
+
+from smc_agents.gp.data_manager import RULES
+from smc_agents.gp.forward_model import cost_relevant_dims
+from smc_agents.gp_mpc import GPMPC, LOG_KEYS as GPMPC_LOG_KEYS, PlannerState, _json_value
+from smc_agents.q_function import Backup, GPQFunction, candidate_actions, sigma_point_expectation
+
+SAVE_FORMAT = "smc_agents.GPQ/1"
+# GPQ's own hyperparameters, then the forward model's and the babbling's (GP-MPC's names and meanings).
+Q_HYPERPARAMETERS = ("gamma", "omega", "imagined_rollouts", "imagined_horizon", "imagined_noise", "target_refresh", "q_sweeps",
+                     "refit_sweeps", "q_max_points", "q_variance_threshold", "q_fit_points", "action_candidates", "action_restarts",
+                     "action_steps", "value_steps")
+MODEL_HYPERPARAMETERS = ("variance_bound", "max_points", "variance_threshold", "adapt_threshold", "noise_threshold",
+                         "neighbour_correlation", "replace", "adapt_max_remove", "relevance_threshold", "exploration_episodes",
+                         "exploration_scale", "exploration_steps", "refit_every", "fit_points", "n_restarts")
+
+# What each logger record means (the docs page is generated from this).
+LOG_KEYS = {
+    **{key: meaning for key, meaning in GPMPC_LOG_KEYS.items() if not key.startswith("planner/rrt_path") and key != "planner/rrt_rewires"},
+    "planner/rrt_plans": "always 0: GP-Q plans no RRT* (the record is GP-MPC's)",
+    "planner/rrt_explorations": "always 0: GP-Q plans no RRT* (the record is GP-MPC's)",
+    "time/decision_latency_ms": "mean time of the UCB action choice per training action since the last log line (at most the last 1000)",
+    "q/dataset_size": "points the Q-function holds now",
+    "q/input_dims": "Q-function input dimensions (state dimensions used, plus the action's)",
+    "q/rule_add": "Q points added since the last log line",
+    "q/rule_replace": "Q points that replaced a neighbour since the last log line",
+    "q/rule_adapt": "Q points whose surprising target removed stale neighbours since the last log line",
+    "q/rule_forget": "oldest Q points dropped beyond q_max_points since the last log line",
+    "q/imagined_points": "imagined transitions offered to the Q-function since the last log line",
+    "q/target_change": "mean absolute change of the stored targets in the last fitted-Q sweep (their staleness)",
+    "q/mean_target": "mean stored Q target (the value of the visited and imagined state-actions)",
+    "q/gamma": "discount factor (hyperparameter gamma)",
+    "q/omega": "uncertainty weight of the acting rule (hyperparameter omega)",
+    "q/imagined_budget": "imagined transitions per environment step at most (imagined_rollouts * imagined_horizon)",
+}
+
+
+class GPQ(GPMPC):
+    """GP-Q agent with the Stable-Baselines3 surface of GPMPC (learn / predict / save / load, logger, callbacks).
+
+    Args:
+        env: a Gymnasium env (or a 1-env VecEnv) with a 1-D Box state observation, a 1-D Box
+            action and the model-based contract (`task_cost`), as GPMPC needs.
+        gamma: discount factor of the Q update (equation 3.4), in [0, 1).
+        omega: weight of the Q-function's predictive standard deviation in the acting rule (equation 3.6), >= 0.
+        imagined_rollouts: rollouts through the forward model per environment step, from stored states.
+        imagined_horizon: steps per imagined rollout (it stops earlier where the model leaves its trust region).
+        imagined_noise: standard deviation of the Gaussian noise on the imagined rollouts' greedy actions ([-1, 1] units).
+        target_refresh: environment steps between fitted-Q refreshes of every stored target.
+        q_sweeps: fitted-Q sweeps per refresh.
+        refit_sweeps: fitted-Q sweeps after each fit of the Q hyperparameters (at model fits and refits).
+        q_max_points: dataset cap of the Q-function (its data manager forgets the oldest beyond it).
+        q_variance_threshold: Q data manager: variance ratio above which a point is added (the rest
+            of its rules use the forward model's settings).
+        q_fit_points: the Q hyperparameters are fitted on at most this many points.
+        action_candidates: fixed actions the action choice and the value's max start from (a grid for one action dimension).
+        action_restarts: L-BFGS-B starts of the action choice (the best candidates and the previous action).
+        action_steps: L-BFGS-B iterations per start of the action choice.
+        value_steps: projected gradient steps refining the max over actions in each target.
+        variance_bound: trust region: largest normalised predictive variance of the forward model for an action taken.
+        max_points: dataset cap of the forward model.
+        variance_threshold: forward model's data manager: variance ratio above which a point is added.
+        adapt_threshold: data managers: error (in predictive sd) above which the model adapts.
+        noise_threshold: data managers: error (in predictive sd) up to which a point is noise level.
+        neighbour_correlation: data managers: kernel correlation that makes a neighbour.
+        replace: data managers: neighbour a noise-level point replaces, "closest" or "oldest".
+        adapt_max_remove: data managers: most neighbours one surprising point removes.
+        relevance_threshold: forward model: lengthscale / input spread above which an input is dropped.
+        exploration_episodes: episodes of random babbling before the model and the Q-function are built.
+        exploration_scale: amplitude of the babbling actions.
+        exploration_steps: babbling also lasts until this many transitions are collected.
+        refit_every: refit the model and the Q-function at the first episode end at least this many steps after the last.
+        fit_points: the forward model's hyperparameters are fitted on at most this many points.
+        n_restarts: extra random starts of the first hyperparameter fits.
+        seed: seed of every random choice (learn()'s and predict()'s own generators, SB3's global seeds, the env).
+        verbose: 0 silent, 1 episode logs.
+        device: "auto" or "cpu", both meaning the CPU (float64 numpy); any other device is refused.
+        _init_setup_model: SB3 convention: build the model in the constructor.
+    """
+
+    def __init__(
+        self,
+        env: gym.Env | Any,
+        gamma: float = 0.9,
+        omega: float = 1.0,
+        imagined_rollouts: int = 2,
+        imagined_horizon: int = 5,
+        imagined_noise: float = 0.3,
+        target_refresh: int = 10,
+        q_sweeps: int = 1,
+        refit_sweeps: int = 30,
+        q_max_points: int = 400,
+        q_variance_threshold: float = 0.05,
+        q_fit_points: int = 300,
+        action_candidates: int = 9,
+        action_restarts: int = 2,
+        action_steps: int = 8,
+        value_steps: int = 2,
+        variance_bound: float = 0.2,
+        max_points: int = 500,
+        variance_threshold: float = 0.02,
+        adapt_threshold: float = 6.0,
+        noise_threshold: float = 1.0,
+        neighbour_correlation: float = 0.8,
+        replace: str = "closest",
+        adapt_max_remove: int | None = 10,
+        relevance_threshold: float = 10.0,
+        exploration_episodes: int = 1,
+        exploration_scale: float = 0.6,
+        exploration_steps: int = 100,
+        refit_every: int = 100,
+        fit_points: int = 200,
+        n_restarts: int = 1,
+        seed: int | None = None,
+        verbose: int = 0,
+        device: str = "auto",
+        _init_setup_model: bool = True,
+    ) -> None:
+        super().__init__(
+            env, variance_bound=variance_bound, max_points=max_points, variance_threshold=variance_threshold,
+            adapt_threshold=adapt_threshold, noise_threshold=noise_threshold, neighbour_correlation=neighbour_correlation,
+            replace=replace, adapt_max_remove=adapt_max_remove, relevance_threshold=relevance_threshold,
+            exploration_episodes=exploration_episodes, exploration_scale=exploration_scale, exploration_steps=exploration_steps,
+            refit_every=refit_every, fit_points=fit_points, n_restarts=n_restarts, use_rrt=False, seed=seed, verbose=verbose,
+            device=device, _init_setup_model=False,
+        )
+        check_q_settings(gamma=gamma, omega=omega, imagined_rollouts=imagined_rollouts, imagined_horizon=imagined_horizon,
+                         imagined_noise=imagined_noise, target_refresh=target_refresh, q_sweeps=q_sweeps, refit_sweeps=refit_sweeps,
+                         q_max_points=q_max_points, q_fit_points=q_fit_points, action_candidates=action_candidates,
+                         action_restarts=action_restarts, action_steps=action_steps, value_steps=value_steps)
+        for name, value in dict(gamma=gamma, omega=omega, imagined_rollouts=imagined_rollouts, imagined_horizon=imagined_horizon,
+                                imagined_noise=imagined_noise, target_refresh=target_refresh, q_sweeps=q_sweeps,
+                                refit_sweeps=refit_sweeps, q_max_points=q_max_points, q_variance_threshold=q_variance_threshold,
+                                q_fit_points=q_fit_points, action_candidates=action_candidates, action_restarts=action_restarts,
+                                action_steps=action_steps, value_steps=value_steps).items():
+            setattr(self, name, value)
+        self._hyperparameter_names = Q_HYPERPARAMETERS + MODEL_HYPERPARAMETERS
+        if _init_setup_model:
+            self._setup_model()
+
+    # ---- set-up --------------------------------------------------------------------------------
+    def _setup_model(self) -> None:
+        super()._setup_model()
+        self.q = GPQFunction(np.arange(self.state_dim), self.action_dim, self.gamma,
+                             candidate_actions(self.action_dim, self.action_candidates), self.value_steps, **self._q_manager_settings())
+        self.q_ready = False  # the Q-function is built at the forward model's first fit
+        self.goal_dims = np.zeros(0, dtype=np.int64)  # state dimensions imagined transitions relabel (_relabel_goals)
+        self.q_episode_rules = {rule: 0 for rule in RULES}
+        self.q_total_rules = {rule: 0 for rule in RULES}
+        self.imagined_points = 0
+        self.target_change = 0.0
+        self._steps_since_refresh = 0
+
+    def _q_manager_settings(self) -> dict[str, Any]:
+        return dict(max_points=self.q_max_points, variance_threshold=self.q_variance_threshold, adapt_threshold=self.adapt_threshold,
+                    noise_threshold=self.noise_threshold, neighbour_correlation=self.neighbour_correlation, replace=self.replace,
+                    adapt_max_remove=self.adapt_max_remove)
+
+    def _configure_q(self) -> None:
+        """Pass the Q hyperparameters' current values on (they may be changed after construction)."""
+        check_q_settings(**{name: getattr(self, name) for name in Q_HYPERPARAMETERS if name != "q_variance_threshold"})
+        self.q.gamma, self.q.value_steps = float(self.gamma), int(self.value_steps)
+        if len(self.q.candidates) != self.action_candidates:
+            self.q.candidates = candidate_actions(self.action_dim, self.action_candidates)
+        self.q.configure(**self._q_manager_settings())
+
+    # ---- backups and imagination ------------------------------------------------------------------
+    def backup(self, states: np.ndarray, actions: np.ndarray) -> Backup:
+        """The model's next-state distribution and the expected reward (sigma points on task_cost) of transitions."""
+        next_means, next_vars, _ = self.model.predict_distribution(states, actions)
+        return next_means, next_vars, -sigma_point_expectation(self._cost, states, actions, next_means, next_vars)
+
+    def _q_state_dims(self) -> tuple[np.ndarray, np.ndarray]:
+        """State dimensions the Q-function sees (those the model uses or predicts, and those the task cost
+        reads), and among them the goal dimensions: read by the cost, neither predicted nor used by the model."""
+        states, actions, _ = self.model.stored_transitions()
+        read = np.flatnonzero(cost_relevant_dims(self._cost, states, actions))
+        dynamic = np.union1d(self.model.input_state_dims, self.model.output_dims)
+        return np.union1d(dynamic, read).astype(np.int64), np.setdiff1d(read, dynamic).astype(np.int64)
+
+    def _relabel_goals(self, states: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """States with their goal dimensions drawn uniformly from the range the stored data span.
+
+        The model says the goal changes nothing in the dynamics (it neither predicts nor uses
+        it), so an imagined transition is as valid for any goal; without this the Q-function
+        sees only the few goals of the episodes so far and cannot tell a new one's value.
+        """
+        if len(self.goal_dims) == 0 or len(states) == 0:
+            return states
+        stored, _, _ = self.model.stored_transitions()
+        low, high = stored[:, self.goal_dims].min(axis=0), stored[:, self.goal_dims].max(axis=0)
+        states = states.copy()
+        states[:, self.goal_dims] = rng.uniform(low, high, (len(states), len(self.goal_dims)))
+        return states
+
+    def _imagine(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, Backup]:
+        """Imagined transitions: rollouts through the model's mean from stored states (goals relabelled),
+        inside its trust region."""
+        stored, _, _ = self.model.stored_transitions()
+        states = self._relabel_goals(stored[rng.integers(len(stored), size=self.imagined_rollouts)], rng)
+        columns: list[list[np.ndarray]] = [[], [], [], [], []]
+        for _ in range(self.imagined_horizon):
+            if len(states) == 0:
+                break
+            actions = np.clip(self.q.greedy_actions(states) + self.imagined_noise * rng.standard_normal((len(states), self.action_dim)),
+                              -1.0, 1.0)
+            next_means, next_vars, ratios = self.model.predict_distribution(states, actions)
+            known = ratios <= self.variance_bound
+            states, actions, next_means, next_vars = states[known], actions[known], next_means[known], next_vars[known]
+            rewards = -sigma_point_expectation(self._cost, states, actions, next_means, next_vars) if len(states) else np.zeros(0)
+            for column, value in zip(columns, (states, actions, next_means, next_vars, rewards)):
+                column.append(value)
+            states = next_means
+        if not columns[0]:
+            empty = np.zeros((0, self.state_dim))
+            return empty, np.zeros((0, self.action_dim)), (empty, empty, np.zeros(0))
+        states, actions, next_means, next_vars, rewards = (np.concatenate(column) for column in columns)
+        return states, actions, (next_means, next_vars, rewards)
+
+    # ---- acting --------------------------------------------------------------------------------
+    def _decide(self, state: PlannerState, obs: np.ndarray, env_index: int = 0) -> np.ndarray:
+        """One action (planning units [-1, 1]): equation 3.6 maximised inside the model's trust region."""
+        start = time.perf_counter()
+        action = self.choose_action(obs, state.last_actions.get(env_index))
+        state.last_actions[env_index] = action
+        state.latencies.append(time.perf_counter() - start)
+        return action
+
+    def choose_action(self, obs: np.ndarray, previous: np.ndarray | None = None) -> np.ndarray:
+        """argmax of mu_q - omega * sigma_q over the action box, by L-BFGS-B from the best starts, within the trust region."""
+        starts = self.q.candidates if previous is None else np.vstack((self.q.candidates, previous[None]))
+        values, _ = self.q.ucb(obs, starts, self.omega)
+        best_starts = starts[np.argsort(-values, kind="stable")[: self.action_restarts]]
+
+        def negative_ucb(action: np.ndarray) -> tuple[float, np.ndarray]:
+            value, grad = self.q.ucb(obs, action[None], self.omega)
+            return -float(value[0]), -grad[0]
+
+        optimised = [scipy.optimize.minimize(negative_ucb, x0, jac=True, method="L-BFGS-B", bounds=[(-1.0, 1.0)] * self.action_dim,
+                                             options={"maxiter": self.action_steps}).x for x0 in best_starts]
+        options = np.vstack((np.array(optimised), starts))
+        values, _ = self.q.ucb(obs, options, self.omega)
+        _, _, ratios = self.model.predict_distribution(np.repeat(obs[None], len(options), axis=0), options)
+        known = ratios <= self.variance_bound
+        values = values - 1e-9 * np.sum(options**2, axis=1)  # a tie (a Q-function that knows nothing here) goes to the smallest action
+        if known.any():
+            return options[np.flatnonzero(known)[np.argmax(values[known])]].copy()
+        return options[int(np.argmin(ratios))].copy()
+
+    # ---- learning --------------------------------------------------------------------------------
+    def _learn_from(self, state: np.ndarray, action: np.ndarray, next_state: np.ndarray) -> None:
+        super()._learn_from(state, action, next_state)
+        if not self.q_ready:
+            return
+        self._configure_q()
+        real_backup = self.backup(state[None], action[None])
+        states, actions, imagined = self._imagine(self.rng)
+        self.imagined_points += len(states)
+        backup = tuple(np.concatenate((real, more)) for real, more in zip(real_backup, imagined))
+        decisions = self.q.observe(np.vstack((state[None], states)), np.vstack((action[None], actions)), backup)  # type: ignore[arg-type]
+        for decision in decisions:
+            for rule, count in ((decision.rule, 1), ("forget", decision.forgotten)):
+                self.q_episode_rules[rule] += count
+                self.q_total_rules[rule] += count
+        self._steps_since_refresh += 1
+        if self._steps_since_refresh >= self.target_refresh:
+            self.target_change = self.q.refresh(self.q_sweeps)
+            self._steps_since_refresh = 0
+
+    def _end_episode(self) -> None:
+        was_exploring, last_refit = self.is_exploring, self._last_refit
+        super()._end_episode()
+        if self.is_exploring or not (was_exploring or self._last_refit != last_refit):
+            return
+        self._configure_q()
+        dims, self.goal_dims = self._q_state_dims()
+        if not self.q_ready or not np.array_equal(dims, self.q.state_dims):
+            # Built afresh (first fit, or the model's inputs grew): from the model's data, or the Q data kept so far.
+            if self.q_ready:
+                states, actions, *_ = self.q._stored()
+            else:
+                states, actions, _ = self.model.stored_transitions()
+                states = self._relabel_goals(states, self.rng)
+            self.q.reset(states, actions, self.backup(states, actions), state_dims=dims)
+            self.q.fit(self.rng, self.q_fit_points, n_restarts=self.n_restarts)
+            self.q.refresh(self.refit_sweeps)
+        else:
+            self.q.rebackup(self.backup)
+        self.q.fit(self.rng, self.q_fit_points)
+        self.target_change = self.q.refresh(self.refit_sweeps)
+        self.q_ready = True
+
+    def _dump_logs(self) -> None:
+        """GP-MPC's records (see LOG_KEYS) plus the Q-function's."""
+        self.logger.record("q/dataset_size", self.q.n_points)
+        self.logger.record("q/input_dims", self.q.gp.input_dim)
+        for rule in RULES:
+            self.logger.record(f"q/rule_{rule}", self.q_episode_rules[rule])
+        self.logger.record("q/imagined_points", self.imagined_points)
+        self.logger.record("q/target_change", self.target_change)
+        if self.q.n_points:
+            self.logger.record("q/mean_target", float(np.mean(self.q.gp.Y)))
+        self.logger.record("q/gamma", float(self.gamma))
+        self.logger.record("q/omega", float(self.omega))
+        self.logger.record("q/imagined_budget", int(self.imagined_rollouts * self.imagined_horizon))
+        self.q_episode_rules = {rule: 0 for rule in RULES}
+        self.imagined_points = 0
+        super()._dump_logs()
+
+    # ---- persistence ---------------------------------------------------------------------------------
+    def save(self, path: str, exclude: Any = None, include: Any = None, exact: bool = True) -> None:  # type: ignore[override]
+        """Save the whole agent to `path` (.npz added if missing): arrays and a JSON header, no pickle.
+
+        What GPMPC.save saves (hyperparameters, forward model, counters, planner states and
+        generators), plus the Q-function (its GP with the factorisation, so a loaded agent acts
+        bit for bit as this one, its records and data manager). `exact=False` leaves the
+        forward model's factorisation out (see GPMPC.save); the Q-function's is always kept.
+        """
+        path = path if str(path).endswith(".npz") else f"{path}.npz"
+        super().save(path, exact=exact)
+        with np.load(path, allow_pickle=False) as archive:
+            meta = json.loads(str(archive["meta"]))
+            arrays = {key: archive[key] for key in archive.files if key != "meta"}
+        meta.update(format=SAVE_FORMAT, q_ready=self.q_ready, q_total_rules=self.q_total_rules, q_episode_rules=self.q_episode_rules,
+                    imagined_points=self.imagined_points, target_change=self.target_change, steps_since_refresh=self._steps_since_refresh,
+                    goal_dims=self.goal_dims.tolist())
+        arrays.update({f"q_{key}": np.asarray(value) for key, value in self.q.state_dict().items()})
+        np.savez(path, meta=np.array(json.dumps(meta, default=_json_value)), **arrays)
+
+    @classmethod
+    def load(cls, path: str, env: gym.Env | Any = None, device: str = "auto", **kwargs: Any) -> "GPQ":  # type: ignore[override]
+        """Load a saved agent (no unpickling); `env` is needed to act (it provides task_cost).
+
+        `kwargs` override saved hyperparameters; as GPMPC.load, the env is seeded with the agent's
+        seed and the generators continue where they were saved, unless `seed=` is given.
+        """
+        path = path if str(path).endswith(".npz") else f"{path}.npz"
+        try:
+            with np.load(path, allow_pickle=False) as archive:
+                meta = json.loads(str(archive["meta"]))
+                arrays = {key: archive[key] for key in archive.files if key != "meta"}
+        except (OSError, ValueError, KeyError, json.JSONDecodeError) as error:
+            raise ValueError(f"{path} is not a saved GPQ agent (or it is corrupt): {error}") from error
+        if meta.get("format") != SAVE_FORMAT:
+            raise ValueError(f"{path} has format {meta.get('format')!r}; GPQ reads {SAVE_FORMAT!r}")
+        if env is None:
+            raise ValueError("GPQ.load needs env= (the Q backups use the env's task_cost)")
+        overrides = dict(kwargs)
+        reseed = "seed" in overrides
+        seed = overrides.pop("seed", meta["seed"])
+        verbose = overrides.pop("verbose", meta.get("verbose", 0))
+        agent = cls(env, seed=seed, verbose=verbose, device=device, **{**meta["hyperparameters"], **overrides})
+        if agent.state_dim != meta["state_dim"] or agent.action_dim != meta["action_dim"]:
+            raise ValueError(f"{path} was saved for state/action dims {meta['state_dim']}/{meta['action_dim']}, "
+                             f"the env has {agent.state_dim}/{agent.action_dim}")
+        try:
+            if meta["has_model"]:
+                agent.model.load_state_dict({key[6:]: value for key, value in arrays.items() if key.startswith("model_")})
+            agent.q.load_state_dict({key[2:]: value for key, value in arrays.items() if key.startswith("q_")})
+        except (KeyError, ValueError, IndexError) as error:
+            raise ValueError(f"{path}: the saved forward model or Q-function is corrupt: {error}") from error
+        agent.num_timesteps, agent._episode_num = meta["num_timesteps"], meta["episodes"]
+        agent.total_rules = meta["total_rules"]
+        agent._restore(meta, arrays, generators=not reseed)
+        agent.q_ready, agent.imagined_points = bool(meta["q_ready"]), int(meta["imagined_points"])
+        agent.q_total_rules, agent.q_episode_rules = dict(meta["q_total_rules"]), dict(meta["q_episode_rules"])
+        agent.target_change, agent._steps_since_refresh = float(meta["target_change"]), int(meta["steps_since_refresh"])
+        agent.goal_dims = np.asarray(meta["goal_dims"], dtype=np.int64)
+        return agent
+
+
+def check_q_settings(gamma: float, omega: float, imagined_rollouts: int, imagined_horizon: int, imagined_noise: float,
+                     target_refresh: int, q_sweeps: int, refit_sweeps: int, q_max_points: int, q_fit_points: int,
+                     action_candidates: int, action_restarts: int, action_steps: int, value_steps: int) -> None:
+    """Raise a ValueError naming the setting if one of GPQ's own settings is out of range."""
+    if not 0.0 <= gamma < 1.0:
+        raise ValueError(f"gamma must be in [0, 1), got {gamma}")
+    if omega < 0.0 or imagined_noise < 0.0:
+        raise ValueError(f"omega and imagined_noise must be >= 0, got omega={omega}, imagined_noise={imagined_noise}")
+    at_least = {"imagined_rollouts": (imagined_rollouts, 0), "imagined_horizon": (imagined_horizon, 1),
+                "target_refresh": (target_refresh, 1), "q_sweeps": (q_sweeps, 1), "refit_sweeps": (refit_sweeps, 0),
+                "q_max_points": (q_max_points, 2), "q_fit_points": (q_fit_points, 2), "action_candidates": (action_candidates, 2),
+                "action_restarts": (action_restarts, 1), "action_steps": (action_steps, 1), "value_steps": (value_steps, 0)}
+    for name, (value, minimum) in at_least.items():
+        if int(value) != value or value < minimum:
+            raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+
+
+__all__ = ["GPQ", "LOG_KEYS", "SAVE_FORMAT", "check_q_settings"]
