@@ -305,6 +305,9 @@ def main(argv: list[str] | None = None) -> int:
     intro += ["Steps to 80% success: " + " ".join(inspect.cleandoc(__doc__).split("\n\n")[3].split()), ""]
     for env_id, ratio, lo, hi, best in summaries:
         intro.append(f"- {env_id}: **{ratio:.1f}x** fewer steps than {best} (95% CI [{lo:.1f}, {hi:.1f}])")
+    for env_id in SETUPS:
+        if env_id not in args.envs:
+            intro.append(f"- {env_id}: not measured in this run (`--envs {env_id}` runs it)")
     intro.append("")
     text = "\n".join(lines[:2] + intro + lines[2:])
     if args.no_write:

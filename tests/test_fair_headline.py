@@ -1,0 +1,56 @@
+"""The headline benchmark's pieces: the default-entry overrides, steps to threshold, the intervals."""
+
+import importlib.util
+import inspect
+import os
+import sys
+
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def load_headline():
+    spec = importlib.util.spec_from_file_location("fair_headline", os.path.join(ROOT, "benchmarks", "fair_headline.py"))
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # its dataclass looks its module up there
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_default_overrides_turn_the_tuned_entry_into_the_default_one():
+    from zoo import registry
+    from zoo.hyperparams import get_hyperparams
+
+    headline = load_headline()
+    for algo in headline.BASELINES:
+        path = registry.get_available(algo).hyperparams_path()
+        for env_id in headline.SETUPS:
+            tuned, _ = get_hyperparams(path, env_id, {})
+            overrides = headline.default_overrides(algo, env_id)
+            assert overrides, f"{algo} on {env_id}: the tuned entry equals the default one, nothing to check"
+            restored, _ = get_hyperparams(path, env_id, overrides)
+            default, _ = get_hyperparams(path, "no/such-env-v0", {})  # an unlisted env gets the default entry
+            signature = inspect.signature(registry.get_available(algo).load_class().__init__).parameters
+            for key, value in restored.items():
+                if key == "n_timesteps":
+                    continue
+                expected = default[key] if key in default else signature[key].default  # a key only the tuned entry sets
+                assert value == expected, (algo, env_id, key)
+
+
+def test_steps_to_threshold_is_the_first_checkpoint_at_80_percent():
+    headline = load_headline()
+    run = {"steps": np.array([0, 500, 1000, 1500]), "success": np.array([0.0, 0.7, 0.8, 0.6])}
+    assert headline.steps_to_threshold(run) == 1000
+    assert headline.steps_to_threshold({**run, "success": np.array([0.0, 0.7, 0.7, 0.6])}) is None
+
+
+def test_bootstrap_intervals_bracket_the_point_estimates():
+    headline = load_headline()
+    rng = np.random.default_rng(0)
+    theirs, ours = np.array([9000.0, 12000.0, 20000.0]), np.array([1000.0, 1000.0, 1500.0])
+    mean, lo, hi = headline.bootstrap_mean(theirs, rng)
+    assert lo <= mean <= hi and mean == theirs.mean()
+    ratio, lo, hi = headline.bootstrap_ratio(theirs, ours, rng)
+    assert lo <= ratio <= hi and ratio == theirs.mean() / ours.mean()
