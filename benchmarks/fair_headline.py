@@ -285,6 +285,7 @@ def main(argv: list[str] | None = None) -> int:
     command = "python benchmarks/fair_headline.py --envs " + " ".join(args.envs) + f" --jobs {args.jobs}"
     headline_seeds = list(range(HEADLINE_SEED_OFFSET, HEADLINE_SEED_OFFSET + HEADLINE_SEEDS))
     summaries = []
+    run_minutes = [0.0]  # wall time of every run the comparison uses, finished earlier or now
     for env_id in args.envs:
         setup = SETUPS[env_id]
         env_folder = os.path.join(args.log_folder, env_id.replace("/", "-"))
@@ -293,6 +294,7 @@ def main(argv: list[str] | None = None) -> int:
         for algo, budget in setup.budgets.items():
             hyperparams = choices[algo]["hyperparams"] if algo in choices else {}
             results[algo] = run_compare(env_folder, algo, env_id, headline_seeds, budget, setup.eval_freq, hyperparams, {}, args.jobs)
+        run_minutes[0] += sum((r["wall_s"] or 0.0) for runs in results.values() for r in runs) / 60
         image = os.path.join(ROOT, "docs", "images", f"bench_headline_{env_id.split('/')[1].split('-')[0].lower()}.png")
         plot(env_id, results, image)
         section, summary = env_section(env_id, setup, choices, results, image)
@@ -300,9 +302,21 @@ def main(argv: list[str] | None = None) -> int:
         if summary:
             summaries.append(summary)
     minutes = (time.perf_counter() - started) / 60
-    intro = [f"Measured {datetime.date.today().isoformat()} by `{command}` ({minutes:.0f} min, {args.jobs} runs at once, one thread each) "
-             "through the zoo's `compare`. " + " ".join(inspect.cleandoc(__doc__).split("\n\n")[2].split()), ""]
-    intro += ["Steps to 80% success: " + " ".join(inspect.cleandoc(__doc__).split("\n\n")[3].split()), ""]
+    intro = [f"Measured {datetime.date.today().isoformat()} by `{command}` through the zoo's `compare` (this call {minutes:.0f} min; "
+             f"the runs, reused where finished, took {run_minutes[0]:.0f} min of wall time in all, one thread each, on a shared "
+             "2-core machine).", "",
+             "1. *Settings* (development seeds 0-2, a shorter budget): each SB3 baseline with its tuned entry of "
+             "`zoo/hyperparams/ALGO.yml` and with the file's `default` entry; the variant with the larger area under its "
+             "success curve (where both stay under 0.1: the larger mean evaluation return) goes on to stage 2.",
+             f"2. *Headline* (seeds {headline_seeds[0]}-{headline_seeds[-1]}): every algorithm on the same checkpoint grid, "
+             f"{EVAL_EPISODES} evaluation episodes each, whose seeds ({headline_seeds[0] + 10_000}-{headline_seeds[-1] + 10_000}) "
+             "were never used while the agents and envs were developed (development and tuning: seeds 0-2, evaluation "
+             "10,000-10,002; the GP-MPC benchmarks: 100-102, 500-502, 1000-1009). Budgets differ only where an algorithm's "
+             "cost forbids more (GP-MPC's: the table shows it reaches the threshold well inside it), and a longer budget can "
+             "only help the baselines.", "",
+             f"Steps to 80% success: the first checkpoint with a success rate of at least {THRESHOLD}; a seed that never "
+             "gets there counts at its budget (the mean is then a lower bound). 95% percentile bootstrap intervals over seeds "
+             f"({BOOTSTRAP_REPS:,} resamples); the ratio's resamples both algorithms' seeds independently.", ""]
     for env_id, ratio, lo, hi, best in summaries:
         intro.append(f"- {env_id}: **{ratio:.1f}x** fewer steps than {best} (95% CI [{lo:.1f}, {hi:.1f}])")
     for env_id in SETUPS:

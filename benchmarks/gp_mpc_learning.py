@@ -13,9 +13,11 @@ single-threaded task; `--jobs` run at once; `--parts arm` is 1 and 2, `--parts b
    (the same, with the adapt rule switched off) and "frozen" (no learning). Goal: success
    again within 3 episodes, with the adapt rule firing.
 3. SMC/BallBalance-v0 with the passive human and the settings of zoo/hyperparams/gp_mpc.yml:
-   training episode by episode; after 6, 8 and 10 episodes, 3 evaluation episodes (seeds
-   500-502): an episode holds the ball when it lasts the full 300 steps with the ball within
-   5 cm of the set-point for at least 80% of the last 100 (goal: held after at most 10 episodes).
+   training; after 1,000, 2,000 and 3,000 environment steps (the zoo entry's budget), 3
+   evaluation episodes (seeds 500-502): an episode holds the ball when it lasts the full 300
+   steps with the ball within 5 cm of the set-point for at least 80% of the last 100 (goal:
+   held after at most 3,000 steps). Steps, not episodes: an episode that drops the ball is
+   short, so a count of episodes says little about how much data the agent had.
 The comparison with the SB3 baselines (tuned, on fresh evaluation seeds, through the zoo) is
 benchmarks/fair_headline.py; this script measures GP-MPC alone.
 """
@@ -52,7 +54,7 @@ BALL_START, BALL_END = "<!-- bench-gp-mpc-ball:start -->", "<!-- bench-gp-mpc-ba
 ARM, BALL = "SMC/ArmDynamics-v0", "SMC/BallBalance-v0"
 EVAL_SEEDS = range(1000, 1010)
 BALL_EVAL_SEEDS = range(500, 503)
-BALL_CHECKPOINTS = (6, 8, 10)
+BALL_CHECKPOINTS = (1000, 2000, 3000)  # environment steps (failed episodes are short: counting episodes would hide how much data)
 PAYLOAD = {"payload_mass": 0.5}
 ADAPT_EPISODES = 6
 VARIANTS = ("online", "no adapt rule", "frozen")
@@ -147,7 +149,7 @@ def held(episode: dict) -> bool:
 
 
 def ball_task(seed: int) -> dict:
-    """BallBalance, passive human: train episode by episode, evaluate at BALL_CHECKPOINTS."""
+    """BallBalance, passive human: train, and evaluate after each of BALL_CHECKPOINTS environment steps."""
     torch.set_num_threads(1)
     agent = _agent(gym.make(BALL, human="passive"), seed, **ball_hyperparams())
     evaluation = gym.make(BALL, human="passive")
@@ -158,17 +160,16 @@ def ball_task(seed: int) -> dict:
 
 
 def ball_checkpoints(agent: GPMPC, evaluation: gym.Env, seed: int, checkpoints: list[dict]) -> None:
-    """Train episode by episode and append the evaluation at each of BALL_CHECKPOINTS to `checkpoints`."""
-    for episode in range(1, max(BALL_CHECKPOINTS) + 1):
-        agent.learn(10**6, callback=StopTrainingOnMaxEpisodes(1), reset_num_timesteps=episode == 1)
-        if episode in BALL_CHECKPOINTS:
-            episodes = [run_episode(agent, evaluation, s) for s in BALL_EVAL_SEEDS]
-            fractions = [float(np.mean(np.array(e["errors"][-100:]) < 0.05)) for e in episodes]
-            checkpoints.append({"episodes": episode, "steps": agent.num_timesteps, "held": [held(e) for e in episodes],
-                                "lengths": [len(e["errors"]) for e in episodes], "fractions": fractions,
-                                "dataset": agent.model.n_points})
-            print(f"seed {seed} BallBalance: {episode} episodes, lengths {checkpoints[-1]['lengths']}, "
-                  f"within 5 cm {['%.0f%%' % (100 * f) for f in fractions]}", flush=True)
+    """Train up to each of BALL_CHECKPOINTS environment steps and append the evaluation there to `checkpoints`."""
+    for steps in BALL_CHECKPOINTS:
+        agent.learn(steps - agent.num_timesteps, reset_num_timesteps=not checkpoints)  # a later call goes on with the episode
+        episodes = [run_episode(agent, evaluation, s) for s in BALL_EVAL_SEEDS]
+        fractions = [float(np.mean(np.array(e["errors"][-100:]) < 0.05)) for e in episodes]
+        checkpoints.append({"steps": agent.num_timesteps, "episodes": agent._episode_num, "held": [held(e) for e in episodes],
+                            "lengths": [len(e["errors"]) for e in episodes], "fractions": fractions,
+                            "dataset": agent.model.n_points})
+        print(f"seed {seed} BallBalance: {agent.num_timesteps} steps ({agent._episode_num} episodes), lengths "
+              f"{checkpoints[-1]['lengths']}, within 5 cm {['%.0f%%' % (100 * f) for f in fractions]}", flush=True)
 
 
 def _run(task: tuple) -> dict:
@@ -221,18 +222,19 @@ def adaptation_section(arms: list[dict]) -> list[str]:
 
 
 def ball_section(balls: list[dict]) -> list[str]:
-    lines = ["### SMC/BallBalance-v0, passive human (goal: ball held within 5 cm after at most 10 episodes)", "",
+    lines = ["### SMC/BallBalance-v0, passive human (goal: ball held within 5 cm after at most 3,000 steps)", "",
              "Settings of `zoo/hyperparams/gp_mpc.yml`. Cells: evaluation episodes (seeds 500-502) that held the ball "
              "(all 300 steps on the plank, within 5 cm of the set-point in >= 80% of the last 100), then each episode's "
-             "fraction of the last 100 steps within 5 cm (a short episode: the ball rolled off).", "",
-             "| training episodes | " + " | ".join(f"seed {b['seed']}" for b in balls) + " |", "|---:|" + ":---|" * len(balls)]
-    for i, episodes in enumerate(BALL_CHECKPOINTS):
+             "fraction of the last 100 steps within 5 cm (a short episode: the ball rolled off); in brackets after the seed's "
+             "cell, the training episodes it had taken by then.", "",
+             "| training steps | " + " | ".join(f"seed {b['seed']}" for b in balls) + " |", "|---:|" + ":---|" * len(balls)]
+    for i, steps in enumerate(BALL_CHECKPOINTS):
         cells = []
         for ball in balls:
             c = ball["checkpoints"][i]
             detail = ", ".join(f"{f:.0%}" if n >= 300 else f"off at {n}" for f, n in zip(c["fractions"], c["lengths"]))
-            cells.append(f"{sum(c['held'])}/{len(c['held'])} ({detail})")
-        lines.append(f"| {episodes} | " + " | ".join(cells) + " |")
+            cells.append(f"{sum(c['held'])}/{len(c['held'])} ({detail}) [{c['episodes']} episodes]")
+        lines.append(f"| {steps:,} | " + " | ".join(cells) + " |")
     return lines
 
 
