@@ -38,9 +38,13 @@ a set-point), and the action in [-1, 1] units. The first `exploration_episodes` 
 
 Status: in progress. Every piece above is implemented and unit-tested (the Q update against a
 hand-computed case, the closed-form expectation against Monte Carlo, the action and value
-gradients against finite differences, the save/load round trip), but the agent does not learn
-the plank task yet: in seeded smoke runs on SMC/BallBalance-v0 it does worse than holding
-still. Use GP-MPC for results until the learning benchmark (benchmarks/gp_q_learning.py) says otherwise.
+gradients against finite differences, the save/load round trip). Acting on mu_q alone does not
+learn the plank task: the Q GP's action lengthscale comes out far longer than the action range,
+so mu_q hardly ranks actions. With `lookahead_actions` (act on the one-step model backup),
+`goal_offsets` (the ball's offset from the set-point as a Q input) and omega 0, the settings of
+zoo/hyperparams/gp_q.yml keep the ball on the plank longer than holding still does (a seeded
+test, tests/test_gp_q.py, asserts at least twice as long after 400 steps). The issue's goals
+(the 3,000-step hold, safety counts) are not measured yet: benchmarks/gp_q_learning.py.
 """
 
 from __future__ import annotations
@@ -56,13 +60,13 @@ import scipy.optimize
 from smc_agents.gp.data_manager import RULES
 from smc_agents.gp.forward_model import cost_relevant_dims
 from smc_agents.gp_mpc import GPMPC, LOG_KEYS as GPMPC_LOG_KEYS, PlannerState, _json_value
-from smc_agents.q_function import Backup, GPQFunction, candidate_actions, sigma_point_expectation
+from smc_agents.q_function import Backup, GPQFunction, candidate_actions, goal_offsets, sigma_point_expectation
 
 SAVE_FORMAT = "smc_agents.GPQ/1"
 # GPQ's own hyperparameters, then the forward model's and the babbling's (GP-MPC's names and meanings).
 Q_HYPERPARAMETERS = ("gamma", "omega", "imagined_rollouts", "imagined_horizon", "imagined_noise", "target_refresh", "q_sweeps",
                      "refit_sweeps", "q_max_points", "q_variance_threshold", "q_fit_points", "action_candidates", "action_restarts",
-                     "action_steps", "value_steps")
+                     "action_steps", "value_steps", "lookahead_actions", "goal_offsets")
 MODEL_HYPERPARAMETERS = ("variance_bound", "max_points", "variance_threshold", "adapt_threshold", "noise_threshold",
                          "neighbour_correlation", "replace", "adapt_max_remove", "relevance_threshold", "exploration_episodes",
                          "exploration_scale", "exploration_steps", "refit_every", "fit_points", "n_restarts")
@@ -110,6 +114,13 @@ class GPQ(GPMPC):
         action_restarts: L-BFGS-B starts of the action choice (the best candidates and the previous action).
         action_steps: L-BFGS-B iterations per start of the action choice.
         value_steps: projected gradient steps refining the max over actions in each target.
+        lookahead_actions: 0: act on the Q-function's own mean (equation 3.6 as written). N > 0: act on
+            its one-step model backup, `E[r(s, a, s')] + gamma * max_a' E[mu_q(s', a')] - omega * sigma_q(s, a)`,
+            over N fixed actions (`candidate_actions`: a grid for one action dimension; no gradient steps). Use it
+            where one action changes the Q-function little against the state (BallBalance: the action's
+            fitted lengthscale is many times its range, so mu_q hardly ranks actions while the model does).
+        goal_offsets: give the Q-function a goal the cost reads as an offset (a set-point) as that offset,
+            s[reference] - s[goal], instead of the raw goal (found on data: `q_function.goal_offsets`).
         variance_bound: trust region: largest normalised predictive variance of the forward model for an action taken.
         max_points: dataset cap of the forward model.
         variance_threshold: forward model's data manager: variance ratio above which a point is added.
@@ -149,6 +160,8 @@ class GPQ(GPMPC):
         action_restarts: int = 2,
         action_steps: int = 8,
         value_steps: int = 2,
+        lookahead_actions: int = 0,
+        goal_offsets: bool = False,
         variance_bound: float = 0.2,
         max_points: int = 500,
         variance_threshold: float = 0.02,
@@ -180,12 +193,13 @@ class GPQ(GPMPC):
         check_q_settings(gamma=gamma, omega=omega, imagined_rollouts=imagined_rollouts, imagined_horizon=imagined_horizon,
                          imagined_noise=imagined_noise, target_refresh=target_refresh, q_sweeps=q_sweeps, refit_sweeps=refit_sweeps,
                          q_max_points=q_max_points, q_fit_points=q_fit_points, action_candidates=action_candidates,
-                         action_restarts=action_restarts, action_steps=action_steps, value_steps=value_steps)
+                         action_restarts=action_restarts, action_steps=action_steps, value_steps=value_steps, lookahead_actions=lookahead_actions)
         for name, value in dict(gamma=gamma, omega=omega, imagined_rollouts=imagined_rollouts, imagined_horizon=imagined_horizon,
                                 imagined_noise=imagined_noise, target_refresh=target_refresh, q_sweeps=q_sweeps,
                                 refit_sweeps=refit_sweeps, q_max_points=q_max_points, q_variance_threshold=q_variance_threshold,
                                 q_fit_points=q_fit_points, action_candidates=action_candidates, action_restarts=action_restarts,
-                                action_steps=action_steps, value_steps=value_steps).items():
+                                action_steps=action_steps, value_steps=value_steps, lookahead_actions=lookahead_actions,
+                                goal_offsets=bool(goal_offsets)).items():
             setattr(self, name, value)
         self._hyperparameter_names = Q_HYPERPARAMETERS + MODEL_HYPERPARAMETERS
         if _init_setup_model:
@@ -211,7 +225,7 @@ class GPQ(GPMPC):
 
     def _configure_q(self) -> None:
         """Pass the Q hyperparameters' current values on (they may be changed after construction)."""
-        check_q_settings(**{name: getattr(self, name) for name in Q_HYPERPARAMETERS if name != "q_variance_threshold"})
+        check_q_settings(**{name: getattr(self, name) for name in Q_HYPERPARAMETERS if name not in ("q_variance_threshold", "goal_offsets")})
         self.q.gamma, self.q.value_steps = float(self.gamma), int(self.value_steps)
         if len(self.q.candidates) != self.action_candidates:
             self.q.candidates = candidate_actions(self.action_dim, self.action_candidates)
@@ -223,13 +237,17 @@ class GPQ(GPMPC):
         next_means, next_vars, _ = self.model.predict_distribution(states, actions)
         return next_means, next_vars, -sigma_point_expectation(self._cost, states, actions, next_means, next_vars)
 
-    def _q_state_dims(self) -> tuple[np.ndarray, np.ndarray]:
+    def _q_state_dims(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """State dimensions the Q-function sees (those the model uses or predicts, and those the task cost
-        reads), and among them the goal dimensions: read by the cost, neither predicted nor used by the model."""
+        reads), among them the goal dimensions (read by the cost, neither predicted nor used by the model),
+        and the goals the cost reads as offsets from a modelled dimension (`goal_offsets`; the Q-function
+        sees the offset, so one value generalises over set-points)."""
         states, actions, _ = self.model.stored_transitions()
         read = np.flatnonzero(cost_relevant_dims(self._cost, states, actions))
         dynamic = np.union1d(self.model.input_state_dims, self.model.output_dims)
-        return np.union1d(dynamic, read).astype(np.int64), np.setdiff1d(read, dynamic).astype(np.int64)
+        goals = np.setdiff1d(read, dynamic).astype(np.int64)
+        offsets = goal_offsets(self._cost, states, actions, goals, np.intersect1d(read, dynamic)) if self.goal_offsets else None
+        return np.union1d(dynamic, read).astype(np.int64), goals, np.zeros((0, 2), dtype=np.int64) if offsets is None else offsets
 
     def _relabel_goals(self, states: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """States with their goal dimensions drawn uniformly from the range the stored data span.
@@ -280,7 +298,10 @@ class GPQ(GPMPC):
         return action
 
     def choose_action(self, obs: np.ndarray, previous: np.ndarray | None = None) -> np.ndarray:
-        """argmax of mu_q - omega * sigma_q over the action box, by L-BFGS-B from the best starts, within the trust region."""
+        """argmax of mu_q - omega * sigma_q over the action box, by L-BFGS-B from the best starts, within the trust region
+        (or of the one-step backup over a grid, with `lookahead_actions`)."""
+        if self.lookahead_actions:
+            return self._lookahead_action(obs)
         starts = self.q.candidates if previous is None else np.vstack((self.q.candidates, previous[None]))
         values, _ = self.q.ucb(obs, starts, self.omega)
         best_starts = starts[np.argsort(-values, kind="stable")[: self.action_restarts]]
@@ -294,11 +315,20 @@ class GPQ(GPMPC):
         options = np.vstack((np.array(optimised), starts))
         values, _ = self.q.ucb(obs, options, self.omega)
         _, _, ratios = self.model.predict_distribution(np.repeat(obs[None], len(options), axis=0), options)
-        known = ratios <= self.variance_bound
-        values = values - 1e-9 * np.sum(options**2, axis=1)  # a tie (a Q-function that knows nothing here) goes to the smallest action
-        if known.any():
-            return options[np.flatnonzero(known)[np.argmax(values[known])]].copy()
-        return options[int(np.argmin(ratios))].copy()
+        return _best_known(options, values, ratios <= self.variance_bound, ratios)
+
+    def _lookahead_action(self, obs: np.ndarray) -> np.ndarray:
+        """The grid action of best one-step backup minus omega * sigma_q, within the trust region.
+
+        The model's predictive distribution carries the action's effect on the next state; the
+        Q-function then only has to rank next states, which its state inputs do well."""
+        grid = candidate_actions(self.action_dim, self.lookahead_actions)
+        states = np.repeat(obs[None], len(grid), axis=0)
+        next_means, next_vars, rewards = self.backup(states, grid)
+        _, _, ratios = self.model.predict_distribution(states, grid)
+        penalty = self.q.ucb(obs, grid, 0.0)[0] - self.q.ucb(obs, grid, self.omega)[0]  # omega * sigma_q(s, a)
+        values = rewards + self.gamma * self.q.values(next_means, next_vars)[0] - penalty
+        return _best_known(grid, values, ratios <= self.variance_bound, ratios)
 
     # ---- learning --------------------------------------------------------------------------------
     def _learn_from(self, state: np.ndarray, action: np.ndarray, next_state: np.ndarray) -> None:
@@ -326,15 +356,15 @@ class GPQ(GPMPC):
         if self.is_exploring or not (was_exploring or self._last_refit != last_refit):
             return
         self._configure_q()
-        dims, self.goal_dims = self._q_state_dims()
-        if not self.q_ready or not np.array_equal(dims, self.q.state_dims):
+        dims, self.goal_dims, offsets = self._q_state_dims()
+        if not self.q_ready or not np.array_equal(dims, self.q.state_dims) or not np.array_equal(offsets, self.q.offsets):
             # Built afresh (first fit, or the model's inputs grew): from the model's data, or the Q data kept so far.
             if self.q_ready:
                 states, actions, *_ = self.q._stored()
             else:
                 states, actions, _ = self.model.stored_transitions()
                 states = self._relabel_goals(states, self.rng)
-            self.q.reset(states, actions, self.backup(states, actions), state_dims=dims)
+            self.q.reset(states, actions, self.backup(states, actions), state_dims=dims, offsets=offsets)
             self.q.fit(self.rng, self.q_fit_points, n_restarts=self.n_restarts)
             self.q.refresh(self.refit_sweeps)
         else:
@@ -422,9 +452,17 @@ class GPQ(GPMPC):
         return agent
 
 
+def _best_known(options: np.ndarray, values: np.ndarray, known: np.ndarray, ratios: np.ndarray) -> np.ndarray:
+    """The option of best value among those the model knows; else the one nearest to its data (smallest variance ratio)."""
+    values = values - 1e-9 * np.sum(options**2, axis=1)  # a tie (a Q-function that knows nothing here) goes to the smallest action
+    if known.any():
+        return options[np.flatnonzero(known)[np.argmax(values[known])]].copy()
+    return options[int(np.argmin(ratios))].copy()
+
+
 def check_q_settings(gamma: float, omega: float, imagined_rollouts: int, imagined_horizon: int, imagined_noise: float,
                      target_refresh: int, q_sweeps: int, refit_sweeps: int, q_max_points: int, q_fit_points: int,
-                     action_candidates: int, action_restarts: int, action_steps: int, value_steps: int) -> None:
+                     action_candidates: int, action_restarts: int, action_steps: int, value_steps: int, lookahead_actions: int = 0) -> None:
     """Raise a ValueError naming the setting if one of GPQ's own settings is out of range."""
     if not 0.0 <= gamma < 1.0:
         raise ValueError(f"gamma must be in [0, 1), got {gamma}")
@@ -433,10 +471,13 @@ def check_q_settings(gamma: float, omega: float, imagined_rollouts: int, imagine
     at_least = {"imagined_rollouts": (imagined_rollouts, 0), "imagined_horizon": (imagined_horizon, 1),
                 "target_refresh": (target_refresh, 1), "q_sweeps": (q_sweeps, 1), "refit_sweeps": (refit_sweeps, 0),
                 "q_max_points": (q_max_points, 2), "q_fit_points": (q_fit_points, 2), "action_candidates": (action_candidates, 2),
-                "action_restarts": (action_restarts, 1), "action_steps": (action_steps, 1), "value_steps": (value_steps, 0)}
+                "action_restarts": (action_restarts, 1), "action_steps": (action_steps, 1), "value_steps": (value_steps, 0),
+                "lookahead_actions": (lookahead_actions, 0)}
     for name, (value, minimum) in at_least.items():
         if int(value) != value or value < minimum:
             raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    if lookahead_actions == 1:
+        raise ValueError("lookahead_actions must be 0 (act on mu_q) or an integer >= 2 (grid size), got 1")
 
 
 __all__ = ["GPQ", "LOG_KEYS", "SAVE_FORMAT", "check_q_settings"]

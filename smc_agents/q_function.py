@@ -43,6 +43,31 @@ def candidate_actions(action_dim: int, count: int) -> np.ndarray:
     return np.vstack((np.zeros((1, action_dim)), axes, draws))[:count]
 
 
+def goal_offsets(cost: Callable[..., torch.Tensor], states: np.ndarray, actions: np.ndarray, goal_dims: np.ndarray,
+                 reference_dims: np.ndarray) -> np.ndarray:
+    """(K, 2) pairs (goal dim, reference dim) where the cost reads the goal as an offset from a reference.
+
+    A goal g pairs with the reference d whose cost gradient is the opposite of g's on the most
+    transitions where g's is not zero (the cost then depends on s[d] - s[g] there, as a distance
+    to a set-point does), if that is at least half of them. Found on data, as `cost_relevant_dims`,
+    so no task's indices are written into the agent."""
+    if len(goal_dims) == 0 or len(reference_dims) == 0 or len(states) == 0:
+        return np.zeros((0, 2), dtype=np.int64)
+    next_states = torch.tensor(states, dtype=torch.float64, requires_grad=True)
+    (grad,) = torch.autograd.grad(cost(torch.tensor(states), torch.tensor(actions), next_states).sum(), next_states)
+    grad = grad.numpy()
+    pairs = []
+    for goal in goal_dims:
+        reads = grad[:, goal] != 0.0
+        if not reads.any():
+            continue
+        matches = [np.sum(reads & np.isclose(grad[:, goal], -grad[:, d], rtol=1e-6, atol=1e-12)) for d in reference_dims]
+        best = int(np.argmax(matches))
+        if matches[best] >= 0.5 * reads.sum():
+            pairs.append((int(goal), int(reference_dims[best])))
+    return np.array(pairs, dtype=np.int64).reshape(-1, 2)
+
+
 def sigma_point_expectation(cost: Callable[..., torch.Tensor], states: np.ndarray, actions: np.ndarray,
                             next_means: np.ndarray, next_vars: np.ndarray, kappa: float = 1.0) -> np.ndarray:
     """E[cost(s, a, s')] for s' ~ N(next_means, diag(next_vars)), by the unscented transform (B,).
@@ -74,6 +99,8 @@ class GPQFunction:
 
     Args:
         state_dims: the state dimensions the Q-function sees.
+        offsets: (K, 2) pairs (goal dim, reference dim): the Q-function sees s[reference] - s[goal] in the
+            goal's place (the error the cost measures, e.g. ball minus set-point), not the raw goal (`goal_offsets`).
         action_dim: size of the action (in [-1, 1] units).
         gamma: discount factor of equation 3.4.
         candidates: (K, action_dim) actions the value's max starts from (`candidate_actions`).
@@ -83,8 +110,9 @@ class GPQFunction:
     """
 
     def __init__(self, state_dims: np.ndarray, action_dim: int, gamma: float, candidates: np.ndarray, value_steps: int,
-                 snr_max: float = 10.0, **manager_settings: Any) -> None:
+                 snr_max: float = 10.0, offsets: np.ndarray | None = None, **manager_settings: Any) -> None:
         self.state_dims = np.asarray(state_dims, dtype=np.int64)
+        self.offsets = np.zeros((0, 2), dtype=np.int64) if offsets is None else np.asarray(offsets, dtype=np.int64).reshape(-1, 2)
         self.action_dim = int(action_dim)
         self.gamma = float(gamma)
         self.candidates = np.asarray(candidates, dtype=np.float64)
@@ -105,8 +133,20 @@ class GPQFunction:
     def n_points(self) -> int:
         return len(self.data)
 
+    def features(self, states: np.ndarray, variances: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+        """The Q-function's state inputs (..., len(state_dims)): each goal of `offsets` replaced by its offset
+        s[reference] - s[goal]; with `variances` (independent dims), the inputs' variances too."""
+        if len(self.offsets):
+            goal, reference = self.offsets[:, 0], self.offsets[:, 1]
+            states = states.copy()
+            states[..., goal] = states[..., reference] - states[..., goal]
+            if variances is not None:
+                variances = variances.copy()
+                variances[..., goal] = variances[..., reference] + variances[..., goal]
+        return states[..., self.state_dims], None if variances is None else variances[..., self.state_dims]
+
     def inputs(self, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
-        return np.concatenate((states[..., self.state_dims], actions), axis=-1)
+        return np.concatenate((self.features(states)[0], actions), axis=-1)
 
     def _stored(self) -> tuple[np.ndarray, ...]:
         """The records in the GP's row order: states, actions, next means, next variances, rewards."""
@@ -121,7 +161,7 @@ class GPQFunction:
         batch, n_candidates = len(next_means), len(self.candidates)
         if self.n_points == 0:
             return np.zeros(batch), np.zeros((batch, self.action_dim))
-        state_means, state_vars = next_means[:, self.state_dims], next_vars[:, self.state_dims]
+        state_means, state_vars = self.features(next_means, next_vars)
         n_state = len(self.state_dims)
 
         def evaluate(actions: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -193,11 +233,14 @@ class GPQFunction:
             decisions.append(decision)
         return decisions
 
-    def reset(self, states: np.ndarray, actions: np.ndarray, backup: Backup, state_dims: np.ndarray | None = None) -> None:
+    def reset(self, states: np.ndarray, actions: np.ndarray, backup: Backup, state_dims: np.ndarray | None = None,
+              offsets: np.ndarray | None = None) -> None:
         """Start the data afresh from these points (targets: their expected rewards), keeping the hyperparameters
-        when the inputs keep their meaning (same state_dims); at most max_points of them, the last ones."""
-        if state_dims is not None and not np.array_equal(state_dims, self.state_dims):
-            self.state_dims = np.asarray(state_dims, dtype=np.int64)
+        when the inputs keep their meaning (same state_dims and offsets); at most max_points of them, the last ones."""
+        offsets = self.offsets if offsets is None else np.asarray(offsets, dtype=np.int64).reshape(-1, 2)
+        if (state_dims is not None and not np.array_equal(state_dims, self.state_dims)) or not np.array_equal(offsets, self.offsets):
+            self.state_dims = self.state_dims if state_dims is None else np.asarray(state_dims, dtype=np.int64)
+            self.offsets = offsets
             gp = ExactGP(len(self.state_dims) + self.action_dim, 1, snr_max=self.snr_max)
             self.fitted_once = False
         else:
@@ -269,13 +312,14 @@ class GPQFunction:
         state = {f"data_{key}": value for key, value in self.data.state_dict(include_factors).items()}
         ids = np.array(sorted(self.records), dtype=np.int64)
         columns = list(zip(*(self.records[int(i)] for i in ids))) if len(ids) else [[]] * 5
-        state.update(state_dims=self.state_dims, fitted_once=int(self.fitted_once), record_ids=ids,
+        state.update(state_dims=self.state_dims, offsets=self.offsets, fitted_once=int(self.fitted_once), record_ids=ids,
                      **{f"record_{name}": np.array(column, dtype=np.float64)
                         for name, column in zip(("states", "actions", "next_means", "next_vars", "rewards"), columns)})
         return state
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.state_dims = np.asarray(state["state_dims"], dtype=np.int64)
+        self.offsets = np.asarray(state["offsets"], dtype=np.int64).reshape(-1, 2)
         self.fitted_once = bool(int(state["fitted_once"]))
         self.data = IncrementalGPDataset(ExactGP(len(self.state_dims) + self.action_dim, 1, snr_max=self.snr_max), **self.manager_settings)
         self.data.load_state_dict({key[5:]: value for key, value in state.items() if key.startswith("data_")})
@@ -284,4 +328,4 @@ class GPQFunction:
         self.records = {int(i): (s, a, m, v, float(r)) for i, s, a, m, v, r in zip(state["record_ids"], *columns)}
 
 
-__all__ = ["GPQFunction", "candidate_actions", "sigma_point_expectation", "RULES"]
+__all__ = ["GPQFunction", "candidate_actions", "goal_offsets", "sigma_point_expectation", "RULES"]

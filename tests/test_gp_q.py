@@ -12,7 +12,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 import smc_envs  # noqa: F401  (registers the SMC/ ids)
 from smc_agents.gp.exact import ExactGP
 from smc_agents.gp_q import GPQ, LOG_KEYS
-from smc_agents.q_function import GPQFunction, candidate_actions, sigma_point_expectation
+from smc_agents.q_function import GPQFunction, candidate_actions, goal_offsets, sigma_point_expectation
 
 BALL = "SMC/BallBalance-v0"
 SMALL = dict(exploration_steps=40, exploration_scale=0.3, max_points=150, q_max_points=120, q_fit_points=80, refit_sweeps=5,
@@ -252,3 +252,76 @@ def test_the_task_cost_is_taken_in_expectation_not_at_the_mean(trained):
     assert np.all(variances[:, 0] > 0.0) and np.all(variances[:, 7] == 0.0)
     k = int(np.sum(np.any(variances > 0.0, axis=0)))  # sigma points at +-sqrt(k + 1) sd, weight 1 / (2 (k + 1)) each
     np.testing.assert_allclose(at_mean - rewards, 2.0 * np.sqrt(variances[:, 0]) / np.sqrt(k + 1), rtol=1e-6)
+
+
+# ---- learning the plank task (issue 10) ------------------------------------------------------------
+def test_goal_offsets_pair_a_set_point_with_the_ball_from_the_cost_alone():
+    env = ball_env()
+    rng = np.random.default_rng(0)
+    states = rng.uniform(-0.4, 0.4, (50, env.observation_space.shape[0]))
+    actions = rng.uniform(-1.0, 1.0, (50, 1))
+    cost = env.unwrapped.task_cost
+    assert goal_offsets(cost, states, actions, np.array([7]), np.array([0, 1, 2])).tolist() == [[7, 0]]
+    # A goal the cost reads alone (no opposite gradient anywhere) is no offset.
+    assert goal_offsets(lambda s, a, n: (n[:, 7] ** 2), states, actions, np.array([7]), np.array([0, 1])).shape == (0, 2)
+
+
+def test_offset_inputs_are_the_offset_and_its_variance_adds_up():
+    q = GPQFunction(np.array([0, 1]), 1, 0.5, candidate_actions(1, 3), value_steps=0, offsets=np.array([[1, 0]]), max_points=10,
+                    variance_threshold=0.05, adapt_threshold=5.0, noise_threshold=2.0, neighbour_correlation=0.6, replace="closest",
+                    adapt_max_remove=10)
+    states = np.array([[0.3, 0.1], [-0.2, 0.4]])
+    np.testing.assert_allclose(q.inputs(states, np.zeros((2, 1))), [[0.3, 0.2, 0.0], [-0.2, -0.6, 0.0]])
+    means, variances = q.features(states, np.array([[0.01, 0.0], [0.02, 0.03]]))
+    np.testing.assert_allclose(variances, [[0.01, 0.01], [0.02, 0.05]])
+    np.testing.assert_allclose(states, [[0.3, 0.1], [-0.2, 0.4]])  # the caller's arrays are not changed
+
+
+def test_lookahead_acting_picks_the_best_one_step_backup(tmp_path):
+    agent = GPQ(ball_env(), seed=3, lookahead_actions=5, goal_offsets=True, omega=0.0, **SMALL)
+    agent.learn(120)
+    assert agent.q.offsets.tolist() == [[7, 0]]
+    obs = agent.model.stored_transitions()[0][-1]
+    grid = candidate_actions(1, 5)
+    means, variances, rewards = agent.backup(np.repeat(obs[None], 5, axis=0), grid)
+    backups = rewards + agent.gamma * agent.q.values(means, variances)[0]
+    _, _, ratios = agent.model.predict_distribution(np.repeat(obs[None], 5, axis=0), grid)
+    known = ratios <= agent.variance_bound
+    assert known.any()
+    assert agent.choose_action(obs)[0] == grid[np.flatnonzero(known)[np.argmax(backups[known])], 0]
+    agent.save(str(tmp_path / "look"))
+    loaded = GPQ.load(str(tmp_path / "look"), env=ball_env())
+    assert loaded.lookahead_actions == 5 and loaded.goal_offsets and loaded.q.offsets.tolist() == [[7, 0]]
+    np.testing.assert_array_equal(loaded.choose_action(obs), agent.choose_action(obs))
+    with pytest.raises(ValueError, match="lookahead_actions"):
+        GPQ(ball_env(), lookahead_actions=1)
+
+
+def episode_lengths(policy, seeds) -> list[int]:
+    env = gym.make(BALL, human="passive")
+    lengths = []
+    for seed in seeds:
+        obs, _ = env.reset(seed=seed)
+        steps, done, start = 0, False, True
+        while not done:
+            obs, _, terminated, truncated, _ = env.step(policy(obs, start))
+            steps, start, done = steps + 1, False, terminated or truncated
+        lengths.append(steps)
+    return lengths
+
+
+def test_gp_q_keeps_the_ball_on_the_plank_longer_than_holding_still():
+    """Seeded learning check: 400 steps (40 s at 10 Hz) with the zoo's BallBalance settings, then 3
+    evaluation episodes with the passive human. The zero action loses the ball after 52-72 steps on
+    these seeds; GP-Q must keep it on at least twice as long on average (measured: 239, 217, 300)."""
+    from zoo.hyperparams import get_hyperparams, preprocess
+    from zoo.registry import get
+
+    torch.set_num_threads(1)
+    hyperparams, _ = get_hyperparams(get("gp_q").hyperparams_path(), BALL)
+    agent = GPQ(gym.make(BALL, human="passive"), seed=0, **preprocess(hyperparams).algo_kwargs)
+    agent.learn(400)
+    seeds = (500, 501, 502)
+    zero = episode_lengths(lambda obs, start: np.zeros(1), seeds)
+    learned = episode_lengths(lambda obs, start: agent.predict(obs, episode_start=np.array([start]), deterministic=True)[0], seeds)
+    assert np.mean(learned) >= 2.0 * np.mean(zero), (learned, zero)
