@@ -170,7 +170,7 @@ BUILTIN: tuple[AlgoSpec, ...] = (
         single_env=True,
         model_suffixes=(".npz",),
         load_with_suffix=False,
-        description="GP-Q: GP Q-function trained on GP-model imagination, uncertainty-penalised actions (thesis 3.3; in progress, does not learn yet)",
+        description="GP-Q: GP Q-function trained on GP-model imagination, uncertainty-penalised actions (thesis 3.3; in progress: see docs/agents/gp_q.md)",
     ),
 )
 
