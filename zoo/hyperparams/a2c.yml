@@ -29,17 +29,19 @@ SMC/ArmDynamics-v0:
   policy_kwargs: {log_std_init: -1.581000640246165, net_arch: {pi: [64, 64], vf: [64, 64]}, ortho_init: false}
   vf_coef: 0.4267122227029524
 
-# Tuned by `smc-zoo tune --algo a2c --env SMC/BallBalance-v0` on 2026-12-14: best of 8 trials (trial 5, learning-curve score 202.44, 20000 steps per trial);
-# the keys it changed come last (scripts/tune_baselines.sh reproduces the search).
+# Tuned by `smc-zoo tune --algo a2c --env SMC/BallBalance-v0` on 2026-12-15: best of 16 trials (trial 11, learning-curve score 115.59, 20000 steps per trial;
+# the first 8, the script's default, found no better than 23.39); the keys it changed come last
+# (`TRIALS=16 scripts/tune_baselines.sh` reproduces the search).
 SMC/BallBalance-v0:
   <<: *a2c-default
   n_timesteps: !!float 3e5
+  ent_coef: 9.152160351517803e-08
+  gae_lambda: 0.8
   gamma: 0.99
-  ent_coef: 6.675193748607232e-06
-  gae_lambda: 0.95
-  learning_rate: lin_0.00261
-  policy_kwargs: {log_std_init: -0.12332565602727683, net_arch: {pi: [64, 64], vf: [64, 64]}, ortho_init: false}
-  vf_coef: 0.6218519331500914
+  learning_rate: lin_0.000756
+  n_steps: 32
+  policy_kwargs: {log_std_init: -0.25742341505502897, net_arch: {pi: [256, 256], vf: [256, 256]}, ortho_init: false}
+  vf_coef: 0.6752976654684996
 
 # Tuned by `smc-zoo tune --algo a2c --env SMC/ArmDynamicsBandit-v0` on 2026-12-14: best of 6 trials (trial 3, learning-curve score -0.49, 4000 steps per trial);
 # the keys it changed come last (scripts/tune_baselines.sh reproduces the search).
@@ -55,14 +57,12 @@ SMC/ArmDynamicsBandit-v0: &a2c-bandit
   policy_kwargs: {log_std_init: -1.6820608327089606, net_arch: {pi: [256, 256], vf: [256, 256]}, ortho_init: false}
   vf_coef: 0.27768102063444905
 
-# Tuned by `smc-zoo tune --algo a2c --env SMC/BallBalanceBandit-v0` on 2026-12-14: best of 6 trials (trial 2, learning-curve score -0.43, 4000 steps per trial);
+# Tuned by `smc-zoo tune --algo a2c --env SMC/BallBalanceBandit-v0` on 2026-12-15: best of 6 trials (trial 2, learning-curve score -0.37, 4000 steps per trial);
 # the keys it changed come last (scripts/tune_baselines.sh reproduces the search).
 SMC/BallBalanceBandit-v0:
   <<: *a2c-bandit
   ent_coef: 0.00015338651335458604
   gae_lambda: 0.9
-  gamma: 0.98
   learning_rate: lin_0.000442
-  n_steps: 32
   policy_kwargs: {log_std_init: -1.8795490567414603, net_arch: {pi: [256, 256], vf: [256, 256]}, ortho_init: false}
   vf_coef: 0.6561574163343038

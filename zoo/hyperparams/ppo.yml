@@ -26,7 +26,7 @@ SMC/ArmDynamics-v0:
   n_steps: 256
   policy_kwargs: {activation_fn: nn.Tanh, log_std_init: -1.2331169623484446, net_arch: {pi: [64, 64], vf: [64, 64]}, ortho_init: false}
 
-# Tuned by `smc-zoo tune --algo ppo --env SMC/BallBalance-v0` on 2026-12-14: best of 8 trials (trial 5, learning-curve score 207.39, 20000 steps per trial);
+# Tuned by `smc-zoo tune --algo ppo --env SMC/BallBalance-v0` on 2026-12-15: best of 8 trials (trial 5, learning-curve score 203.22, 20000 steps per trial);
 # the keys it changed come last (scripts/tune_baselines.sh reproduces the search).
 SMC/BallBalance-v0:
   <<: *ppo-default
@@ -34,7 +34,6 @@ SMC/BallBalance-v0:
   batch_size: 32
   ent_coef: 1.181778135521039e-05
   gae_lambda: 0.98
-  gamma: 0.98
   learning_rate: lin_0.00143
   n_steps: 256
   policy_kwargs: {activation_fn: nn.Tanh, log_std_init: -0.21015583038158803, net_arch: {pi: [64, 64], vf: [64, 64]}, ortho_init: false}
@@ -55,14 +54,13 @@ SMC/ArmDynamicsBandit-v0: &ppo-bandit
   n_steps: 256
   policy_kwargs: {activation_fn: nn.Tanh, log_std_init: -1.9624203991272897, net_arch: {pi: [64, 64], vf: [64, 64]}, ortho_init: false}
 
-# Tuned by `smc-zoo tune --algo ppo --env SMC/BallBalanceBandit-v0` on 2026-12-14: best of 6 trials (trial 3, learning-curve score -0.45, 4000 steps per trial);
+# Tuned by `smc-zoo tune --algo ppo --env SMC/BallBalanceBandit-v0` on 2026-12-15: best of 6 trials (trial 3, learning-curve score -0.45, 4000 steps per trial);
 # the keys it changed come last (scripts/tune_baselines.sh reproduces the search).
 SMC/BallBalanceBandit-v0:
   <<: *ppo-bandit
-  clip_range: 0.2
   batch_size: 128
+  clip_range: 0.2
   ent_coef: 0.00014283436757818837
-  gae_lambda: 0.98
   gamma: 0.98
   learning_rate: lin_0.000124
   n_epochs: 20

@@ -28,18 +28,14 @@ SMC/ArmDynamics-v0:
   train_freq: 4
 
 # plank + ball, 300-step episodes, 1-D action.
-# Tuned by `smc-zoo tune --algo sac --env SMC/BallBalance-v0` on 2026-12-14: best of 8 trials (trial 5, learning-curve score 188.68, 5000 steps per trial);
+# Tuned by `smc-zoo tune --algo sac --env SMC/BallBalance-v0` on 2026-12-15: best of 8 trials (trial 7, learning-curve score 226.43, 5000 steps per trial);
 # the keys it changed come last (scripts/tune_baselines.sh reproduces the search).
 SMC/BallBalance-v0:
   <<: *sac-default
   n_timesteps: !!float 1e5
-  batch_size: 128
-  gamma: 0.95
-  gradient_steps: 1
-  learning_rate: 0.002538405512114287
-  learning_starts: 1000
-  tau: 0.05
-  train_freq: 1
+  gradient_steps: 4
+  learning_rate: 0.002716320266195137
+  train_freq: 4
 
 # Bandit ids: one decision (a whole open-loop trajectory) per episode, so
 # there is nothing to bootstrap: learn from every decision.

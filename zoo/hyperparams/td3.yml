@@ -27,16 +27,16 @@ SMC/ArmDynamics-v0:
   noise_std: 0.21717098700141932
   tau: 0.05
 
-# Tuned by `smc-zoo tune --algo td3 --env SMC/BallBalance-v0` on 2026-12-14: best of 8 trials (trial 4, learning-curve score 106.79, 5000 steps per trial);
+# Tuned by `smc-zoo tune --algo td3 --env SMC/BallBalance-v0` on 2026-12-15: best of 9 trials (trial 2, learning-curve score 93.49, 5000 steps per trial);
 # the keys it changed come last (scripts/tune_baselines.sh reproduces the search).
 SMC/BallBalance-v0:
   <<: *td3-default
   n_timesteps: !!float 1e5
-  gamma: 0.98
+  batch_size: 64
   gradient_steps: 4
-  learning_rate: 0.0006027008719756257
+  learning_rate: 0.0002923653641656045
   learning_starts: 1000
-  noise_std: 0.27093313354194215
+  noise_std: 0.17905380973133744
   tau: 0.01
   train_freq: 4
 
