@@ -52,15 +52,13 @@ SMC/ArmDynamicsBandit-v0: &sac-bandit
   tau: 0.005
   train_freq: 16
 
-# Tuned by `smc-zoo tune --algo sac --env SMC/BallBalanceBandit-v0` on 2026-12-14: best of 6 trials (trial 5, learning-curve score -0.46, 2000 steps per trial);
+# Tuned by `smc-zoo tune --algo sac --env SMC/BallBalanceBandit-v0` on 2026-12-15: best of 6 trials (trial 2, learning-curve score -0.51, 2000 steps per trial);
 # the keys it changed come last (scripts/tune_baselines.sh reproduces the search).
 SMC/BallBalanceBandit-v0:
   <<: *sac-bandit
-  tau: 0.02
-  batch_size: 64
-  gamma: 0.99
-  gradient_steps: 8
-  learning_rate: 0.00023229833933570735
-  learning_starts: 500
-  policy_kwargs: {net_arch: [64, 64]}
-  train_freq: 8
+  batch_size: 256
+  gradient_steps: 1
+  learning_rate: 0.00020453166444527109
+  learning_starts: 200
+  tau: 0.05
+  train_freq: 1

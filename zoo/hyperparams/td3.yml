@@ -54,15 +54,7 @@ SMC/ArmDynamicsBandit-v0: &td3-bandit
   tau: 0.02
   train_freq: 4
 
-# Tuned by `smc-zoo tune --algo td3 --env SMC/BallBalanceBandit-v0` on 2026-12-14: best of 6 trials (trial 5, learning-curve score -0.48, 2000 steps per trial);
-# the keys it changed come last (scripts/tune_baselines.sh reproduces the search).
+# Tuned by `smc-zoo tune --algo td3 --env SMC/BallBalanceBandit-v0` on 2026-12-15: best of 6 trials (trial 1, learning-curve score -0.51, 2000 steps per trial);
+# the best trial's settings are those of the ArmDynamicsBandit entry (scripts/tune_baselines.sh reproduces the search).
 SMC/BallBalanceBandit-v0:
   <<: *td3-bandit
-  batch_size: 64
-  gamma: 0.98
-  gradient_steps: 16
-  learning_rate: 0.0022983133387341134
-  learning_starts: 500
-  noise_std: 0.06009909309173292
-  policy_kwargs: {net_arch: [64, 64]}
-  train_freq: 16
