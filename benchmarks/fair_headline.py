@@ -69,9 +69,10 @@ SETUPS = {
         check_budgets={"sac": 10000, "td3": 10000, "ppo": 30000},
         check_eval_freq=1000,
     ),
+    # SAC and TD3 at 15,000 steps: the settings check (same budget) has tuned SAC at >= 80% success by 3,000 steps.
     "SMC/BallBalance-v0": Setup(
         eval_freq=1500,
-        budgets={"gp_mpc": 4500, "sac": 30000, "td3": 30000, "ppo": 60000},
+        budgets={"gp_mpc": 4500, "sac": 15000, "td3": 15000, "ppo": 60000},
         check_budgets={"sac": 15000, "td3": 15000, "ppo": 30000},
         check_eval_freq=1500,
     ),

@@ -1,15 +1,18 @@
 """What GP-Q learns, next to GP-MPC and SAC: ball balancing, safety while learning, arm reaching, latency, memory.
 
-    python benchmarks/gp_q_learning.py [--seeds 0 1 2] [--jobs 2] [--steps 3000] [--arm-episodes 20] [--no-write]
+    python benchmarks/gp_q_learning.py [--seeds 0 1 2] [--jobs 2] [--steps 3000] [--arm-episodes 20] [--humans ...] [--agents ...]
+                                       [--no-arm] [--no-write]
 
 In one run, on one machine, written into docs/benchmarks.md (each seed and agent is a
 separate, single-threaded process; `--jobs` run at once):
 1. SMC/BallBalance-v0 with the cooperative, passive and noisy human: GP-Q and GP-MPC (the
-   settings of zoo/hyperparams/gp_q.yml and gp_mpc.yml) and SB3 SAC (defaults) train for
+   settings of zoo/hyperparams/gp_q.yml and gp_mpc.yml) and SB3 SAC (the zoo's tuned entry of zoo/hyperparams/sac.yml) train for
    `--steps` environment steps (3000 = 5 minutes at 10 Hz); then 3 evaluation episodes
    (seeds 500-502, no learning) give the hold fraction: the fraction of the 300 steps with
    the ball within 5 cm of the set-point (steps after the ball left the plank count as not
-   held). Goal for GP-Q with the cooperative human: at least 80%.
+   held). Goal for GP-Q with the cooperative human: at least 80%. The same trained GP-Q agents are
+   evaluated a second time acting on their look's rewards alone (`lookahead_value=False`): what
+   the Q-function adds to the model's look.
 2. Safety while learning, same runs: the safety layer's interventions summed over all
    training episodes (`info["safety_interventions"]` at each episode's end: acceleration,
    angle and height limits) and the height/angle limit hits among them. Goal: GP-Q's count
@@ -19,6 +22,9 @@ separate, single-threaded process; `--jobs` run at once):
    success rate.
 4. Decision latency of `predict` (median, 95th percentile) during the BallBalance evaluation
    and the peak resident memory of each process (it holds the agent at its data caps).
+Each finished task's result is kept in logs/bench/gp_q_learning/ (one JSON per task); a rerun
+with the same arguments reuses them, so an interrupted run continues where it stopped (delete
+the folder after changing an agent or its settings).
 """
 
 from __future__ import annotations
@@ -26,6 +32,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import datetime
+import json
 import multiprocessing
 import os
 import resource
@@ -84,8 +91,8 @@ def zoo_hyperparams(algo: str, env_id: str) -> dict:
 
 
 def make_agent(algo: str, env: gym.Env, seed: int, env_id: str):
-    if algo == "sac":
-        agent = SAC("MlpPolicy", env, seed=seed, verbose=0)
+    if algo == "sac":  # the zoo's tuned entry (plain env: the entry has no n_envs or normalize)
+        agent = SAC("MlpPolicy", env, seed=seed, verbose=0, **zoo_hyperparams("sac", env_id))
     else:
         agent = {"gp_q": GPQ, "gp_mpc": GPMPC}[algo](env, seed=seed, **zoo_hyperparams(algo, env_id))
     agent.set_logger(configure(None, []))
@@ -118,14 +125,17 @@ def ball_task(algo: str, human: str, seed: int, steps: int) -> dict:
     began = time.perf_counter()
     agent.learn(steps, callback=safety)
     train_s = time.perf_counter() - began
-    episodes, latencies = [], []
+    episodes, latencies, ablation = [], [], []
     with contextlib.closing(gym.make(BALL, human=human)) as evaluation:
         for s in BALL_EVAL_SEEDS:
             episode, times = evaluate(agent, evaluation, s)
             episodes.append(episode)
             latencies += times
+        if algo == "gp_q" and agent.lookahead_actions:  # the same trained agent, acting on its look's rewards alone
+            agent.lookahead_value = False
+            ablation = [evaluate(agent, evaluation, s)[0] for s in BALL_EVAL_SEEDS]
     env.close()
-    result = {"algo": algo, "human": human, "seed": seed, "episodes": episodes, "interventions": safety.interventions,
+    result = {"algo": algo, "human": human, "seed": seed, "episodes": episodes, "ablation_episodes": ablation, "interventions": safety.interventions,
               "limit_hits": safety.limit_hits, "train_episodes": safety.episodes, "train_s": train_s,
               "latency_ms": 1e3 * np.array(latencies), "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
     print(f"{algo} {human} seed {seed}: held {[round(e['held'], 2) for e in episodes]}, interventions {safety.interventions}, "
@@ -147,9 +157,25 @@ def arm_task(algo: str, seed: int, episodes: int) -> dict:
     return {"algo": algo, "seed": seed, "chunks": chunks}
 
 
+CACHE = os.path.join(ROOT, "logs", "bench", "gp_q_learning")  # one JSON per finished task: a rerun reuses them
+
+
 def _run(task: tuple) -> dict:
+    """Run one task, or read its result from CACHE when an earlier (interrupted) run finished it."""
     name, args = task
-    return {"ball": ball_task, "arm": arm_task}[name](*args)
+    path = os.path.join(CACHE, f"{name}-" + "-".join(map(str, args)) + ".json")
+    if os.path.exists(path):
+        with open(path) as handle:
+            result = json.load(handle)
+    else:
+        result = {"ball": ball_task, "arm": arm_task}[name](*args)
+        os.makedirs(CACHE, exist_ok=True)
+        with open(path + ".tmp", "w") as handle:
+            json.dump(result, handle, default=lambda x: x.tolist() if isinstance(x, np.ndarray) else float(x))
+        os.replace(path + ".tmp", path)
+    if "latency_ms" in result:
+        result["latency_ms"] = np.asarray(result["latency_ms"])
+    return result
 
 
 def ball_section(balls: list[dict], steps: int) -> list[str]:
@@ -168,6 +194,9 @@ def ball_section(balls: list[dict], steps: int) -> list[str]:
             lines.append(f"| {human} | {algo} | {np.mean(held):.0%} ({min(held):.0%}) | {np.mean([b['interventions'] for b in runs]):.0f} | "
                          f"{np.mean([b['limit_hits'] for b in runs]):.0f} | {np.mean([b['train_episodes'] for b in runs]):.0f} | "
                          f"{np.mean([b['train_s'] for b in runs]):.0f} |")
+            ablated = [e["held"] for b in runs for e in b.get("ablation_episodes", [])]
+            if ablated:
+                lines.append(f"| {human} | gp_q, look without the Q value (same agents) | {np.mean(ablated):.0%} ({min(ablated):.0%}) | - | - | - | - |")
     return lines
 
 
@@ -203,11 +232,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--steps", type=int, default=3000, help="BallBalance training steps per run")
     parser.add_argument("--arm-episodes", type=int, default=20, help="ArmDynamics training episodes (chunks of 5)")
     parser.add_argument("--humans", nargs="+", default=list(HUMANS), choices=HUMANS)
+    parser.add_argument("--agents", nargs="+", default=list(AGENTS), choices=AGENTS, help="BallBalance agents")
+    parser.add_argument("--no-arm", action="store_true", help="leave out the ArmDynamics part")
     parser.add_argument("--no-write", action="store_true", help="print only, leave docs/benchmarks.md alone")
     args = parser.parse_args(argv)
     start = time.perf_counter()
-    tasks = [("ball", (algo, human, seed, args.steps)) for human in args.humans for algo in AGENTS for seed in args.seeds]
-    tasks += [("arm", (algo, seed, args.arm_episodes)) for algo in ("gp_q", "gp_mpc") for seed in args.seeds]
+    tasks = [("ball", (algo, human, seed, args.steps)) for human in args.humans for algo in args.agents for seed in args.seeds]
+    if not args.no_arm:
+        tasks += [("arm", (algo, seed, args.arm_episodes)) for algo in ("gp_q", "gp_mpc") for seed in args.seeds]
     with multiprocessing.get_context("spawn").Pool(args.jobs, maxtasksperchild=1) as pool:
         results = pool.map(_run, tasks, chunksize=1)
     balls = [r for r in results if "human" in r]
@@ -217,14 +249,15 @@ def main(argv: list[str] | None = None) -> int:
         "## GP-Q learning",
         "",
         f"Measured {datetime.date.today().isoformat()} by `python benchmarks/gp_q_learning.py --seeds {' '.join(map(str, args.seeds))} "
-        f"--steps {args.steps} --arm-episodes {args.arm_episodes} --humans {' '.join(args.humans)}` ({(time.perf_counter() - start) / 60:.0f} min, {args.jobs} tasks "
-        "at once, one thread each). GP-Q and GP-MPC with the settings of zoo/hyperparams/gp_q.yml and gp_mpc.yml, SAC with SB3's defaults.",
+        f"--steps {args.steps} --arm-episodes {args.arm_episodes} --humans {' '.join(args.humans)} --agents {' '.join(args.agents)}"
+        f"{' --no-arm' if args.no_arm else ''}` ({(time.perf_counter() - start) / 60:.0f} min, {args.jobs} tasks "
+        "at once, one thread each). GP-Q, GP-MPC and SAC with the settings of zoo/hyperparams/gp_q.yml, gp_mpc.yml and sac.yml (SAC's tuned by `smc-zoo tune`).",
         "",
         *ball_section(balls, args.steps),
         "",
         *latency_section(balls),
         "",
-        *arm_section(arms),
+        *(arm_section(arms) if arms else ["ArmDynamics: not measured in this run (run without `--no-arm`)."]),
         END,
     ])
     print(section)

@@ -104,7 +104,7 @@ def model_based_contract(env: Any) -> Callable[..., torch.Tensor]:
         task_cost = getattr(env.unwrapped, "task_cost", None)
     if not callable(task_cost):
         raise ValueError(
-            "GPMPC needs the model-based contract: env.unwrapped.task_cost(obs, action, next_obs), a batched, "
+            "GPMPC and GPQ need the model-based contract: env.unwrapped.task_cost(obs, action, next_obs), a batched, "
             "differentiable torch cost equal to minus the dense reward (SMC envs provide it); this env has none"
         )
     return task_cost
@@ -293,6 +293,9 @@ class GPMPC(BaseAlgorithm):
         _init_setup_model: SB3 convention: build the model in the constructor.
     """
 
+    save_format = SAVE_FORMAT  # what save writes; load reads it and old_save_formats
+    old_save_formats = OLD_SAVE_FORMATS
+
     policy_aliases: dict[str, Any] = {}
 
     def __init__(
@@ -331,7 +334,7 @@ class GPMPC(BaseAlgorithm):
     ) -> None:
         if str(device) not in DEVICES:
             raise ValueError(f"device={device!r} is not accepted; accepted values: {DEVICES} (both mean the CPU: "
-                             "GPMPC's GP and planner run in float64 numpy on the CPU)")
+                             f"{type(self).__name__}'s GPs run in float64 numpy on the CPU)")
         super().__init__(
             policy=None,  # type: ignore[arg-type]  # no neural policy: the planner is the policy
             env=env,
@@ -344,11 +347,11 @@ class GPMPC(BaseAlgorithm):
         )
         if len(self.action_space.shape) != 1:
             raise ValueError(
-                f"GPMPC needs a 1-D Box action space (one action per step), got {self.action_space}: a bandit env "
+                f"{type(self).__name__} needs a 1-D Box action space (one action per step), got {self.action_space}: a bandit env "
                 "(SMC/<Task>Bandit-v0) takes a whole (T, action_dim) trajectory per episode; use the step-by-step SMC/<Task>-v0"
             )
         if not (isinstance(self.observation_space, spaces.Box) and len(self.observation_space.shape) == 1):
-            raise ValueError(f"GPMPC needs a 1-D Box observation space (a state vector), got {self.observation_space}")
+            raise ValueError(f"{type(self).__name__} needs a 1-D Box observation space (a state vector), got {self.observation_space}")
         hyperparameters = dict(
             horizon=horizon, n_candidates=n_candidates, optimizer_steps=optimizer_steps,
             variance_bound=variance_bound, trust_penalty=trust_penalty, max_points=max_points,
@@ -667,7 +670,7 @@ class GPMPC(BaseAlgorithm):
         """
         path = path if str(path).endswith(".npz") else f"{path}.npz"
         meta = {
-            "format": SAVE_FORMAT, "hyperparameters": self.hyperparameters, "seed": self.seed, "verbose": self.verbose,
+            "format": self.save_format, "hyperparameters": self.hyperparameters, "seed": self.seed, "verbose": self.verbose,
             "state_dim": self.state_dim, "action_dim": self.action_dim,
             "action_low": self.action_low.tolist(), "action_high": self.action_high.tolist(),
             "num_timesteps": self.num_timesteps, "episodes": self._episode_num, "total_rules": self.total_rules,
@@ -685,6 +688,7 @@ class GPMPC(BaseAlgorithm):
         if self._babble:
             for name, column in zip(("states", "actions", "next_states"), zip(*self._babble)):
                 arrays[f"babble_{name}"] = np.array(column)
+        self._save_extra(meta, arrays)
         os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
         np.savez(path, meta=np.array(json.dumps(meta, default=_json_value)), **arrays)
 
@@ -702,11 +706,12 @@ class GPMPC(BaseAlgorithm):
                 meta = json.loads(str(archive["meta"]))
                 arrays = {key: archive[key] for key in archive.files if key != "meta"}
         except (OSError, ValueError, KeyError, json.JSONDecodeError) as error:
-            raise ValueError(f"{path} is not a saved GPMPC agent (or it is corrupt): {error}") from error
-        if meta.get("format") not in (SAVE_FORMAT, *OLD_SAVE_FORMATS):
-            raise ValueError(f"{path} has format {meta.get('format')!r}; this version reads {(SAVE_FORMAT, *OLD_SAVE_FORMATS)}")
+            raise ValueError(f"{path} is not a saved {cls.__name__} agent (or it is corrupt): {error}") from error
+        formats = (cls.save_format, *cls.old_save_formats)
+        if meta.get("format") not in formats:
+            raise ValueError(f"{path} has format {meta.get('format')!r}; {cls.__name__} reads {formats}")
         if env is None:
-            raise ValueError("GPMPC.load needs env= (the planner uses the env's task_cost)")
+            raise ValueError(f"{cls.__name__}.load needs env= (the agent acts through the env's task_cost)")
         overrides = dict(kwargs)
         reseed = "seed" in overrides
         seed = overrides.pop("seed", meta["seed"])
@@ -715,16 +720,23 @@ class GPMPC(BaseAlgorithm):
         if agent.state_dim != meta["state_dim"] or agent.action_dim != meta["action_dim"]:
             raise ValueError(f"{path} was saved for state/action dims {meta['state_dim']}/{meta['action_dim']}, "
                              f"the env has {agent.state_dim}/{agent.action_dim}")
-        if meta["has_model"]:
-            try:
+        try:
+            if meta["has_model"]:
                 agent.model.load_state_dict({key[6:]: value for key, value in arrays.items() if key.startswith("model_")})
-            except (KeyError, ValueError, IndexError) as error:
-                raise ValueError(f"{path}: the saved forward model is corrupt: {error}") from error
+            agent._load_extra(meta, arrays)
+        except (KeyError, ValueError, IndexError) as error:
+            raise ValueError(f"{path}: the saved forward model or agent state is corrupt: {error}") from error
         agent.num_timesteps, agent._episode_num = meta["num_timesteps"], meta["episodes"]
         agent.total_rules = meta["total_rules"]
-        if meta["format"] == SAVE_FORMAT:
+        if meta["format"] == cls.save_format:
             agent._restore(meta, arrays, generators=not reseed)
         return agent
+
+    def _save_extra(self, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> None:
+        """Hook for subclasses: add their own state to a save's JSON header and arrays (GPMPC has none)."""
+
+    def _load_extra(self, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> None:
+        """Hook for subclasses: restore what `_save_extra` added (GPMPC has nothing to restore)."""
 
     def _restore(self, meta: dict[str, Any], arrays: dict[str, np.ndarray], generators: bool) -> None:
         """The rest of a current-format save: counters, buffers, planner states and (unless reseeded) generators."""

@@ -10,7 +10,14 @@ action), from transitions the model imagines, and acts on it. Per environment st
    set of `action_candidates` actions and the previous action. The action taken is the best
    of these whose transition the forward model knows (normalised variance under
    `variance_bound`, GP-MPC's trust region); when none is, the known candidate of best
-   objective, or failing that the one nearest to the model's data;
+   objective, or failing that the one nearest to the model's data.
+   Or, with `lookahead_actions` (the setting the zoo uses for BallBalance), act on a short look
+   through the model: each of a grid of actions (or, with `lookahead_switch`, each pair: one
+   held for K steps, then the other) is rolled out `lookahead_steps` steps (the first in
+   expectation under the model's predictive distribution, the rest through its mean), scored by
+   its discounted rewards plus the discounted Q value of the state it ends in, minus
+   `omega * sigma_q`; the first action of the best look is taken (trust region as
+   above). This is where the implementation departs from equation 3.6 as written; see Status;
 2. learn the model from the transition (add / replace / adapt / forget), then give the
    Q-function new points: the real (s, a), and `imagined_rollouts` rollouts of
    `imagined_horizon` steps through the model's mean from states sampled from its data
@@ -38,35 +45,34 @@ a set-point), and the action in [-1, 1] units. The first `exploration_episodes` 
 
 Status: in progress. Every piece above is implemented and unit-tested (the Q update against a
 hand-computed case, the closed-form expectation against Monte Carlo, the action and value
-gradients against finite differences, the save/load round trip). Acting on mu_q alone does not
-learn the plank task: the Q GP's action lengthscale comes out far longer than the action range,
-so mu_q hardly ranks actions. With `lookahead_actions` (act on the one-step model backup),
-`goal_offsets` (the ball's offset from the set-point as a Q input) and omega 0, the settings of
-zoo/hyperparams/gp_q.yml keep the ball on the plank longer than holding still does (a seeded
-test, tests/test_gp_q.py, asserts at least twice as long after 400 steps). The issue's goals
-(the 3,000-step hold, safety counts) are not measured yet: benchmarks/gp_q_learning.py.
+gradients against finite differences, the looks against their definition, the save/load round
+trip). Acting on mu_q alone does not learn the plank task: the Q GP's action lengthscale comes
+out far longer than the action range, so mu_q hardly ranks actions; nor does the one-step
+backup (4% of the time within 5 cm with the cooperative human after 3,000 steps, on one seed).
+A 10-step look with a switch after 2 steps does (zoo/hyperparams/gp_q.yml); how much of that the
+Q-function adds, against the look's rewards alone, is measured by benchmarks/gp_q_learning.py.
 """
 
 from __future__ import annotations
 
-import json
 import time
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import scipy.optimize
+import torch
 
 from smc_agents.gp.data_manager import RULES
 from smc_agents.gp.forward_model import cost_relevant_dims
-from smc_agents.gp_mpc import GPMPC, LOG_KEYS as GPMPC_LOG_KEYS, PlannerState, _json_value
+from smc_agents.gp_mpc import GPMPC, LOG_KEYS as GPMPC_LOG_KEYS, PlannerState
 from smc_agents.q_function import Backup, GPQFunction, candidate_actions, goal_offsets, sigma_point_expectation
 
 SAVE_FORMAT = "smc_agents.GPQ/1"
 # GPQ's own hyperparameters, then the forward model's and the babbling's (GP-MPC's names and meanings).
 Q_HYPERPARAMETERS = ("gamma", "omega", "imagined_rollouts", "imagined_horizon", "imagined_noise", "target_refresh", "q_sweeps",
                      "refit_sweeps", "q_max_points", "q_variance_threshold", "q_fit_points", "action_candidates", "action_restarts",
-                     "action_steps", "value_steps", "lookahead_actions", "goal_offsets")
+                     "action_steps", "value_steps", "lookahead_actions", "lookahead_steps", "lookahead_switch", "lookahead_value", "goal_offsets")
 MODEL_HYPERPARAMETERS = ("variance_bound", "max_points", "variance_threshold", "adapt_threshold", "noise_threshold",
                          "neighbour_correlation", "replace", "adapt_max_remove", "relevance_threshold", "exploration_episodes",
                          "exploration_scale", "exploration_steps", "refit_every", "fit_points", "n_restarts")
@@ -119,6 +125,15 @@ class GPQ(GPMPC):
             over N fixed actions (`candidate_actions`: a grid for one action dimension; no gradient steps). Use it
             where one action changes the Q-function little against the state (BallBalance: the action's
             fitted lengthscale is many times its range, so mu_q hardly ranks actions while the model does).
+        lookahead_steps: with `lookahead_actions`, model steps each grid action is held for before the
+            Q-function's value takes over: `sum_t gamma^t r_t + gamma^H max_a' mu_q(s_H, a')`, the first step
+            in expectation (the backup), the rest through the model's mean (1: the one-step backup). Longer looks see an action's effect on a slow
+            state (the ball's position) that one step hides in the Q-function's error.
+        lookahead_switch: 0: each grid action is held for all `lookahead_steps`. K > 0: the look scores every
+            pair of grid actions, the first held for K steps and the second for the rest (N^2 looks), and takes
+            the first of the best pair: a look that can brake after accelerating, as a balancing move must.
+        lookahead_value: add the Q-function's value of the state the look ends in (True, the method); False
+            scores the look's rewards alone, an ablation that shows what the Q-function adds.
         goal_offsets: give the Q-function a goal the cost reads as an offset (a set-point) as that offset,
             s[reference] - s[goal], instead of the raw goal (found on data: `q_function.goal_offsets`).
         variance_bound: trust region: largest normalised predictive variance of the forward model for an action taken.
@@ -161,6 +176,9 @@ class GPQ(GPMPC):
         action_steps: int = 8,
         value_steps: int = 2,
         lookahead_actions: int = 0,
+        lookahead_steps: int = 1,
+        lookahead_switch: int = 0,
+        lookahead_value: bool = True,
         goal_offsets: bool = False,
         variance_bound: float = 0.2,
         max_points: int = 500,
@@ -193,12 +211,14 @@ class GPQ(GPMPC):
         check_q_settings(gamma=gamma, omega=omega, imagined_rollouts=imagined_rollouts, imagined_horizon=imagined_horizon,
                          imagined_noise=imagined_noise, target_refresh=target_refresh, q_sweeps=q_sweeps, refit_sweeps=refit_sweeps,
                          q_max_points=q_max_points, q_fit_points=q_fit_points, action_candidates=action_candidates,
-                         action_restarts=action_restarts, action_steps=action_steps, value_steps=value_steps, lookahead_actions=lookahead_actions)
+                         action_restarts=action_restarts, action_steps=action_steps, value_steps=value_steps, lookahead_actions=lookahead_actions,
+                         lookahead_steps=lookahead_steps, lookahead_switch=lookahead_switch)
         for name, value in dict(gamma=gamma, omega=omega, imagined_rollouts=imagined_rollouts, imagined_horizon=imagined_horizon,
                                 imagined_noise=imagined_noise, target_refresh=target_refresh, q_sweeps=q_sweeps,
                                 refit_sweeps=refit_sweeps, q_max_points=q_max_points, q_variance_threshold=q_variance_threshold,
                                 q_fit_points=q_fit_points, action_candidates=action_candidates, action_restarts=action_restarts,
                                 action_steps=action_steps, value_steps=value_steps, lookahead_actions=lookahead_actions,
+                                lookahead_steps=lookahead_steps, lookahead_switch=lookahead_switch, lookahead_value=bool(lookahead_value),
                                 goal_offsets=bool(goal_offsets)).items():
             setattr(self, name, value)
         self._hyperparameter_names = Q_HYPERPARAMETERS + MODEL_HYPERPARAMETERS
@@ -225,7 +245,8 @@ class GPQ(GPMPC):
 
     def _configure_q(self) -> None:
         """Pass the Q hyperparameters' current values on (they may be changed after construction)."""
-        check_q_settings(**{name: getattr(self, name) for name in Q_HYPERPARAMETERS if name not in ("q_variance_threshold", "goal_offsets")})
+        check_q_settings(**{name: getattr(self, name) for name in Q_HYPERPARAMETERS
+                            if name not in ("q_variance_threshold", "goal_offsets", "lookahead_value")})
         self.q.gamma, self.q.value_steps = float(self.gamma), int(self.value_steps)
         if len(self.q.candidates) != self.action_candidates:
             self.q.candidates = candidate_actions(self.action_dim, self.action_candidates)
@@ -236,6 +257,13 @@ class GPQ(GPMPC):
         """The model's next-state distribution and the expected reward (sigma points on task_cost) of transitions."""
         next_means, next_vars, _ = self.model.predict_distribution(states, actions)
         return next_means, next_vars, -sigma_point_expectation(self._cost, states, actions, next_means, next_vars)
+
+    def _mean_step(self, states: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Next states by the model's mean (no variance: O(n) per prediction) and the reward there."""
+        next_states = self.model.predict_mean(states, actions)
+        with torch.no_grad():
+            cost = self._cost(*(torch.as_tensor(x, dtype=torch.float64) for x in (states, actions, next_states)))
+        return next_states, -cost.numpy()
 
     def _q_state_dims(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """State dimensions the Q-function sees (those the model uses or predicts, and those the task cost
@@ -318,17 +346,31 @@ class GPQ(GPMPC):
         return _best_known(options, values, ratios <= self.variance_bound, ratios)
 
     def _lookahead_action(self, obs: np.ndarray) -> np.ndarray:
-        """The grid action of best one-step backup minus omega * sigma_q, within the trust region.
+        """The grid action of best `lookahead_steps`-step model backup minus omega * sigma_q, within the trust region.
 
-        The model's predictive distribution carries the action's effect on the next state; the
-        Q-function then only has to rank next states, which its state inputs do well."""
+        The model's predictive distribution carries the action's effect on the next states; the
+        Q-function then only has to rank the states the look ends in. With `lookahead_switch` K,
+        each look holds a first grid action for K steps and a second for the rest."""
         grid = candidate_actions(self.action_dim, self.lookahead_actions)
-        states = np.repeat(obs[None], len(grid), axis=0)
-        next_means, next_vars, rewards = self.backup(states, grid)
-        _, _, ratios = self.model.predict_distribution(states, grid)
-        penalty = self.q.ucb(obs, grid, 0.0)[0] - self.q.ucb(obs, grid, self.omega)[0]  # omega * sigma_q(s, a)
-        values = rewards + self.gamma * self.q.values(next_means, next_vars)[0] - penalty
-        return _best_known(grid, values, ratios <= self.variance_bound, ratios)
+        if self.lookahead_switch:
+            first, second = np.repeat(grid, len(grid), axis=0), np.tile(grid, (len(grid), 1))
+        else:
+            first = second = grid
+        states = np.repeat(obs[None], len(first), axis=0)
+        next_means, next_vars, ratios = self.model.predict_distribution(states, first)
+        values = -sigma_point_expectation(self._cost, states, first, next_means, next_vars)  # the first step in expectation
+        discount = self.gamma
+        for step in range(1, self.lookahead_steps):  # the rest through the model's mean, O(n) a prediction
+            actions = first if step < self.lookahead_switch or not self.lookahead_switch else second
+            next_means, rewards = self._mean_step(next_means, actions)
+            next_vars = np.zeros_like(next_means)
+            values = values + discount * rewards
+            discount *= self.gamma
+        if self.lookahead_value:
+            values += discount * self.q.values(next_means, next_vars)[0]
+        if self.omega:
+            values -= self.q.ucb(obs, first, 0.0)[0] - self.q.ucb(obs, first, self.omega)[0]  # omega * sigma_q(s, a)
+        return _best_known(first, values, ratios <= self.variance_bound, ratios)
 
     # ---- learning --------------------------------------------------------------------------------
     def _learn_from(self, state: np.ndarray, action: np.ndarray, next_state: np.ndarray) -> None:
@@ -391,6 +433,9 @@ class GPQ(GPMPC):
         super()._dump_logs()
 
     # ---- persistence ---------------------------------------------------------------------------------
+    save_format = SAVE_FORMAT
+    old_save_formats = ()
+
     def save(self, path: str, exclude: Any = None, include: Any = None, exact: bool = True) -> None:  # type: ignore[override]
         """Save the whole agent to `path` (.npz added if missing): arrays and a JSON header, no pickle.
 
@@ -399,16 +444,20 @@ class GPQ(GPMPC):
         bit for bit as this one, its records and data manager). `exact=False` leaves the
         forward model's factorisation out (see GPMPC.save); the Q-function's is always kept.
         """
-        path = path if str(path).endswith(".npz") else f"{path}.npz"
-        super().save(path, exact=exact)
-        with np.load(path, allow_pickle=False) as archive:
-            meta = json.loads(str(archive["meta"]))
-            arrays = {key: archive[key] for key in archive.files if key != "meta"}
-        meta.update(format=SAVE_FORMAT, q_ready=self.q_ready, q_total_rules=self.q_total_rules, q_episode_rules=self.q_episode_rules,
+        super().save(path, exclude=exclude, include=include, exact=exact)
+
+    def _save_extra(self, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> None:
+        meta.update(q_ready=self.q_ready, q_total_rules=self.q_total_rules, q_episode_rules=self.q_episode_rules,
                     imagined_points=self.imagined_points, target_change=self.target_change, steps_since_refresh=self._steps_since_refresh,
                     goal_dims=self.goal_dims.tolist())
         arrays.update({f"q_{key}": np.asarray(value) for key, value in self.q.state_dict().items()})
-        np.savez(path, meta=np.array(json.dumps(meta, default=_json_value)), **arrays)
+
+    def _load_extra(self, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> None:
+        self.q.load_state_dict({key[2:]: value for key, value in arrays.items() if key.startswith("q_")})
+        self.q_ready, self.imagined_points = bool(meta["q_ready"]), int(meta["imagined_points"])
+        self.q_total_rules, self.q_episode_rules = dict(meta["q_total_rules"]), dict(meta["q_episode_rules"])
+        self.target_change, self._steps_since_refresh = float(meta["target_change"]), int(meta["steps_since_refresh"])
+        self.goal_dims = np.asarray(meta["goal_dims"], dtype=np.int64)
 
     @classmethod
     def load(cls, path: str, env: gym.Env | Any = None, device: str = "auto", **kwargs: Any) -> "GPQ":  # type: ignore[override]
@@ -417,39 +466,7 @@ class GPQ(GPMPC):
         `kwargs` override saved hyperparameters; as GPMPC.load, the env is seeded with the agent's
         seed and the generators continue where they were saved, unless `seed=` is given.
         """
-        path = path if str(path).endswith(".npz") else f"{path}.npz"
-        try:
-            with np.load(path, allow_pickle=False) as archive:
-                meta = json.loads(str(archive["meta"]))
-                arrays = {key: archive[key] for key in archive.files if key != "meta"}
-        except (OSError, ValueError, KeyError, json.JSONDecodeError) as error:
-            raise ValueError(f"{path} is not a saved GPQ agent (or it is corrupt): {error}") from error
-        if meta.get("format") != SAVE_FORMAT:
-            raise ValueError(f"{path} has format {meta.get('format')!r}; GPQ reads {SAVE_FORMAT!r}")
-        if env is None:
-            raise ValueError("GPQ.load needs env= (the Q backups use the env's task_cost)")
-        overrides = dict(kwargs)
-        reseed = "seed" in overrides
-        seed = overrides.pop("seed", meta["seed"])
-        verbose = overrides.pop("verbose", meta.get("verbose", 0))
-        agent = cls(env, seed=seed, verbose=verbose, device=device, **{**meta["hyperparameters"], **overrides})
-        if agent.state_dim != meta["state_dim"] or agent.action_dim != meta["action_dim"]:
-            raise ValueError(f"{path} was saved for state/action dims {meta['state_dim']}/{meta['action_dim']}, "
-                             f"the env has {agent.state_dim}/{agent.action_dim}")
-        try:
-            if meta["has_model"]:
-                agent.model.load_state_dict({key[6:]: value for key, value in arrays.items() if key.startswith("model_")})
-            agent.q.load_state_dict({key[2:]: value for key, value in arrays.items() if key.startswith("q_")})
-        except (KeyError, ValueError, IndexError) as error:
-            raise ValueError(f"{path}: the saved forward model or Q-function is corrupt: {error}") from error
-        agent.num_timesteps, agent._episode_num = meta["num_timesteps"], meta["episodes"]
-        agent.total_rules = meta["total_rules"]
-        agent._restore(meta, arrays, generators=not reseed)
-        agent.q_ready, agent.imagined_points = bool(meta["q_ready"]), int(meta["imagined_points"])
-        agent.q_total_rules, agent.q_episode_rules = dict(meta["q_total_rules"]), dict(meta["q_episode_rules"])
-        agent.target_change, agent._steps_since_refresh = float(meta["target_change"]), int(meta["steps_since_refresh"])
-        agent.goal_dims = np.asarray(meta["goal_dims"], dtype=np.int64)
-        return agent
+        return super().load(path, env=env, device=device, **kwargs)  # type: ignore[return-value]
 
 
 def _best_known(options: np.ndarray, values: np.ndarray, known: np.ndarray, ratios: np.ndarray) -> np.ndarray:
@@ -462,7 +479,8 @@ def _best_known(options: np.ndarray, values: np.ndarray, known: np.ndarray, rati
 
 def check_q_settings(gamma: float, omega: float, imagined_rollouts: int, imagined_horizon: int, imagined_noise: float,
                      target_refresh: int, q_sweeps: int, refit_sweeps: int, q_max_points: int, q_fit_points: int,
-                     action_candidates: int, action_restarts: int, action_steps: int, value_steps: int, lookahead_actions: int = 0) -> None:
+                     action_candidates: int, action_restarts: int, action_steps: int, value_steps: int, lookahead_actions: int = 0,
+                     lookahead_steps: int = 1, lookahead_switch: int = 0) -> None:
     """Raise a ValueError naming the setting if one of GPQ's own settings is out of range."""
     if not 0.0 <= gamma < 1.0:
         raise ValueError(f"gamma must be in [0, 1), got {gamma}")
@@ -472,12 +490,15 @@ def check_q_settings(gamma: float, omega: float, imagined_rollouts: int, imagine
                 "target_refresh": (target_refresh, 1), "q_sweeps": (q_sweeps, 1), "refit_sweeps": (refit_sweeps, 0),
                 "q_max_points": (q_max_points, 2), "q_fit_points": (q_fit_points, 2), "action_candidates": (action_candidates, 2),
                 "action_restarts": (action_restarts, 1), "action_steps": (action_steps, 1), "value_steps": (value_steps, 0),
-                "lookahead_actions": (lookahead_actions, 0)}
+                "lookahead_actions": (lookahead_actions, 0), "lookahead_steps": (lookahead_steps, 1),
+                "lookahead_switch": (lookahead_switch, 0)}
     for name, (value, minimum) in at_least.items():
         if int(value) != value or value < minimum:
             raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
     if lookahead_actions == 1:
         raise ValueError("lookahead_actions must be 0 (act on mu_q) or an integer >= 2 (grid size), got 1")
+    if lookahead_switch >= lookahead_steps and lookahead_switch:
+        raise ValueError(f"lookahead_switch must be 0 or less than lookahead_steps ({lookahead_steps}), got {lookahead_switch}")
 
 
 __all__ = ["GPQ", "LOG_KEYS", "SAVE_FORMAT", "check_q_settings"]

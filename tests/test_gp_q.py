@@ -296,6 +296,41 @@ def test_lookahead_acting_picks_the_best_one_step_backup(tmp_path):
     with pytest.raises(ValueError, match="lookahead_actions"):
         GPQ(ball_env(), lookahead_actions=1)
 
+    # Held for 3 model steps, then the Q-function's value: the first step's backup, then the model's mean.
+    def look(first, second, switch):
+        means, variances, values = agent.backup(np.repeat(obs[None], len(first), axis=0), first)
+        discount = agent.gamma
+        for step in range(1, 3):
+            actions = first if step < switch else second
+            with torch.no_grad():
+                s, a = torch.as_tensor(means), torch.as_tensor(actions)
+                means = agent.model.step(s, a, with_variance=False)[0].numpy()
+                values = values - discount * agent._cost(s, a, torch.as_tensor(means)).numpy()
+            discount *= agent.gamma
+        return values, discount, means
+
+    agent.lookahead_steps = 3
+    values, discount, means = look(grid, grid, 3)
+    variances = np.zeros_like(means)
+    values += discount * agent.q.values(means, variances)[0]
+    assert agent.choose_action(obs)[0] == grid[np.flatnonzero(known)[np.argmax(values[known])], 0]
+    agent.lookahead_value = False  # the ablation: the look's rewards alone
+    no_value = values - discount * agent.q.values(means, variances)[0]
+    assert agent.choose_action(obs)[0] == grid[np.flatnonzero(known)[np.argmax(no_value[known])], 0]
+    agent.lookahead_value = True
+
+    # A pair of grid actions per look: the first held for 1 step, the second for the other 2; the first of the best pair is taken.
+    agent.lookahead_switch = 1
+    first, second = np.repeat(grid, 5, axis=0), np.tile(grid, (5, 1))
+    values, discount, means = look(first, second, 1)
+    values += discount * agent.q.values(means, np.zeros_like(means))[0]
+    pair_known = np.repeat(known, 5)
+    assert agent.choose_action(obs)[0] == first[np.flatnonzero(pair_known)[np.argmax(values[pair_known])], 0]
+    with pytest.raises(ValueError, match="lookahead_steps"):
+        GPQ(ball_env(), lookahead_actions=5, lookahead_steps=0)
+    with pytest.raises(ValueError, match="lookahead_switch"):
+        GPQ(ball_env(), lookahead_actions=5, lookahead_steps=3, lookahead_switch=3)
+
 
 def episode_lengths(policy, seeds) -> list[int]:
     env = gym.make(BALL, human="passive")
@@ -311,16 +346,16 @@ def episode_lengths(policy, seeds) -> list[int]:
 
 
 def test_gp_q_keeps_the_ball_on_the_plank_longer_than_holding_still():
-    """Seeded learning check: 400 steps (40 s at 10 Hz) with the zoo's BallBalance settings, then 3
+    """Seeded learning check: 800 steps (80 s at 10 Hz) with the zoo's BallBalance settings, then 3
     evaluation episodes with the passive human. The zero action loses the ball after 52-72 steps on
-    these seeds; GP-Q must keep it on at least twice as long on average (measured: 239, 217, 300)."""
+    these seeds; GP-Q must keep it on at least twice as long on average (measured: 300, 300, 300)."""
     from zoo.hyperparams import get_hyperparams, preprocess
     from zoo.registry import get
 
     torch.set_num_threads(1)
     hyperparams, _ = get_hyperparams(get("gp_q").hyperparams_path(), BALL)
     agent = GPQ(gym.make(BALL, human="passive"), seed=0, **preprocess(hyperparams).algo_kwargs)
-    agent.learn(400)
+    agent.learn(800)
     seeds = (500, 501, 502)
     zero = episode_lengths(lambda obs, start: np.zeros(1), seeds)
     learned = episode_lengths(lambda obs, start: agent.predict(obs, episode_start=np.array([start]), deterministic=True)[0], seeds)

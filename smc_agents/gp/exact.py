@@ -368,6 +368,11 @@ class ExactGP:
         mean = mean.T + self.y_mean
         return mean, var.T, np.swapaxes(dmean, 0, 1), np.swapaxes(dvar, 0, 1)
 
+    def predict_mean(self, Xq: np.ndarray) -> np.ndarray:
+        """Predictive mean (m, D) only: O(D n) per query, no variance, no gradient."""
+        _, k = self._cross_kernel(Xq)
+        return np.einsum("omn,on->mo", k, self._alpha) + self.y_mean
+
     def predict_mean_with_grad(self, Xq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Mean (m, D) and its input gradient (m, D, d) only: O(D n) per query instead of O(D n^2)."""
         Zq, k = self._cross_kernel(Xq)

@@ -356,6 +356,15 @@ class GPForwardModel:
         variances[:, self.output_dims] = var + gp.noise_var
         return next_states, variances, (var / gp.signal_var).mean(axis=1)
 
+    def predict_mean(self, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """Next states (B, S) by the predictive mean alone: O(n) a transition, for long looks through the model (GP-Q)."""
+        self._require_data()
+        states, actions = np.atleast_2d(states).astype(np.float64), np.atleast_2d(actions).astype(np.float64)
+        inputs = self.inputs(states, actions)
+        next_states = states.copy()
+        next_states[:, self.output_dims] += self._linear(inputs) + self.data.gp.predict_mean(inputs)
+        return next_states
+
     def predict(self, states: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """numpy version of step: next states and normalised variances."""
         with torch.no_grad():

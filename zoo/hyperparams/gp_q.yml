@@ -15,15 +15,20 @@ SMC/ArmDynamics-v0:
 
 # The forward model settings of gp_mpc.yml's BallBalance entry (gentle babbling for at least
 # 200 steps), with a smaller model cap: GP-Q queries the model for every imagined transition.
-# Acting on the one-step backup over 21 actions (mu_q alone hardly ranks actions here: its action
-# lengthscale is ~20 times the action range) and the ball's offset from the set-point as the Q input.
-# omega 0: chosen by hand in short seeded runs, where any uncertainty penalty lost the ball more often;
-# tests/test_gp_q.py checks these settings beat holding still (benchmarks/gp_q_learning.py measures the rest).
+# Acting on a 10-step look through the model (every pair of 11 actions, the first held 2 steps,
+# then the Q-function's value) and the ball's offset from the set-point as the Q input: mu_q alone
+# hardly ranks actions here (its action lengthscale is ~20 times the action range), and the
+# one-step backup kept the ball within 5 cm 4% of the time after 3,000 steps (cooperative human,
+# seed 0), the 10-step look with a switch 87% on the same trained agent. omega 0: any uncertainty
+# penalty lost the ball more often in short seeded runs. Chosen by hand on development seed 0;
+# benchmarks/gp_q_learning.py measures the rest.
 SMC/BallBalance-v0:
   n_timesteps: 3000
   max_points: 600
   exploration_scale: 0.3
   exploration_steps: 200
-  lookahead_actions: 21
+  lookahead_actions: 11
+  lookahead_steps: 10
+  lookahead_switch: 2
   goal_offsets: true
   omega: 0.0
