@@ -160,10 +160,20 @@ def arm_task(algo: str, seed: int, episodes: int) -> dict:
 CACHE = os.path.join(ROOT, "logs", "bench", "gp_q_learning")  # one JSON per finished task: a rerun reuses them
 
 
+def _cache_path(task: tuple) -> str:
+    name, args = task
+    return os.path.join(CACHE, f"{name}-" + "-".join(map(str, args)) + ".json")
+
+
+def _task_name(task: tuple) -> str:
+    name, args = task
+    return f"{args[0]} {args[1]} seed {args[2]}" if name == "ball" else f"{args[0]} ArmDynamics seed {args[1]}"
+
+
 def _run(task: tuple) -> dict:
     """Run one task, or read its result from CACHE when an earlier (interrupted) run finished it."""
     name, args = task
-    path = os.path.join(CACHE, f"{name}-" + "-".join(map(str, args)) + ".json")
+    path = _cache_path(task)
     if os.path.exists(path):
         with open(path) as handle:
             result = json.load(handle)
@@ -234,12 +244,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--humans", nargs="+", default=list(HUMANS), choices=HUMANS)
     parser.add_argument("--agents", nargs="+", default=list(AGENTS), choices=AGENTS, help="BallBalance agents")
     parser.add_argument("--no-arm", action="store_true", help="leave out the ArmDynamics part")
+    parser.add_argument("--cached-only", action="store_true",
+                        help="write the section from the tasks finished so far (logs/bench/gp_q_learning/), naming the missing ones")
     parser.add_argument("--no-write", action="store_true", help="print only, leave docs/benchmarks.md alone")
     args = parser.parse_args(argv)
     start = time.perf_counter()
     tasks = [("ball", (algo, human, seed, args.steps)) for human in args.humans for algo in args.agents for seed in args.seeds]
     if not args.no_arm:
         tasks += [("arm", (algo, seed, args.arm_episodes)) for algo in ("gp_q", "gp_mpc") for seed in args.seeds]
+    missing = []
+    if args.cached_only:
+        missing = [task for task in tasks if not os.path.exists(_cache_path(task))]
+        tasks = [task for task in tasks if task not in missing]
     with multiprocessing.get_context("spawn").Pool(args.jobs, maxtasksperchild=1) as pool:
         results = pool.map(_run, tasks, chunksize=1)
     balls = [r for r in results if "human" in r]
@@ -250,9 +266,12 @@ def main(argv: list[str] | None = None) -> int:
         "",
         f"Measured {datetime.date.today().isoformat()} by `python benchmarks/gp_q_learning.py --seeds {' '.join(map(str, args.seeds))} "
         f"--steps {args.steps} --arm-episodes {args.arm_episodes} --humans {' '.join(args.humans)} --agents {' '.join(args.agents)}"
-        f"{' --no-arm' if args.no_arm else ''}` ({(time.perf_counter() - start) / 60:.0f} min, {args.jobs} tasks "
-        "at once, one thread each). GP-Q, GP-MPC and SAC with the settings of zoo/hyperparams/gp_q.yml, gp_mpc.yml and sac.yml (SAC's tuned by `smc-zoo tune`).",
+        f"{' --no-arm' if args.no_arm else ''}{' --cached-only' if args.cached_only else ''}` (this call {(time.perf_counter() - start) / 60:.0f} min, reusing the tasks "
+        f"finished earlier; {args.jobs} tasks at once, one thread each, on a shared 2-core machine). GP-Q, GP-MPC and SAC with the settings of zoo/hyperparams/gp_q.yml, gp_mpc.yml and sac.yml (SAC's tuned by `smc-zoo tune`). "
+        "Caveat: GP-Q's BallBalance acting settings were chosen by hand on training seed 0 with these evaluation seeds (500-502), "
+        "so they are not held out; a rerun on fresh evaluation seeds is still to come.",
         "",
+        *([f"Not finished yet, so not in the tables: {', '.join(map(_task_name, missing))}.", ""] if missing else []),
         *ball_section(balls, args.steps),
         "",
         *latency_section(balls),
