@@ -121,14 +121,16 @@ class GPQ(GPMPC):
         action_steps: L-BFGS-B iterations per start of the action choice.
         value_steps: projected gradient steps refining the max over actions in each target.
         lookahead_actions: 0: act on the Q-function's own mean (equation 3.6 as written). N > 0: act on
-            its one-step model backup, `E[r(s, a, s')] + gamma * max_a' E[mu_q(s', a')] - omega * sigma_q(s, a)`,
-            over N fixed actions (`candidate_actions`: a grid for one action dimension; no gradient steps). Use it
+            a look through the model over N fixed actions (`candidate_actions`: a grid for one action
+            dimension; no gradient steps): with `lookahead_steps` 1 the one-step backup
+            `E[r(s, a, s')] + gamma * max_a' E[mu_q(s', a')] - omega * sigma_q(s, a)`. Use it
             where one action changes the Q-function little against the state (BallBalance: the action's
             fitted lengthscale is many times its range, so mu_q hardly ranks actions while the model does).
         lookahead_steps: with `lookahead_actions`, model steps each grid action is held for before the
-            Q-function's value takes over: `sum_t gamma^t r_t + gamma^H max_a' mu_q(s_H, a')`, the first step
-            in expectation (the backup), the rest through the model's mean (1: the one-step backup). Longer looks see an action's effect on a slow
-            state (the ball's position) that one step hides in the Q-function's error.
+            Q-function's value takes over: `sum_t gamma^t r_t + gamma^H max_a' mu_q(s_H, a')`, the first
+            step in expectation (the backup), the rest through the model's mean (1: the one-step backup).
+            Longer looks see an action's effect on a slow state (the ball's position) that one step hides
+            in the Q-function's error.
         lookahead_switch: 0: each grid action is held for all `lookahead_steps`. K > 0: the look scores every
             pair of grid actions, the first held for K steps and the second for the rest (N^2 looks), and takes
             the first of the best pair: a look that can brake after accelerating, as a balancing move must.
@@ -327,7 +329,7 @@ class GPQ(GPMPC):
 
     def choose_action(self, obs: np.ndarray, previous: np.ndarray | None = None) -> np.ndarray:
         """argmax of mu_q - omega * sigma_q over the action box, by L-BFGS-B from the best starts, within the trust region
-        (or of the one-step backup over a grid, with `lookahead_actions`)."""
+        (or of a look through the model over a grid, with `lookahead_actions`)."""
         if self.lookahead_actions:
             return self._lookahead_action(obs)
         starts = self.q.candidates if previous is None else np.vstack((self.q.candidates, previous[None]))
@@ -361,7 +363,7 @@ class GPQ(GPMPC):
         values = -sigma_point_expectation(self._cost, states, first, next_means, next_vars)  # the first step in expectation
         discount = self.gamma
         for step in range(1, self.lookahead_steps):  # the rest through the model's mean, O(n) a prediction
-            actions = first if step < self.lookahead_switch or not self.lookahead_switch else second
+            actions = first if step < self.lookahead_switch else second  # without a switch, first is second
             next_means, rewards = self._mean_step(next_means, actions)
             next_vars = np.zeros_like(next_means)
             values = values + discount * rewards
