@@ -17,6 +17,11 @@ Everything runs through the zoo's `compare` machinery (the runs `smc-zoo compare
    budgets differ only where an algorithm's cost forbids more (GP-MPC's budget is far larger than
    the steps it needs): a longer budget can only help the baselines.
 
+Where an env's setup says so (BallBalance), every headline run stops at its first checkpoint at
+80% or more (`--stop-at-success 0.8`): the metric needs nothing after it, and GP-MPC's evaluations
+are its largest cost. Each env's part of the report section is rewritten on its own, so
+`--envs SMC/BallBalance-v0` leaves the ArmDynamics part as it was measured.
+
 Steps to 80% success: the first checkpoint whose success rate (10 episodes) is at least 0.8. A
 seed that never reaches it counts at its budget (so a mean including one is a lower bound, and the
 table says how many reached). Intervals: 95% percentile bootstrap over seeds (10,000 resamples);
@@ -60,6 +65,7 @@ class Setup:
     budgets: dict[str, int]  # algo -> headline budget (environment steps)
     check_budgets: dict[str, int]  # baseline -> budget of the settings check
     check_eval_freq: int  # the settings check's checkpoint grid
+    stop_at_threshold: bool = False  # headline runs end at their first checkpoint at >= 80% success (`--stop-at-success`)
 
 
 SETUPS = {
@@ -70,11 +76,14 @@ SETUPS = {
         check_eval_freq=1000,
     ),
     # SAC and TD3 at 15,000 steps: the settings check (same budget) has tuned SAC at >= 80% success by 3,000 steps.
+    # Every headline run stops at its first checkpoint at >= 80%: GP-MPC's 10 evaluation episodes cost
+    # about 12 minutes a checkpoint here, and steps to 80% need nothing after it.
     "SMC/BallBalance-v0": Setup(
         eval_freq=1500,
         budgets={"gp_mpc": 4500, "sac": 15000, "td3": 15000, "ppo": 60000},
         check_budgets={"sac": 15000, "td3": 15000, "ppo": 30000},
         check_eval_freq=1500,
+        stop_at_threshold=True,
     ),
 }
 BASELINES = ("sac", "td3", "ppo")  # the ones with a tuned and a default variant
@@ -102,11 +111,13 @@ def default_overrides(algo: str, env_id: str) -> dict[str, Any]:
 
 
 def run_compare(log_folder: str, algo: str, env_id: str, seeds: list[int], budget: int, eval_freq: int,
-                hyperparams: dict[str, Any], env_kwargs: dict[str, Any], jobs: int) -> list[dict[str, Any]]:
+                hyperparams: dict[str, Any], env_kwargs: dict[str, Any], jobs: int,
+                stop_at_success: float | None = None) -> list[dict[str, Any]]:
     """The runs `smc-zoo compare --algos ALGO --envs ENV ...` makes (resumable: finished runs are kept)."""
     from zoo import compare
 
-    runs = compare.plan([algo], [env_id], seeds, budget, eval_freq, EVAL_EPISODES, hyperparams, env_kwargs)
+    runs = compare.plan([algo], [env_id], seeds, budget, eval_freq, EVAL_EPISODES, hyperparams, env_kwargs,
+                        stop_at_success=stop_at_success)
     print(f"[{time.strftime('%H:%M:%S')}] {algo} on {env_id}: seeds {seeds}, {budget} steps, grid {eval_freq} -> {log_folder}", flush=True)
     compare.run_all(runs, log_folder, "local", jobs, None, False, False, 1)
     return [load_run(log_folder, run) for run in runs]
@@ -174,39 +185,58 @@ def choose_settings(env_id: str, setup: Setup, log_folder: str, jobs: int, only:
     return choices
 
 
-def plot(env_id: str, results: dict[str, list[dict[str, Any]]], path: str) -> None:
+def plot(env_id: str, setup: Setup, results: dict[str, list[dict[str, Any]]], path: str) -> None:
+    """Success against steps (mean, min-max band); where runs stop at 80%, the fraction of seeds there by then."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    n_seeds = len(next(iter(results.values())))
     for algo, runs in results.items():
+        if setup.stop_at_threshold:
+            grid = np.arange(0, max(r["budget"] for r in runs) + 1, setup.eval_freq)
+            reach = [steps_to_threshold(r) for r in runs]
+            reached = [np.mean([s is not None and s <= step for s in reach]) for step in grid]
+            ax.step(grid, reached, where="post", label=algo, linewidth=1.6)
+            continue
         grid = runs[0]["steps"]
         length = min(len(r["success"]) for r in runs)
         success = np.array([r["success"][:length] for r in runs])
-        mean = success.mean(axis=0)
-        ax.plot(grid[:length], mean, label=algo, linewidth=1.6)
+        ax.plot(grid[:length], success.mean(axis=0), label=algo, linewidth=1.6)
         ax.fill_between(grid[:length], success.min(axis=0), success.max(axis=0), alpha=0.15)
-    ax.axhline(THRESHOLD, color="grey", linestyle="--", linewidth=1)
-    ax.set_xscale("log")
-    ax.set_xlabel("environment steps (log scale)")
-    ax.set_ylabel(f"success rate ({EVAL_EPISODES} episodes)")
-    ax.set_title(f"{env_id}: mean over {len(next(iter(results.values())))} seeds (band: min-max)", fontsize=9)
+    if setup.stop_at_threshold:
+        ax.set_ylabel(f"fraction of seeds at >= {THRESHOLD:.0%} success")
+        ax.set_title(f"{env_id}: {n_seeds} seeds, each stopped at its first checkpoint at {THRESHOLD:.0%}", fontsize=9)
+    else:
+        ax.axhline(THRESHOLD, color="grey", linestyle="--", linewidth=1)
+        ax.set_ylabel(f"success rate ({EVAL_EPISODES} episodes)")
+        ax.set_title(f"{env_id}: mean over {n_seeds} seeds (band: min-max)", fontsize=9)
+    ax.set_xscale("symlog", linthresh=setup.eval_freq)
+    ax.set_xlabel("environment steps (log scale above the first checkpoint)")
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
+def env_markers(env_id: str) -> tuple[str, str]:
+    """The markers of one env's part of the headline section (each env is rewritten on its own)."""
+    name = env_id.split("/")[1].split("-")[0].lower()
+    return f"<!-- bench-headline-{name}:start -->", f"<!-- bench-headline-{name}:end -->"
+
+
 def env_section(env_id: str, setup: Setup, choices: dict[str, dict[str, Any]], results: dict[str, list[dict[str, Any]]],
-                image: str) -> tuple[list[str], tuple[str, float, float, float, str] | None]:
+                image: str, measured: str) -> list[str]:
     rng = np.random.default_rng(0)
     seeds = [r["seed"] for r in next(iter(results.values()))]
-    lines = [f"### {env_id}", "",
+    stop = (f" Every run stops at its first checkpoint at >= {THRESHOLD:.0%} success (`--stop-at-success {THRESHOLD}`), so "
+            "the last column is the success at the checkpoint where it stopped." if setup.stop_at_threshold else "")
+    lines = [f"### {env_id}", "", measured, "",
              f"Seeds {seeds[0]}-{seeds[-1]} (evaluation seeds {seeds[0] + 10_000}-{seeds[-1] + 10_000}); checkpoints every "
-             f"{setup.eval_freq:,} steps, {EVAL_EPISODES} episodes each.", "",
-             "| algorithm | settings | budget | steps to 80% per seed | reached | mean steps [95% CI] | final success (mean) |",
+             f"{setup.eval_freq:,} steps, {EVAL_EPISODES} episodes each.{stop}", "",
+             "| algorithm | settings | budget | steps to 80% per seed | reached | mean steps [95% CI] | success at the last checkpoint (mean) |",
              "|---|---|---:|---|---:|---|---:|"]
     summary = {}
     for algo, runs in results.items():
@@ -243,15 +273,15 @@ def env_section(env_id: str, setup: Setup, choices: dict[str, dict[str, Any]], r
                       "so the ratio is a lower bound.")
         if ours_reached < len(ours):
             caveat += f" {len(ours) - ours_reached} GP-MPC seeds did not reach 80% and count at GP-MPC's budget."
+        if ours_reached == len(ours) and np.all(ours == setup.eval_freq):
+            caveat += (f" Every GP-MPC seed reached 80% at the first checkpoint after step 0, so GP-MPC's steps are an upper "
+                       f"bound and so is the ratio's denominator: a finer grid could only raise the ratio.")
         lines.append(f"**GP-MPC needs {ratio:.1f}x fewer environment steps than the best baseline ({best}) to reach 80% "
                      f"success** (95% CI [{lo:.1f}, {hi:.1f}]; {theirs.mean():,.0f} against {ours.mean():,.0f} steps, "
                      f"mean over {len(ours)} seeds).{caveat}")
         lines.append("")
-        summary_line = (env_id, ratio, lo, hi, best)
-    else:
-        summary_line = None
     lines += [f"![success against steps](images/{os.path.basename(image)})", ""]
-    return lines, summary_line
+    return lines
 
 
 def run_pieces(args: argparse.Namespace) -> int:
@@ -266,7 +296,8 @@ def run_pieces(args: argparse.Namespace) -> int:
             hyperparams = {}
             if algo in BASELINES:
                 hyperparams = choose_settings(env_id, setup, env_folder, args.jobs, only=algo)[algo]["hyperparams"]
-            run_compare(env_folder, algo, env_id, seeds, setup.budgets[algo], setup.eval_freq, hyperparams, {}, args.jobs)
+            run_compare(env_folder, algo, env_id, seeds, setup.budgets[algo], setup.eval_freq, hyperparams, {}, args.jobs,
+                        THRESHOLD if setup.stop_at_threshold else None)
     return 0
 
 
@@ -276,61 +307,58 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--jobs", type=int, default=2, help="runs at once (one thread each)")
     parser.add_argument("-f", "--log-folder", default=os.path.join("logs", "headline"))
     parser.add_argument("--algos", nargs="+", default=None, help="only these algorithms' runs, no report (to run pieces in parallel)")
-    parser.add_argument("--no-write", action="store_true", help="print the section instead of writing docs/benchmarks.md")
+    parser.add_argument("--no-write", action="store_true", help="print the sections instead of writing docs/benchmarks.md")
     args = parser.parse_args(argv)
     if args.algos:
         return run_pieces(args)
 
-    started = time.perf_counter()
-    lines = ["## Headline: GP-MPC against tuned baselines", ""]
-    command = "python benchmarks/fair_headline.py --envs " + " ".join(args.envs) + f" --jobs {args.jobs}"
     headline_seeds = list(range(HEADLINE_SEED_OFFSET, HEADLINE_SEED_OFFSET + HEADLINE_SEEDS))
-    summaries = []
-    run_minutes = [0.0]  # wall time of every run the comparison uses, finished earlier or now
+    sections = [(START, END, "\n".join(method_text(headline_seeds)))]
     for env_id in args.envs:
+        started = time.perf_counter()
         setup = SETUPS[env_id]
         env_folder = os.path.join(args.log_folder, env_id.replace("/", "-"))
         choices = choose_settings(env_id, setup, env_folder, args.jobs)
         results = {}
         for algo, budget in setup.budgets.items():
             hyperparams = choices[algo]["hyperparams"] if algo in choices else {}
-            results[algo] = run_compare(env_folder, algo, env_id, headline_seeds, budget, setup.eval_freq, hyperparams, {}, args.jobs)
-        run_minutes[0] += sum((r["wall_s"] or 0.0) for runs in results.values() for r in runs) / 60
+            results[algo] = run_compare(env_folder, algo, env_id, headline_seeds, budget, setup.eval_freq, hyperparams, {}, args.jobs,
+                                        THRESHOLD if setup.stop_at_threshold else None)
+        run_minutes = sum((r["wall_s"] or 0.0) for runs in results.values() for r in runs) / 60
         image = os.path.join(ROOT, "docs", "images", f"bench_headline_{env_id.split('/')[1].split('-')[0].lower()}.png")
-        plot(env_id, results, image)
-        section, summary = env_section(env_id, setup, choices, results, image)
-        lines += section
-        if summary:
-            summaries.append(summary)
-    minutes = (time.perf_counter() - started) / 60
-    intro = [f"Measured {datetime.date.today().isoformat()} by `{command}` through the zoo's `compare` (this call {minutes:.0f} min; "
-             f"the runs, reused where finished, took {run_minutes[0]:.0f} min of wall time in all, one thread each, on a shared "
-             "2-core machine).", "",
-             "1. *Settings* (development seeds 0-2, a shorter budget): each SB3 baseline with its tuned entry of "
-             "`zoo/hyperparams/ALGO.yml` and with the file's `default` entry; the variant with the larger area under its "
-             "success curve (where both stay under 0.1: the larger mean evaluation return) goes on to stage 2.",
-             f"2. *Headline* (seeds {headline_seeds[0]}-{headline_seeds[-1]}): every algorithm on the same checkpoint grid, "
-             f"{EVAL_EPISODES} evaluation episodes each, whose seeds ({headline_seeds[0] + 10_000}-{headline_seeds[-1] + 10_000}) "
-             "were never used while the agents and envs were developed (development and tuning: seeds 0-2, evaluation "
-             "10,000-10,002; the GP-MPC benchmarks: 100-102, 500-502, 1000-1009). Budgets differ only where an algorithm's "
-             "cost forbids more (GP-MPC's: the table shows it reaches the threshold well inside it), and a longer budget can "
-             "only help the baselines.", "",
-             f"Steps to 80% success: the first checkpoint with a success rate of at least {THRESHOLD}; a seed that never "
-             "gets there counts at its budget (the mean is then a lower bound). 95% percentile bootstrap intervals over seeds "
-             f"({BOOTSTRAP_REPS:,} resamples); the ratio's resamples both algorithms' seeds independently.", ""]
-    for env_id, ratio, lo, hi, best in summaries:
-        intro.append(f"- {env_id}: **{ratio:.1f}x** fewer steps than {best} (95% CI [{lo:.1f}, {hi:.1f}])")
-    for env_id in SETUPS:
-        if env_id not in args.envs:
-            intro.append(f"- {env_id}: not measured in this run (`--envs {env_id}` runs it)")
-    intro.append("")
-    text = "\n".join(lines[:2] + intro + lines[2:])
-    if args.no_write:
-        print(text)
-    else:
-        write_section(f"{START}\n{text}\n{END}", START, END)
+        plot(env_id, setup, results, image)
+        measured = (f"Measured {datetime.date.today().isoformat()} by `python benchmarks/fair_headline.py --envs {env_id} "
+                    f"--jobs {args.jobs}` (this call {(time.perf_counter() - started) / 60:.0f} min; the headline runs, reused "
+                    f"where finished, took {run_minutes:.0f} min of wall time in all, one thread each, on a shared 2-core machine).")
+        start, end = env_markers(env_id)
+        sections.append((start, end, "\n".join(env_section(env_id, setup, choices, results, image, measured))))
+    for start, end, text in sections:
+        if args.no_write:
+            print(text)
+        else:
+            write_section(f"{start}\n{text}\n{end}", start, end)
+    if not args.no_write:
         print(f"wrote {REPORT}")
     return 0
+
+
+def method_text(headline_seeds: list[int]) -> list[str]:
+    """The headline section's opening: how every env's comparison is made."""
+    return ["## Headline: GP-MPC against tuned baselines", "",
+            "Each env's comparison below runs through the zoo's `compare` (`python benchmarks/fair_headline.py --envs ENV`) "
+            "and is rewritten on its own; its first line says when and how long it took.", "",
+            "1. *Settings* (development seeds 0-2, a shorter budget): each SB3 baseline with its tuned entry of "
+            "`zoo/hyperparams/ALGO.yml` and with the file's `default` entry; the variant with the larger area under its "
+            "success curve (where both stay under 0.1: the larger mean evaluation return) goes on to stage 2.",
+            f"2. *Headline* (seeds {headline_seeds[0]}-{headline_seeds[-1]}): every algorithm on the same checkpoint grid, "
+            f"{EVAL_EPISODES} evaluation episodes each, whose seeds ({headline_seeds[0] + 10_000}-{headline_seeds[-1] + 10_000}) "
+            "were never used while the agents and envs were developed (development and tuning: seeds 0-2, evaluation "
+            "10,000-10,002; the GP-MPC benchmarks: 100-102, 500-502, 1000-1009). Budgets differ only where an algorithm's "
+            "cost forbids more (GP-MPC's: the table shows it reaches the threshold well inside it), and a longer budget can "
+            "only help the baselines.", "",
+            f"Steps to 80% success: the first checkpoint with a success rate of at least {THRESHOLD}; a seed that never "
+            "gets there counts at its budget (the mean is then a lower bound). 95% percentile bootstrap intervals over seeds "
+            f"({BOOTSTRAP_REPS:,} resamples); the ratio's resamples both algorithms' seeds independently.", ""]
 
 
 if __name__ == "__main__":

@@ -54,3 +54,27 @@ def test_bootstrap_intervals_bracket_the_point_estimates():
     assert lo <= mean <= hi and mean == theirs.mean()
     ratio, lo, hi = headline.bootstrap_ratio(theirs, ours, rng)
     assert lo <= ratio <= hi and ratio == theirs.mean() / ours.mean()
+
+
+def test_an_env_section_from_runs_that_stop_at_80_percent(tmp_path):
+    headline = load_headline()
+    setup = headline.Setup(eval_freq=1500, budgets={"gp_mpc": 4500, "sac": 15000}, check_budgets={"sac": 15000},
+                           check_eval_freq=1500, stop_at_threshold=True)
+
+    def run(seed, success, budget):  # a run stopped at its first checkpoint at >= 80%
+        steps = np.arange(len(success)) * 1500
+        return {"seed": seed, "steps": steps, "success": np.array(success), "returns": np.zeros(len(success)), "budget": budget}
+
+    results = {"gp_mpc": [run(200, [0.0, 0.9], 4500), run(201, [0.0, 1.0], 4500)],
+               "sac": [run(200, [0.0, 0.3, 0.8], 15000), run(201, [0.0, 0.5, 0.6, 0.9], 15000)]}
+    choices = {"sac": {"variant": "tuned", "scores": {"tuned": (0.8, 1.0), "default": (0.6, 0.5)}, "budget": 15000}}
+    image = str(tmp_path / "plot.png")
+    headline.plot("SMC/BallBalance-v0", setup, results, image)
+    assert os.path.getsize(image) > 0
+    text = "\n".join(headline.env_section("SMC/BallBalance-v0", setup, choices, results, image, "Measured now."))
+    assert "| gp_mpc | zoo/hyperparams/gp_mpc.yml | 4,500 | 1,500, 1,500 | 2/2 |" in text
+    assert "| sac | tuned entry" in text and "3,000, 4,500 | 2/2 |" in text
+    assert "2.5x fewer environment steps than the best baseline (sac)" in text  # 3,750 against 1,500
+    assert "stops at its first checkpoint" in text and "upper bound" in text
+    assert headline.env_markers("SMC/BallBalance-v0") == ("<!-- bench-headline-ballbalance:start -->",
+                                                          "<!-- bench-headline-ballbalance:end -->")

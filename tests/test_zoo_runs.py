@@ -443,3 +443,35 @@ def test_final_return_plot_draws_points_not_bars_from_zero(tmp_path, monkeypatch
         run.evals["results"] = run.evals["results"] - 20  # negative returns
     written = report.plot(analyse(runs, reps=100), str(tmp_path))
     assert os.path.getsize(written["final_iqm"]) > 5000
+
+
+def test_stop_at_success_ends_the_run_at_the_first_checkpoint_over_the_rate(tmp_path, capsys, monkeypatch):
+    from zoo import callbacks
+    from zoo.train import RunSpec
+
+    real = callbacks.evaluate_episodes
+    calls = []
+
+    def success_from_the_third_checkpoint(*args, **kwargs):  # real episodes; success flags set by checkpoint
+        result = real(*args, **kwargs)
+        calls.append(1)
+        result["successes"] = np.full(len(result["returns"]), float(len(calls) >= 3))
+        return result
+
+    monkeypatch.setattr(callbacks, "evaluate_episodes", success_from_the_third_checkpoint)
+    argv = ["train", "--algo", "a2c", "--env", ENV, "-n", "500", "--eval-freq", "100", "--eval-episodes", "1", "-f", str(tmp_path)]
+    status, _, err = run_cli(capsys, *argv, "--stop-at-success", "0.8")
+    assert status == 0, err
+    run_dir = tmp_path / "a2c" / f"{ENV_DIR}_1"
+    record = json.loads((run_dir / "run.json").read_text())
+    assert record["stopped_at_success"] and record["stopped_early"] and record["timesteps"] == 200
+    assert list(load_npz(run_dir / "evaluations.npz")["checkpoints"]) == [0, 100, 200]
+    assert record["run"]["stop_at_success"] == 0.8
+    assert "--stop-at-success 0.8" in (run_dir / ENV_DIR / "command.txt").read_text()
+    # without the option the run key is what it was before the option existed, so older runs still resume
+    assert "stop_at_success" not in RunSpec("a2c", ENV).key()
+    for bad in ("0", "1.5"):
+        status, _, err = run_cli(capsys, *argv, "--stop-at-success", bad)
+        assert status != 0 and "--stop-at-success is a success rate in (0, 1]" in err
+    status, _, err = run_cli(capsys, "train", "--algo", "a2c", "--env", ENV, "-n", "100", "--eval-freq", "-1", "--stop-at-success", "0.8")
+    assert status != 0 and "--stop-at-success needs evaluations" in err

@@ -63,6 +63,9 @@ class CheckpointEvalCallback(BaseCallback):
 
     `on_evaluation(timesteps, mean_return)`, if given, is called after every evaluation;
     returning False stops training there (`stopped_early`; used by `smc-zoo tune` to prune).
+    With `stop_at_success`, training also stops at the first checkpoint whose success rate is
+    at least that (`stopped_early` and `reached_success`): steps-to-threshold comparisons need
+    nothing after it, and an expensive agent's later evaluations are saved.
     With `eval_freq` -1 it never evaluates (`eval_env` may be None) and writes nothing, but
     still stops at the budget and counts episodes. `progress`, a StepProgressBar, is told
     when an evaluation starts and ends, so that it shows evaluation as its own phase.
@@ -82,8 +85,11 @@ class CheckpointEvalCallback(BaseCallback):
         verbose: int = 0,
         on_evaluation: Callable[[int, float], bool] | None = None,
         progress: StepProgressBar | None = None,
+        stop_at_success: float | None = None,
     ) -> None:
         super().__init__(verbose)
+        self.stop_at_success = stop_at_success
+        self.reached_success = False
         self.progress = progress
         self.eval_env = eval_env
         self.n_timesteps = n_timesteps
@@ -141,6 +147,9 @@ class CheckpointEvalCallback(BaseCallback):
                 self.save_best(self.model)
         if self.on_evaluation is not None and not self.on_evaluation(int(self.num_timesteps), mean):
             self.stopped_early = True
+        success = result["successes"]
+        if self.stop_at_success is not None and np.isfinite(success).any() and np.nanmean(success) >= self.stop_at_success:
+            self.reached_success = self.stopped_early = True
 
     def save(self) -> None:
         """Write evaluations.npz (atomically)."""

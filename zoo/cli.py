@@ -76,6 +76,9 @@ def _add_run_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--eval-seed-offset", type=int, default=EVAL_SEED_OFFSET,
                         help=f"evaluation episodes use seed + this (default {EVAL_SEED_OFFSET}, the seeds used in development; "
                              "pick another for a headline on fresh evaluation seeds)")
+    parser.add_argument("--stop-at-success", type=float, default=None, metavar="RATE",
+                        help="stop a run at the first checkpoint whose success rate is at least RATE, in (0, 1] "
+                             "(steps to that threshold need nothing after it)")
     parser.add_argument("--gym-packages", nargs="+", default=[], help="modules to import first (they register more envs)")
     parser.add_argument("--num-threads", type=int, default=1, help="torch threads per run (default: 1; 0 leaves torch's default)")
 
@@ -259,7 +262,7 @@ def _run_spec(args: argparse.Namespace) -> Any:
     return RunSpec(algo=args.algo, env=args.env, seed=args.seed, n_timesteps=args.n_timesteps, eval_freq=args.eval_freq,
                    eval_episodes=args.eval_episodes, hyperparams=parse_kv(args.hyperparams, "--hyperparams"),
                    env_kwargs=parse_kv(args.env_kwargs, "--env-kwargs"), eval_seed_offset=args.eval_seed_offset,
-                   reset_options=parse_kv(args.reset_options, "--reset-options"))
+                   reset_options=parse_kv(args.reset_options, "--reset-options"), stop_at_success=args.stop_at_success)
 
 
 def cmd_train(args: argparse.Namespace) -> int:
@@ -329,7 +332,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     try:
         runs = compare.plan(args.algos, args.envs, seeds, args.n_timesteps, args.eval_freq, args.eval_episodes,
                             parse_kv(args.hyperparams, "--hyperparams"), parse_kv(args.env_kwargs, "--env-kwargs"),
-                            args.eval_seed_offset, parse_kv(args.reset_options, "--reset-options"))
+                            args.eval_seed_offset, parse_kv(args.reset_options, "--reset-options"), args.stop_at_success)
         budgets = sorted({(r.env, r.n_timesteps) for r in runs})
         print(f"{plural(len(runs), 'run')}: {', '.join(args.algos)} on {', '.join(e for e, _ in budgets)}, seeds {seeds}; budgets "
               + ", ".join(f"{e}: {n} steps" for e, n in budgets) + f"; backend {args.backend}, {args.n_jobs} at once")

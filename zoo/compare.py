@@ -131,6 +131,7 @@ def plan(
     algos: list[str], envs: list[str], seeds: list[int], n_timesteps: int | None = None, eval_freq: int | None = None,
     eval_episodes: int = 5, hyperparams: dict[str, Any] | None = None, env_kwargs: dict[str, Any] | None = None,
     eval_seed_offset: int = EVAL_SEED_OFFSET, reset_options: dict[str, Any] | None = None,
+    stop_at_success: float | None = None,
 ) -> list[RunSpec]:
     """The run list (validated: unknown or unavailable algorithms and envs, bad budgets raise)."""
     if not algos or not envs or not seeds:
@@ -149,7 +150,8 @@ def plan(
             for seed in seeds:
                 run = RunSpec(algo=algo, env=env, seed=seed, n_timesteps=budget, eval_freq=eval_freq, eval_episodes=eval_episodes,
                               hyperparams=dict(hyperparams or {}), env_kwargs=dict(env_kwargs or {}),
-                              eval_seed_offset=eval_seed_offset, reset_options=dict(reset_options or {}))
+                              eval_seed_offset=eval_seed_offset, reset_options=dict(reset_options or {}),
+                              stop_at_success=stop_at_success)
                 resolve(run)  # fail at once on bad hyperparameters, budgets, frequencies
                 runs.append(run)
     return runs

@@ -68,9 +68,13 @@ class RunSpec:
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     eval_seed_offset: int = EVAL_SEED_OFFSET
     reset_options: dict[str, Any] = field(default_factory=dict)
+    stop_at_success: float | None = None  # stop at the first checkpoint with at least this success rate
 
     def key(self) -> dict[str, Any]:
-        return json.loads(json.dumps(asdict(self), sort_keys=True, default=str))
+        key = json.loads(json.dumps(asdict(self), sort_keys=True, default=str))
+        if self.stop_at_success is None:  # runs made before the option existed keep their key
+            del key["stop_at_success"]
+        return key
 
     def train_command(self) -> str:
         """The `smc-zoo train` command that reproduces this run."""
@@ -82,6 +86,8 @@ class RunSpec:
         parts += ["--eval-episodes", str(self.eval_episodes)]
         if self.eval_seed_offset != EVAL_SEED_OFFSET:
             parts += ["--eval-seed-offset", str(self.eval_seed_offset)]
+        if self.stop_at_success is not None:
+            parts += ["--stop-at-success", str(self.stop_at_success)]
         for option, values in (("--hyperparams", self.hyperparams), ("--env-kwargs", self.env_kwargs),
                                ("--reset-options", self.reset_options)):
             if values:
@@ -168,6 +174,10 @@ def resolve(run: RunSpec) -> Resolved:
         raise HyperparamsError(f"--eval-freq ({eval_freq}) must be at least n_envs ({config.n_envs}): one env step advances n_envs steps")
     if run.eval_episodes <= 0:
         raise HyperparamsError(f"--eval-episodes must be positive, got {run.eval_episodes}")
+    if run.stop_at_success is not None and not 0 < run.stop_at_success <= 1:
+        raise HyperparamsError(f"--stop-at-success is a success rate in (0, 1], got {run.stop_at_success}")
+    if run.stop_at_success is not None and eval_freq == EVAL_OFF:
+        raise HyperparamsError("--stop-at-success needs evaluations: it cannot be used with --eval-freq -1")
     return Resolved(run, spec, hyperparams, entry, config, n_timesteps, eval_freq)
 
 
@@ -313,7 +323,7 @@ def train(
         evaluation = CheckpointEvalCallback(
             eval_env, resolved.n_timesteps, resolved.eval_freq, run.eval_episodes, run.seed + run.eval_seed_offset, counters,
             log_path=os.path.join(run_dir, "evaluations.npz"), save_best=lambda m: m.save(os.path.join(run_dir, "best_model")),
-            verbose=verbose, on_evaluation=on_evaluation, progress=bar,
+            verbose=verbose, on_evaluation=on_evaluation, progress=bar, stop_at_success=run.stop_at_success,
         )
         callbacks = ([bar] if bar else []) + [evaluation]  # the bar first: it starts its clock before the step-0 evaluation
         model.learn(total_timesteps=resolved.n_timesteps, callback=CallbackList(callbacks), progress_bar=False)
@@ -337,6 +347,7 @@ def train(
         timesteps=int(model.num_timesteps),
         episodes=evaluation.episodes,
         stopped_early=evaluation.stopped_early,
+        stopped_at_success=evaluation.reached_success,
         wall_time_s=wall,
         eval_time_s=evaluation.eval_seconds,
         train_time_s=wall - evaluation.eval_seconds,
