@@ -72,7 +72,8 @@ SAVE_FORMAT = "smc_agents.GPQ/1"
 # GPQ's own hyperparameters, then the forward model's and the babbling's (GP-MPC's names and meanings).
 Q_HYPERPARAMETERS = ("gamma", "omega", "imagined_rollouts", "imagined_horizon", "imagined_noise", "target_refresh", "q_sweeps",
                      "refit_sweeps", "q_max_points", "q_variance_threshold", "q_fit_points", "action_candidates", "action_restarts",
-                     "action_steps", "value_steps", "lookahead_actions", "lookahead_steps", "lookahead_switch", "lookahead_value", "goal_offsets")
+                     "action_steps", "value_steps", "lookahead_actions", "lookahead_steps", "lookahead_switch", "lookahead_value", "goal_offsets",
+                     "max_action_change")
 MODEL_HYPERPARAMETERS = ("variance_bound", "max_points", "variance_threshold", "adapt_threshold", "noise_threshold",
                          "neighbour_correlation", "replace", "adapt_max_remove", "relevance_threshold", "exploration_episodes",
                          "exploration_scale", "exploration_steps", "refit_every", "fit_points", "n_restarts")
@@ -138,6 +139,11 @@ class GPQ(GPMPC):
             scores the look's rewards alone, an ablation that shows what the Q-function adds.
         goal_offsets: give the Q-function a goal the cost reads as an offset (a set-point) as that offset,
             s[reference] - s[goal], instead of the raw goal (found on data: `q_function.goal_offsets`).
+        max_action_change: None, or the largest change of the action from one step to the next ([-1, 1]
+            units), as the robot's acceleration limit allows: every action chosen (and, with
+            `lookahead_switch`, the look's second action) stays within it of the one before, so a
+            rate-limiting safety layer never has to step in (BallBalance: 1 m/s^2 * 0.1 s / 0.25 m/s = 0.4).
+            With `lookahead_actions` the grid then spans previous +- max_action_change. Babbling is not limited.
         variance_bound: trust region: largest normalised predictive variance of the forward model for an action taken.
         max_points: dataset cap of the forward model.
         variance_threshold: forward model's data manager: variance ratio above which a point is added.
@@ -182,6 +188,7 @@ class GPQ(GPMPC):
         lookahead_switch: int = 0,
         lookahead_value: bool = True,
         goal_offsets: bool = False,
+        max_action_change: float | None = None,
         variance_bound: float = 0.2,
         max_points: int = 500,
         variance_threshold: float = 0.02,
@@ -214,14 +221,15 @@ class GPQ(GPMPC):
                          imagined_noise=imagined_noise, target_refresh=target_refresh, q_sweeps=q_sweeps, refit_sweeps=refit_sweeps,
                          q_max_points=q_max_points, q_fit_points=q_fit_points, action_candidates=action_candidates,
                          action_restarts=action_restarts, action_steps=action_steps, value_steps=value_steps, lookahead_actions=lookahead_actions,
-                         lookahead_steps=lookahead_steps, lookahead_switch=lookahead_switch)
+                         lookahead_steps=lookahead_steps, lookahead_switch=lookahead_switch, max_action_change=max_action_change)
         for name, value in dict(gamma=gamma, omega=omega, imagined_rollouts=imagined_rollouts, imagined_horizon=imagined_horizon,
                                 imagined_noise=imagined_noise, target_refresh=target_refresh, q_sweeps=q_sweeps,
                                 refit_sweeps=refit_sweeps, q_max_points=q_max_points, q_variance_threshold=q_variance_threshold,
                                 q_fit_points=q_fit_points, action_candidates=action_candidates, action_restarts=action_restarts,
                                 action_steps=action_steps, value_steps=value_steps, lookahead_actions=lookahead_actions,
                                 lookahead_steps=lookahead_steps, lookahead_switch=lookahead_switch, lookahead_value=bool(lookahead_value),
-                                goal_offsets=bool(goal_offsets)).items():
+                                goal_offsets=bool(goal_offsets),
+                                max_action_change=None if max_action_change is None else float(max_action_change)).items():
             setattr(self, name, value)
         self._hyperparameter_names = Q_HYPERPARAMETERS + MODEL_HYPERPARAMETERS
         if _init_setup_model:
@@ -331,8 +339,10 @@ class GPQ(GPMPC):
         """argmax of mu_q - omega * sigma_q over the action box, by L-BFGS-B from the best starts, within the trust region
         (or of a look through the model over a grid, with `lookahead_actions`)."""
         if self.lookahead_actions:
-            return self._lookahead_action(obs)
+            return self._lookahead_action(obs, previous)
+        low, high = self._reachable(previous)
         starts = self.q.candidates if previous is None else np.vstack((self.q.candidates, previous[None]))
+        starts = np.clip(starts, low, high)
         values, _ = self.q.ucb(obs, starts, self.omega)
         best_starts = starts[np.argsort(-values, kind="stable")[: self.action_restarts]]
 
@@ -340,29 +350,45 @@ class GPQ(GPMPC):
             value, grad = self.q.ucb(obs, action[None], self.omega)
             return -float(value[0]), -grad[0]
 
-        optimised = [scipy.optimize.minimize(negative_ucb, x0, jac=True, method="L-BFGS-B", bounds=[(-1.0, 1.0)] * self.action_dim,
+        optimised = [scipy.optimize.minimize(negative_ucb, x0, jac=True, method="L-BFGS-B", bounds=list(zip(low, high)),
                                              options={"maxiter": self.action_steps}).x for x0 in best_starts]
         options = np.vstack((np.array(optimised), starts))
         values, _ = self.q.ucb(obs, options, self.omega)
         _, _, ratios = self.model.predict_distribution(np.repeat(obs[None], len(options), axis=0), options)
         return _best_known(options, values, ratios <= self.variance_bound, ratios)
 
-    def _lookahead_action(self, obs: np.ndarray) -> np.ndarray:
+    def _reachable(self, previous: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """The box of actions `max_action_change` allows after `previous` (None: an episode's first step, after rest)."""
+        if self.max_action_change is None:
+            return -np.ones(self.action_dim), np.ones(self.action_dim)
+        base = np.zeros(self.action_dim) if previous is None else np.asarray(previous, dtype=np.float64)
+        return np.maximum(base - self.max_action_change, -1.0), np.minimum(base + self.max_action_change, 1.0)
+
+    def _lookahead_action(self, obs: np.ndarray, previous: np.ndarray | None = None) -> np.ndarray:
         """The grid action of best `lookahead_steps`-step model backup minus omega * sigma_q, within the trust region.
 
         The model's predictive distribution carries the action's effect on the next states; the
         Q-function then only has to rank the states the look ends in. With `lookahead_switch` K,
-        each look holds a first grid action for K steps and a second for the rest."""
-        grid = candidate_actions(self.action_dim, self.lookahead_actions)
-        if self.lookahead_switch:
-            first, second = np.repeat(grid, len(grid), axis=0), np.tile(grid, (len(grid), 1))
+        each look holds a first grid action for K steps and a second for the rest. With
+        `max_action_change` the grid spans the actions reachable from `previous`, and the second
+        action's those reachable from the first."""
+        unit = candidate_actions(self.action_dim, self.lookahead_actions)  # a grid over [-1, 1]
+        if self.max_action_change is None:
+            grid = unit
         else:
-            first = second = grid
-        states = np.repeat(obs[None], len(first), axis=0)
-        next_means, next_vars, ratios = self.model.predict_distribution(states, first)
-        values = -sigma_point_expectation(self._cost, states, first, next_means, next_vars)  # the first step in expectation
+            low, high = self._reachable(previous)
+            grid = low + (unit + 1.0) / 2.0 * (high - low)
+        first = second = grid
+        states = np.repeat(obs[None], len(grid), axis=0)
+        next_means, next_vars, ratios = self.model.predict_distribution(states, grid)
+        values = -sigma_point_expectation(self._cost, states, grid, next_means, next_vars)  # the first step in expectation
         discount = self.gamma
         for step in range(1, self.lookahead_steps):  # the rest through the model's mean, O(n) a prediction
+            if step == self.lookahead_switch:  # the looks part here: each first action goes on with every second one
+                first, second = np.repeat(grid, len(grid), axis=0), np.tile(grid, (len(grid), 1))
+                if self.max_action_change is not None:
+                    second = np.clip(first + self.max_action_change * np.tile(unit, (len(grid), 1)), -1.0, 1.0)
+                next_means, values, ratios = (np.repeat(x, len(grid), axis=0) for x in (next_means, values, ratios))
             actions = first if step < self.lookahead_switch else second  # without a switch, first is second
             next_means, rewards = self._mean_step(next_means, actions)
             next_vars = np.zeros_like(next_means)
@@ -482,7 +508,7 @@ def _best_known(options: np.ndarray, values: np.ndarray, known: np.ndarray, rati
 def check_q_settings(gamma: float, omega: float, imagined_rollouts: int, imagined_horizon: int, imagined_noise: float,
                      target_refresh: int, q_sweeps: int, refit_sweeps: int, q_max_points: int, q_fit_points: int,
                      action_candidates: int, action_restarts: int, action_steps: int, value_steps: int, lookahead_actions: int = 0,
-                     lookahead_steps: int = 1, lookahead_switch: int = 0) -> None:
+                     lookahead_steps: int = 1, lookahead_switch: int = 0, max_action_change: float | None = None) -> None:
     """Raise a ValueError naming the setting if one of GPQ's own settings is out of range."""
     if not 0.0 <= gamma < 1.0:
         raise ValueError(f"gamma must be in [0, 1), got {gamma}")
@@ -501,6 +527,8 @@ def check_q_settings(gamma: float, omega: float, imagined_rollouts: int, imagine
         raise ValueError("lookahead_actions must be 0 (act on mu_q) or an integer >= 2 (grid size), got 1")
     if lookahead_switch >= lookahead_steps and lookahead_switch:
         raise ValueError(f"lookahead_switch must be 0 or less than lookahead_steps ({lookahead_steps}), got {lookahead_switch}")
+    if max_action_change is not None and not 0.0 < max_action_change <= 2.0:
+        raise ValueError(f"max_action_change must be None or in (0, 2] (action units), got {max_action_change!r}")
 
 
 __all__ = ["GPQ", "LOG_KEYS", "SAVE_FORMAT", "check_q_settings"]

@@ -18,6 +18,7 @@ PLANK_LENGTH = 1.0
 # Human partner parameters (documented in the class docstring).
 HUMAN_MAX_SPEED = 0.05  # m/s
 HUMAN_RANGE = 0.08  # m, around the rest height
+SAFETY_COUNT_TOLERANCE = 1e-6  # a safety-layer change below this fraction of max_speed is rounding, not an intervention
 COOPERATIVE_GAINS = (0.15, 0.15)  # m per m of ball error, m per m/s of ball velocity
 
 
@@ -155,6 +156,9 @@ class BallBalanceEnv(SMCMujocoEnv):
       - Gymnasium v5 conventions: "Action dimension mismatch" errors, `observation_structure`
         counts elements (slices in `observation_slices`), `render_mode="human"` without a
         display raises at construction.
+    - v0, changed 2026-12-17: a safety-layer change smaller than 1e-6 of `max_speed` is not
+      counted as an intervention (the float32 rounding of a request at exactly the
+      acceleration limit counted before); the executed commands are unchanged.
     """
 
     obs_modes = ("state", "pixels", "dict")
@@ -459,7 +463,8 @@ class BallBalanceEnv(SMCMujocoEnv):
         low = max(previous - accel * dt, -self.max_speed)
         high = min(previous + accel * dt, self.max_speed)
         velocity = min(max(requested, low), high)
-        if velocity != requested:
+        tolerance = SAFETY_COUNT_TOLERANCE * self.max_speed  # float32 actions at a limit round across it
+        if abs(velocity - requested) > tolerance:
             self._safety["safety_accel"] += 1
 
         target = float(self._act[self._robot_actadr])
@@ -473,7 +478,7 @@ class BallBalanceEnv(SMCMujocoEnv):
         ]
         angle_up, angle_down = angle_up - HUMAN_MAX_SPEED, angle_down - HUMAN_MAX_SPEED
         bounded = min(max(velocity, -min(angle_down, height_down)), min(angle_up, height_up))
-        if bounded != velocity:
+        if abs(bounded - velocity) > tolerance:
             near_height = min(height_up, height_down) < min(angle_up, angle_down)
             self._safety["safety_height" if near_height else "safety_angle"] += 1
         return bounded

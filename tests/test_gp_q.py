@@ -326,6 +326,41 @@ def test_lookahead_acting_picks_the_best_one_step_backup(tmp_path):
     values += discount * agent.q.values(means, np.zeros_like(means))[0]
     pair_known = np.repeat(known, 5)
     assert agent.choose_action(obs)[0] == first[np.flatnonzero(pair_known)[np.argmax(values[pair_known])], 0]
+
+    # With max_action_change the grid spans previous +- the change, and the second action the first's +- the change.
+    agent.max_action_change = 0.3
+    previous = np.array([0.9])
+    reachable = np.linspace(0.6, 1.0, 5)[:, None]
+    first = np.repeat(reachable, 5, axis=0)
+    second = np.clip(first + 0.3 * np.tile(grid, (5, 1)), -1.0, 1.0)
+    values, discount, means = look(first, second, 1)
+    values += discount * agent.q.values(means, np.zeros_like(means))[0]
+    _, _, ratios = agent.model.predict_distribution(np.repeat(obs[None], 5, axis=0), reachable)
+    pair_known = np.repeat(ratios <= agent.variance_bound, 5)
+    chosen = agent.choose_action(obs, previous)
+    if pair_known.any():
+        assert chosen[0] == pytest.approx(first[np.flatnonzero(pair_known)[np.argmax(values[pair_known])], 0])
+    assert 0.6 - 1e-12 <= chosen[0] <= 1.0
+    agent.lookahead_actions, agent.lookahead_steps = 11, 3  # a finer grid: without the limit it jumps by more than 0.1
+
+    def action_changes(limit):  # acting by predict for one episode
+        agent.max_action_change = limit
+        env = gym.make(BALL, max_episode_steps=60)
+        obs_env, _ = env.reset(seed=4)
+        actions = [np.zeros(1)]  # the episode starts at rest
+        for start in [True] + [False] * 59:
+            action, _ = agent.predict(obs_env, episode_start=np.array([start]), deterministic=True)
+            actions.append(action)
+            obs_env, _, terminated, truncated, _ = env.step(action)
+            if terminated or truncated:
+                break
+        return np.abs(np.diff(np.array(actions), axis=0)).max()
+
+    assert action_changes(None) > 0.1 >= action_changes(0.1) - 1e-6
+    agent.lookahead_actions, agent.lookahead_steps = 5, 3
+    agent.max_action_change = None
+    with pytest.raises(ValueError, match="max_action_change"):
+        GPQ(ball_env(), max_action_change=0.0)
     with pytest.raises(ValueError, match="lookahead_steps"):
         GPQ(ball_env(), lookahead_actions=5, lookahead_steps=0)
     with pytest.raises(ValueError, match="lookahead_switch"):

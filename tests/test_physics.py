@@ -207,6 +207,17 @@ def test_safety_limits_are_never_exceeded(human):
     assert interventions > 0  # random actions do hit the limits, and that is counted
 
 
+def test_a_float32_request_at_the_acceleration_limit_is_not_an_intervention():
+    env = gym.make("SMC/BallBalance-v0")
+    env.reset(seed=0)
+    step = env.unwrapped.max_accel * env.unwrapped.dt / env.unwrapped.max_speed  # 0.4: the most the action may change a step
+    _, _, _, _, info = env.step(np.array([-step / 2], dtype=np.float32))
+    _, _, _, _, info = env.step(np.array([step / 2], dtype=np.float32))  # a change of exactly the limit, rounded in float32
+    assert info["safety_accel"] == 0
+    _, _, _, _, info = env.step(np.array([-step], dtype=np.float32))  # 1.5 times the limit: limited and counted
+    assert info["safety_accel"] == 1
+
+
 def test_setpoint_changes_during_episode_and_is_observed():
     env = gym.make("SMC/BallBalance-v0", setpoint_interval=5)
     obs, _ = env.reset(seed=0)
