@@ -22,6 +22,11 @@ Where an env's setup says so (BallBalance), every headline run stops at its firs
 are its largest cost. Each env's part of the report section is rewritten on its own, so
 `--envs SMC/BallBalance-v0` leaves the ArmDynamics part as it was measured.
 
+Every finished run's `run.json` and `evaluations.npz` (all that the resume check and this report
+read; no models) are copied to `benchmarks/results/headline/`, which is committed: a later run in
+a fresh checkout restores them and reruns only what is missing, and a reader can check every
+number in the tables against them.
+
 Steps to 80% success: the first checkpoint whose success rate (10 episodes) is at least 0.8. A
 seed that never reaches it counts at its budget (so a mean including one is a lower bound, and the
 table says how many reached). Intervals: 95% percentile bootstrap over seeds (10,000 resamples);
@@ -55,6 +60,8 @@ CHECK_SEEDS = [0, 1, 2]
 HEADLINE_SEED_OFFSET = 200
 HEADLINE_SEEDS = 5
 BOOTSTRAP_REPS = 10_000
+RESULTS = os.path.join(ROOT, "benchmarks", "results", "headline")  # committed copies of every run's numbers
+RESULT_FILES = ("run.json", "evaluations.npz")  # all a finished run's resume check and this report read (no models)
 
 
 @dataclass
@@ -112,15 +119,39 @@ def default_overrides(algo: str, env_id: str) -> dict[str, Any]:
 
 def run_compare(log_folder: str, algo: str, env_id: str, seeds: list[int], budget: int, eval_freq: int,
                 hyperparams: dict[str, Any], env_kwargs: dict[str, Any], jobs: int,
-                stop_at_success: float | None = None) -> list[dict[str, Any]]:
-    """The runs `smc-zoo compare --algos ALGO --envs ENV ...` makes (resumable: finished runs are kept)."""
+                stop_at_success: float | None = None, results_folder: str | None = None) -> list[dict[str, Any]]:
+    """The runs `smc-zoo compare --algos ALGO --envs ENV ...` makes (resumable: finished runs are kept).
+
+    With `results_folder`, each finished run's `run.json` and `evaluations.npz` are copied there
+    (committed, so the numbers outlive the log folder), and a run missing from the log folder but
+    present there is restored from it instead of being rerun."""
     from zoo import compare
 
     runs = compare.plan([algo], [env_id], seeds, budget, eval_freq, EVAL_EPISODES, hyperparams, env_kwargs,
                         stop_at_success=stop_at_success)
     print(f"[{time.strftime('%H:%M:%S')}] {algo} on {env_id}: seeds {seeds}, {budget} steps, grid {eval_freq} -> {log_folder}", flush=True)
+    if results_folder:
+        copy_results(results_folder, log_folder, runs, only_missing=True)
     compare.run_all(runs, log_folder, "local", jobs, None, False, False, 1)
+    if results_folder:
+        copy_results(log_folder, results_folder, runs)
     return [load_run(log_folder, run) for run in runs]
+
+
+def copy_results(source: str, target: str, runs: list[Any], only_missing: bool = False) -> None:
+    """Copy the finished runs' RESULT_FILES from one folder layout (LOGDIR/ALGO/ENV_seedN) to another."""
+    import shutil
+
+    from zoo.compare import run_dir_of
+    from zoo.train import read_run
+
+    for run in runs:
+        source_dir, target_dir = run_dir_of(source, run), run_dir_of(target, run)
+        if (read_run(source_dir) or {}).get("status") != "finished" or (only_missing and read_run(target_dir) is not None):
+            continue
+        os.makedirs(target_dir, exist_ok=True)
+        for name in RESULT_FILES:
+            shutil.copyfile(os.path.join(source_dir, name), os.path.join(target_dir, name))
 
 
 def load_run(log_folder: str, run: Any) -> dict[str, Any]:
@@ -163,7 +194,8 @@ def bootstrap_ratio(numerator: np.ndarray, denominator: np.ndarray, rng: np.rand
     return float(numerator.mean() / denominator.mean()), float(np.percentile(ratios, 2.5)), float(np.percentile(ratios, 97.5))
 
 
-def choose_settings(env_id: str, setup: Setup, log_folder: str, jobs: int, only: str | None = None) -> dict[str, dict[str, Any]]:
+def choose_settings(env_id: str, setup: Setup, log_folder: str, jobs: int, only: str | None = None,
+                    results_folder: str | None = None) -> dict[str, dict[str, Any]]:
     """Stage 1: tuned or default entry for each baseline, by the success-curve area on the development seeds."""
     choices = {}
     for algo in BASELINES:
@@ -173,8 +205,9 @@ def choose_settings(env_id: str, setup: Setup, log_folder: str, jobs: int, only:
         scores = {}
         overrides = {"tuned": {}, "default": default_overrides(algo, env_id)}
         for variant, hyperparams in overrides.items():
-            folder = os.path.join(log_folder, "check", f"{algo}_{variant}")
-            runs = run_compare(folder, algo, env_id, CHECK_SEEDS, budget, setup.check_eval_freq, hyperparams, {}, jobs)
+            folder = os.path.join("check", f"{algo}_{variant}")
+            runs = run_compare(os.path.join(log_folder, folder), algo, env_id, CHECK_SEEDS, budget, setup.check_eval_freq, hyperparams,
+                               {}, jobs, results_folder=results_folder and os.path.join(results_folder, folder))
             scores[variant] = (float(np.mean([success_area(r, budget) for r in runs])), float(np.mean([r["returns"].mean() for r in runs])))
         if max(score[0] for score in scores.values()) >= 0.1:
             best = max(scores, key=lambda v: scores[v])
@@ -290,14 +323,15 @@ def run_pieces(args: argparse.Namespace) -> int:
     for env_id in args.envs:
         setup = SETUPS[env_id]
         env_folder = os.path.join(args.log_folder, env_id.replace("/", "-"))
+        results_folder = os.path.join(args.results, env_id.replace("/", "-")) if args.results else None
         for algo in args.algos:
             if algo not in setup.budgets:
                 continue
             hyperparams = {}
             if algo in BASELINES:
-                hyperparams = choose_settings(env_id, setup, env_folder, args.jobs, only=algo)[algo]["hyperparams"]
+                hyperparams = choose_settings(env_id, setup, env_folder, args.jobs, only=algo, results_folder=results_folder)[algo]["hyperparams"]
             run_compare(env_folder, algo, env_id, seeds, setup.budgets[algo], setup.eval_freq, hyperparams, {}, args.jobs,
-                        THRESHOLD if setup.stop_at_threshold else None)
+                        THRESHOLD if setup.stop_at_threshold else None, results_folder)
     return 0
 
 
@@ -308,6 +342,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("-f", "--log-folder", default=os.path.join("logs", "headline"))
     parser.add_argument("--algos", nargs="+", default=None, help="only these algorithms' runs, no report (to run pieces in parallel)")
     parser.add_argument("--no-write", action="store_true", help="print the sections instead of writing docs/benchmarks.md")
+    parser.add_argument("--results", default=RESULTS,
+                        help="folder of the committed run numbers: finished runs are copied there and restored from it "
+                             "('' to leave it alone)")
     args = parser.parse_args(argv)
     if args.algos:
         return run_pieces(args)
@@ -318,12 +355,13 @@ def main(argv: list[str] | None = None) -> int:
         started = time.perf_counter()
         setup = SETUPS[env_id]
         env_folder = os.path.join(args.log_folder, env_id.replace("/", "-"))
-        choices = choose_settings(env_id, setup, env_folder, args.jobs)
+        results_folder = os.path.join(args.results, env_id.replace("/", "-")) if args.results else None
+        choices = choose_settings(env_id, setup, env_folder, args.jobs, results_folder=results_folder)
         results = {}
         for algo, budget in setup.budgets.items():
             hyperparams = choices[algo]["hyperparams"] if algo in choices else {}
             results[algo] = run_compare(env_folder, algo, env_id, headline_seeds, budget, setup.eval_freq, hyperparams, {}, args.jobs,
-                                        THRESHOLD if setup.stop_at_threshold else None)
+                                        THRESHOLD if setup.stop_at_threshold else None, results_folder)
         run_minutes = sum((r["wall_s"] or 0.0) for runs in results.values() for r in runs) / 60
         image = os.path.join(ROOT, "docs", "images", f"bench_headline_{env_id.split('/')[1].split('-')[0].lower()}.png")
         plot(env_id, setup, results, image)

@@ -78,3 +78,31 @@ def test_an_env_section_from_runs_that_stop_at_80_percent(tmp_path):
     assert "stops at its first checkpoint" in text and "upper bound" in text
     assert headline.env_markers("SMC/BallBalance-v0") == ("<!-- bench-headline-ballbalance:start -->",
                                                           "<!-- bench-headline-ballbalance:end -->")
+
+
+def test_finished_runs_are_copied_to_the_results_and_restored_from_them(tmp_path):
+    import json
+
+    from zoo.compare import plan, run_dir_of
+
+    headline = load_headline()
+    runs = plan(["a2c"], ["SMC/ArmDynamics-v0"], [0, 1], 100, 50, 1)
+    logs, results = str(tmp_path / "logs"), str(tmp_path / "results")
+    for run, status in zip(runs, ("finished", "failed")):
+        os.makedirs(run_dir_of(logs, run))
+        with open(os.path.join(run_dir_of(logs, run), "run.json"), "w") as handle:
+            json.dump({"status": status, "run": run.key()}, handle)
+        np.savez(os.path.join(run_dir_of(logs, run), "evaluations.npz"), timesteps=np.arange(3))
+        open(os.path.join(run_dir_of(logs, run), "model.zip"), "w").close()
+    headline.copy_results(logs, results, runs)
+    assert sorted(os.listdir(run_dir_of(results, runs[0]))) == ["evaluations.npz", "run.json"]  # no model
+    assert not os.path.exists(run_dir_of(results, runs[1]))  # an unfinished run is not a result
+    fresh = str(tmp_path / "fresh")
+    headline.copy_results(results, fresh, runs, only_missing=True)
+    with open(os.path.join(run_dir_of(fresh, runs[0]), "run.json")) as handle:
+        assert json.load(handle)["status"] == "finished"
+    with open(os.path.join(run_dir_of(logs, runs[0]), "run.json"), "w") as handle:
+        json.dump({"status": "running"}, handle)
+    headline.copy_results(results, logs, runs, only_missing=True)  # a run the log folder has is left alone
+    with open(os.path.join(run_dir_of(logs, runs[0]), "run.json")) as handle:
+        assert json.load(handle)["status"] == "running"
