@@ -8,7 +8,7 @@ separate, single-threaded process; `--jobs` run at once):
 1. SMC/BallBalance-v0 with the cooperative, passive and noisy human: GP-Q and GP-MPC (the
    settings of zoo/hyperparams/gp_q.yml and gp_mpc.yml) and SB3 SAC (the zoo's tuned entry of zoo/hyperparams/sac.yml) train for
    `--steps` environment steps (3000 = 5 minutes at 10 Hz); then 3 evaluation episodes
-   (seeds 500-502, no learning) give the hold fraction: the fraction of the 300 steps with
+   (seeds 800-802, no learning) give the hold fraction: the fraction of the 300 steps with
    the ball within 5 cm of the set-point (steps after the ball left the plank count as not
    held). Goal for GP-Q with the cooperative human: at least 80%. The same trained GP-Q agents are
    evaluated a second time acting on their look's rewards alone (`lookahead_value=False`): what
@@ -22,9 +22,10 @@ separate, single-threaded process; `--jobs` run at once):
    success rate.
 4. Decision latency of `predict` (median, 95th percentile) during the BallBalance evaluation
    and the peak resident memory of each process (it holds the agent at its data caps).
-Each finished task's result is kept in logs/bench/gp_q_learning/ (one JSON per task); a rerun
-with the same arguments reuses them, so an interrupted run continues where it stopped (delete
-the folder after changing an agent or its settings).
+Each finished task's result is kept in benchmarks/results/gp_q_learning/ (one JSON per task,
+committed, named by the task and a hash of the agent's settings and the evaluation seeds); a rerun
+reuses them, so an interrupted run continues where it stopped, also in a fresh checkout, and a
+changed setting reruns only the tasks it changes.
 """
 
 from __future__ import annotations
@@ -60,7 +61,7 @@ from bench_envs import REPORT, write_section  # noqa: E402
 START, END = "<!-- bench-gp-q-learning:start -->", "<!-- bench-gp-q-learning:end -->"
 ARM, BALL = "SMC/ArmDynamics-v0", "SMC/BallBalance-v0"
 HUMANS = ("cooperative", "passive", "noisy")
-BALL_EVAL_SEEDS = (500, 501, 502)
+BALL_EVAL_SEEDS = (800, 801, 802)  # never used while GP-Q's settings were chosen (that used 500-502 and 600-602)
 ARM_EVAL_SEEDS = range(1000, 1010)
 AGENTS = ("gp_q", "gp_mpc", "sac")
 
@@ -157,12 +158,18 @@ def arm_task(algo: str, seed: int, episodes: int) -> dict:
     return {"algo": algo, "seed": seed, "chunks": chunks}
 
 
-CACHE = os.path.join(ROOT, "logs", "bench", "gp_q_learning")  # one JSON per finished task: a rerun reuses them
+CACHE = os.path.join(ROOT, "benchmarks", "results", "gp_q_learning")  # one JSON per finished task: a rerun reuses them
 
 
 def _cache_path(task: tuple) -> str:
+    """The task's result file: its arguments and a hash of what else makes its numbers (settings, evaluation seeds)."""
+    import hashlib
+
     name, args = task
-    return os.path.join(CACHE, f"{name}-" + "-".join(map(str, args)) + ".json")
+    algo, env_id, seeds = (args[0], BALL, BALL_EVAL_SEEDS) if name == "ball" else (args[0], ARM, tuple(ARM_EVAL_SEEDS))
+    settings = json.dumps({"hyperparams": zoo_hyperparams(algo, env_id), "eval_seeds": seeds}, sort_keys=True, default=str)
+    digest = hashlib.sha256(settings.encode()).hexdigest()[:10]
+    return os.path.join(CACHE, f"{name}-" + "-".join(map(str, args)) + f"-{digest}.json")
 
 
 def _task_name(task: tuple) -> str:
@@ -190,7 +197,8 @@ def _run(task: tuple) -> dict:
 
 def ball_section(balls: list[dict], steps: int) -> list[str]:
     lines = [f"### SMC/BallBalance-v0 after {steps} training steps: hold fraction and safety while learning", "",
-             "Hold: fraction of each evaluation episode's 300 steps with the ball within 5 cm of the set-point (seeds 500-502; "
+             "Hold: fraction of each evaluation episode's 300 steps with the ball within 5 cm of the set-point (seeds "
+             f"{BALL_EVAL_SEEDS[0]}-{BALL_EVAL_SEEDS[-1]}; "
              "mean over seeds and episodes, worst episode in brackets). Interventions: the safety layer's, summed over every "
              "training episode (mean over seeds); limit hits: its angle and height interventions among them.", "",
              "| human | agent | hold (worst) | interventions | limit hits | training episodes | training time (s) |",
@@ -268,8 +276,8 @@ def main(argv: list[str] | None = None) -> int:
         f"--steps {args.steps} --arm-episodes {args.arm_episodes} --humans {' '.join(args.humans)} --agents {' '.join(args.agents)}"
         f"{' --no-arm' if args.no_arm else ''}{' --cached-only' if args.cached_only else ''}` (this call {(time.perf_counter() - start) / 60:.0f} min, reusing the tasks "
         f"finished earlier; {args.jobs} tasks at once, one thread each, on a shared 2-core machine). GP-Q, GP-MPC and SAC with the settings of zoo/hyperparams/gp_q.yml, gp_mpc.yml and sac.yml (SAC's tuned by `smc-zoo tune`). "
-        "Caveat: GP-Q's BallBalance acting settings were chosen by hand on training seed 0 with these evaluation seeds (500-502), "
-        "so they are not held out; a rerun on fresh evaluation seeds is still to come.",
+        f"GP-Q's BallBalance settings were chosen by hand on training seed 0 with evaluation seeds 500-502 and 600-602; the "
+        f"evaluation seeds here ({', '.join(map(str, BALL_EVAL_SEEDS))}) were not used while choosing them.",
         "",
         *([f"Not finished yet, so not in the tables: {', '.join(map(_task_name, missing))}.", ""] if missing else []),
         *ball_section(balls, args.steps),

@@ -140,10 +140,11 @@ class GPQ(GPMPC):
         goal_offsets: give the Q-function a goal the cost reads as an offset (a set-point) as that offset,
             s[reference] - s[goal], instead of the raw goal (found on data: `q_function.goal_offsets`).
         max_action_change: None, or the largest change of the action from one step to the next ([-1, 1]
-            units), as the robot's acceleration limit allows: every action chosen (and, with
-            `lookahead_switch`, the look's second action) stays within it of the one before, so a
-            rate-limiting safety layer never has to step in (BallBalance: 1 m/s^2 * 0.1 s / 0.25 m/s = 0.4).
-            With `lookahead_actions` the grid then spans previous +- max_action_change. Babbling is not limited.
+            units), as the robot's acceleration limit allows: every action chosen stays within it of
+            the one before, so a rate-limiting safety layer never has to step in (BallBalance:
+            1 m/s^2 * 0.1 s / 0.25 m/s = 0.4). With `lookahead_actions` the grid then spans previous
+            +- max_action_change, and with `lookahead_switch` the look goes to its second action at
+            that rate. Babbling is not limited.
         variance_bound: trust region: largest normalised predictive variance of the forward model for an action taken.
         max_points: dataset cap of the forward model.
         variance_threshold: forward model's data manager: variance ratio above which a point is added.
@@ -369,27 +370,29 @@ class GPQ(GPMPC):
 
         The model's predictive distribution carries the action's effect on the next states; the
         Q-function then only has to rank the states the look ends in. With `lookahead_switch` K,
-        each look holds a first grid action for K steps and a second for the rest. With
-        `max_action_change` the grid spans the actions reachable from `previous`, and the second
-        action's those reachable from the first."""
+        each look holds a first grid action for K steps and then goes to a second grid action for
+        the rest. With `max_action_change` the first grid spans the actions reachable from
+        `previous`, and the look goes from the first action to the second at that rate (a ramp: a
+        rate-limited robot brakes that way), instead of jumping to it."""
         unit = candidate_actions(self.action_dim, self.lookahead_actions)  # a grid over [-1, 1]
-        if self.max_action_change is None:
+        rate = self.max_action_change
+        if rate is None:
             grid = unit
         else:
             low, high = self._reachable(previous)
             grid = low + (unit + 1.0) / 2.0 * (high - low)
-        first = second = grid
+        first = actions = grid
         states = np.repeat(obs[None], len(grid), axis=0)
         next_means, next_vars, ratios = self.model.predict_distribution(states, grid)
         values = -sigma_point_expectation(self._cost, states, grid, next_means, next_vars)  # the first step in expectation
         discount = self.gamma
         for step in range(1, self.lookahead_steps):  # the rest through the model's mean, O(n) a prediction
-            if step == self.lookahead_switch:  # the looks part here: each first action goes on with every second one
-                first, second = np.repeat(grid, len(grid), axis=0), np.tile(grid, (len(grid), 1))
-                if self.max_action_change is not None:
-                    second = np.clip(first + self.max_action_change * np.tile(unit, (len(grid), 1)), -1.0, 1.0)
+            if step == self.lookahead_switch:  # the looks part here: each first action goes on to every second one
+                first = actions = np.repeat(grid, len(grid), axis=0)
+                seconds = np.tile(unit, (len(grid), 1))
                 next_means, values, ratios = (np.repeat(x, len(grid), axis=0) for x in (next_means, values, ratios))
-            actions = first if step < self.lookahead_switch else second  # without a switch, first is second
+            if self.lookahead_switch and step >= self.lookahead_switch:
+                actions = seconds if rate is None else np.clip(seconds, actions - rate, actions + rate)
             next_means, rewards = self._mean_step(next_means, actions)
             next_vars = np.zeros_like(next_means)
             values = values + discount * rewards

@@ -327,20 +327,28 @@ def test_lookahead_acting_picks_the_best_one_step_backup(tmp_path):
     pair_known = np.repeat(known, 5)
     assert agent.choose_action(obs)[0] == first[np.flatnonzero(pair_known)[np.argmax(values[pair_known])], 0]
 
-    # With max_action_change the grid spans previous +- the change, and the second action the first's +- the change.
+    # With max_action_change the grid spans previous +- the change, and the look goes to its second action at that rate.
     agent.max_action_change = 0.3
-    previous = np.array([0.9])
-    reachable = np.linspace(0.6, 1.0, 5)[:, None]
+    previous = np.array([0.2])
+    reachable = np.linspace(-0.1, 0.5, 5)[:, None]
     first = np.repeat(reachable, 5, axis=0)
-    second = np.clip(first + 0.3 * np.tile(grid, (5, 1)), -1.0, 1.0)
-    values, discount, means = look(first, second, 1)
+    targets = np.tile(grid, (5, 1))
+    means, variances, values = agent.backup(np.repeat(obs[None], 25, axis=0), first)
+    actions, discount = first, agent.gamma
+    for step in range(1, 3):
+        actions = np.clip(targets, actions - 0.3, actions + 0.3)  # step 1 on: toward the second action, 0.3 a step
+        with torch.no_grad():
+            s, a = torch.as_tensor(means), torch.as_tensor(actions)
+            means = agent.model.step(s, a, with_variance=False)[0].numpy()
+            values = values - discount * agent._cost(s, a, torch.as_tensor(means)).numpy()
+        discount *= agent.gamma
     values += discount * agent.q.values(means, np.zeros_like(means))[0]
     _, _, ratios = agent.model.predict_distribution(np.repeat(obs[None], 5, axis=0), reachable)
     pair_known = np.repeat(ratios <= agent.variance_bound, 5)
     chosen = agent.choose_action(obs, previous)
-    if pair_known.any():
-        assert chosen[0] == pytest.approx(first[np.flatnonzero(pair_known)[np.argmax(values[pair_known])], 0])
-    assert 0.6 - 1e-12 <= chosen[0] <= 1.0
+    assert pair_known.any()
+    assert chosen[0] == pytest.approx(first[np.flatnonzero(pair_known)[np.argmax(values[pair_known])], 0])
+    assert -0.1 - 1e-12 <= chosen[0] <= 0.5 + 1e-12
     agent.lookahead_actions, agent.lookahead_steps = 11, 3  # a finer grid: without the limit it jumps by more than 0.1
 
     def action_changes(limit):  # acting by predict for one episode
