@@ -15,20 +15,24 @@ SMC/ArmDynamics-v0:
 
 # The forward model settings of gp_mpc.yml's BallBalance entry (gentle babbling for at least
 # 200 steps), with a smaller model cap: GP-Q queries the model for every imagined transition.
-# Acting on a 10-step look through the model (every pair of 11 actions, the first held 2 steps,
-# then the Q-function's value) and the ball's offset from the set-point as the Q input: mu_q alone
-# hardly ranks actions here (its action lengthscale is ~20 times the action range), and the
-# one-step backup kept the ball within 5 cm 4% of the time after 3,000 steps (cooperative human,
-# seed 0), the 10-step look with a switch 87% on the same trained agent. omega 0: any uncertainty
-# penalty lost the ball more often in short seeded runs. Chosen by hand on development seed 0;
-# benchmarks/gp_q_learning.py measures the rest.
+# Acting on a 10-step look through the model (every pair of 7 actions: the first held 2 steps,
+# then a ramp to the second; then the Q-function's value) and the ball's offset from the
+# set-point as the Q input: mu_q alone hardly ranks actions here (its action lengthscale is ~20
+# times the action range), and the one-step backup kept the ball within 5 cm 4% of the time
+# after 3,000 steps (cooperative human, seed 0). max_action_change 0.38: every chosen action stays
+# within the plank's acceleration limit of the one before (0.4 = 1 m/s^2 * 0.1 s / 0.25 m/s, less
+# a margin), so the safety layer steps in only while babbling (31 of 31 training interventions on
+# seed 0; 11 actions and no limit: 438 on average). omega 0: any uncertainty penalty lost the
+# ball more often in short seeded runs. Chosen by hand on development seed 0 with evaluation
+# seeds 500-502 and 600-602; benchmarks/gp_q_learning.py measures the rest on other seeds.
 SMC/BallBalance-v0:
   n_timesteps: 3000
   max_points: 600
   exploration_scale: 0.3
   exploration_steps: 200
-  lookahead_actions: 11
+  lookahead_actions: 7
   lookahead_steps: 10
   lookahead_switch: 2
+  max_action_change: 0.38
   goal_offsets: true
   omega: 0.0
