@@ -29,6 +29,9 @@ SMC/ArmDynamics-v0:
 
 # Tuned by `smc-zoo tune --algo td3 --env SMC/BallBalance-v0` on 2026-12-15: best of 9 trials (trial 2, learning-curve score 93.49, 5000 steps per trial);
 # the keys it changed come last (scripts/tune_baselines.sh reproduces the search).
+# Checked on 2026-12-17 by benchmarks/fair_headline.py (seeds 0-2, 15,000 steps): the `default` entry did better
+# (success-curve area 0.44 against this entry's 0.19), so the headline runs TD3 with the default; a longer,
+# multi-seed search would be needed before this entry is trusted.
 SMC/BallBalance-v0:
   <<: *td3-default
   n_timesteps: !!float 1e5
