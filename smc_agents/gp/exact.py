@@ -634,17 +634,24 @@ class ExactGP:
         self._Z = (self.X - self._center)[None] * self._inv_ls[:, None, :]  # (D, n, d)
         self._Zt = np.ascontiguousarray(np.swapaxes(self._Z, 1, 2))  # (D, d, n)
         self._z2 = np.sum(self._Z**2, axis=-1)  # (D, n)
+        self._half_z2 = 0.5 * self._z2
+        self._log_signal_var = np.log(self.signal_var)
 
     def _cross_kernel(self, Xq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Scaled queries (D, m, d) and ``k(Xq, X)`` (D, m, n) via the |a|^2+|b|^2-2ab form."""
+        """Scaled queries (D, m, d) and ``k(Xq, X)`` (D, m, n) via the |a|^2+|b|^2-2ab form.
+
+        k = exp(log sf^2 + a.b - |a|^2/2 - |b|^2/2), built in one array in place (the squared
+        distance clamped at 0, so the exponent at log sf^2): the look-aheads of GP-Q call this
+        for every step of every candidate, and temporaries dominated its time."""
         Xq = np.asarray(Xq, dtype=np.float64)
         if Xq.ndim == 1:
             Xq = Xq[None]
         Zq = (Xq - self._center)[None] * self._inv_ls[:, None, :]
-        sq = np.sum(Zq * Zq, axis=-1)[:, :, None] + self._z2[:, None, :] - 2.0 * (Zq @ self._Zt)
-        np.maximum(sq, 0.0, out=sq)
-        k = np.exp(-0.5 * sq)
-        k *= self.signal_var[:, None, None]
+        k = Zq @ self._Zt
+        k += (self._log_signal_var[:, None] - 0.5 * np.sum(Zq * Zq, axis=-1))[:, :, None]
+        k -= self._half_z2[:, None, :]
+        np.minimum(k, self._log_signal_var[:, None, None], out=k)
+        np.exp(k, out=k)
         return Zq, k
 
     def _kinv_times(self, k: np.ndarray) -> np.ndarray:
