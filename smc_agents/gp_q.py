@@ -51,9 +51,10 @@ out far longer than the action range, so mu_q hardly ranks actions; nor does the
 backup (4% of the time within 5 cm with the cooperative human after 3,000 steps, on one seed).
 A 10-step look with a switch after 2 steps does (zoo/hyperparams/gp_q.yml); how much of that the
 Q-function adds, against the look's rewards alone, is measured by benchmarks/gp_q_learning.py.
-With the plank's acceleration limit as `max_action_change`, every action stays within it of the
-one before and the look ramps to its second action at that rate, so the safety layer steps in
-only while the agent babbles.
+With the plank's acceleration limit as `max_action_change`, every action it chooses stays within
+it of the one before and the look ramps to its second action at that rate, so the layer's rate
+limiter never steps in on them; babbling (not limited) and the angle limit still count
+(docs/benchmarks.md).
 """
 
 from __future__ import annotations
