@@ -14,7 +14,16 @@ and for each registered episodic task:
   random controls (what `env.step` would reach with zero Python overhead);
 - pixel observations (64x64) and the bandit interface, for reference;
 - memory: resident set size after the first 1,000 steps, and after 100,000 more steps
-  and 1,000 resets, in a fresh process per task; the growth must stay under 5%.
+  and 1,000 resets, in a fresh process per task (camera tasks in pixel mode); the growth
+  must stay under 5%.
+
+Steps/s are measured with `obs_mode="state"` for every task (the default of the camera
+tasks is their image). For the camera tasks (GazeForwardModel, HandEyeReach) also, in the
+same run: pixel-observation steps/s at 64x64 and 128x128 against a loop of MuJoCo's own
+`mujoco.Renderer` at the same size and the same lean scene flags (physics step, scene
+update, render; goal: at least 0.9x), feature-mode steps/s against Reacher-v5 (goal: at
+least 0.8x, as for their state mode), and the cost per step at 64x64 of the ground-truth
+flow (`info_flow=True`) and of the retinal warp (GazeForwardModel).
 """
 
 from __future__ import annotations
@@ -43,6 +52,9 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 REPORT = os.path.join(ROOT, "docs", "benchmarks.md")
 START, END = "<!-- bench-envs:start -->", "<!-- bench-envs:end -->"
 TARGET_RATIO = 0.9
+CAMERA_TARGET_RATIO = 0.8  # camera tasks' state and feature modes against Reacher-v5 (they also project points and cast rays)
+RENDER_TARGET_RATIO = 0.9  # camera tasks' pixel mode against a bare mujoco.Renderer loop
+CAMERA_SIZES = (64, 128)
 MAX_GROWTH = 0.05
 IMPORT_GOAL_S = 0.3
 IMPORT_RUNS = 7
@@ -101,10 +113,77 @@ def bandit_rate(env_id: str, duration: float) -> tuple[float, float]:
     return decisions / elapsed, steps / elapsed
 
 
-def memory_probe(env_id: str, steps: int, resets: int, queue: multiprocessing.Queue) -> None:
+def is_camera_task(name: str) -> bool:
+    """Tasks whose observations are about a camera image (they declare an image size for every obs mode)."""
+    from smc_envs.bandit import load_task_class
+
+    return load_task_class(smc_envs.TASKS[name][0]).image_size_default is not None
+
+
+def bare_render_rate(env_id: str, size: int, duration: float) -> float:
+    """Steps/s of MuJoCo alone doing what a pixel step needs: mj_step(nstep=frame_skip), scene update, render.
+
+    Same model, observation camera and lean scene flags (no shadows, reflections, skybox) as the task's renderer.
+    """
+    from smc_envs.vision import LEAN_FLAGS
+
+    env = gym.make(env_id, obs_mode="state")
+    unwrapped = env.unwrapped
+    env.reset(seed=0)
+    model, data, frame_skip = unwrapped.model, unwrapped.data, unwrapped.frame_skip
+    renderer = mujoco.Renderer(model, size, size)
+    for flag in LEAN_FLAGS:
+        renderer.scene.flags[flag] = 0
+    rng = np.random.default_rng(0)
+    low, high = model.actuator_ctrlrange.T
+    steps, start = 0, time.perf_counter()
+    while time.perf_counter() - start < duration:
+        data.ctrl[:] = rng.uniform(low, high)
+        mujoco.mj_step(model, data, nstep=frame_skip)
+        renderer.update_scene(data, camera=unwrapped.observation_camera)
+        renderer.render()
+        steps += 1
+    rate = steps / (time.perf_counter() - start)
+    renderer.close()
+    env.close()
+    return rate
+
+
+def step_ms(env: gym.Env, duration: float) -> float:
+    return 1e3 / benchmark_step(env, target_duration=duration, seed=0)
+
+
+def camera_rows(name: str, reacher: float, duration: float) -> tuple[list[str], bool]:
+    """The camera-task table's rows for one task (one per image size), and whether its targets are met."""
+    from inspect import signature
+
+    from smc_envs.bandit import load_task_class
+
+    env_id = f"SMC/{name}-v0"
+    parameters = signature(load_task_class(smc_envs.TASKS[name][0]).__init__).parameters
+    features = benchmark_step(gym.make(env_id, obs_mode="features"), target_duration=duration, seed=0)
+    plain = step_ms(gym.make(env_id, obs_mode="pixels"), duration)
+    extras = [f"{option} +{step_ms(gym.make(env_id, obs_mode='pixels', **{option: True}), duration) - plain:.2f} ms"
+              for option in ("info_flow", "retina") if option in parameters]
+    rows, met = [], features / reacher >= CAMERA_TARGET_RATIO
+    for size in CAMERA_SIZES:
+        pixels = benchmark_step(gym.make(env_id, obs_mode="pixels", width=size, height=size), target_duration=duration, seed=0)
+        bare = bare_render_rate(env_id, size, duration)
+        ratio = pixels / bare
+        met &= ratio >= RENDER_TARGET_RATIO
+        print(f"{env_id} {size}x{size}: pixels {pixels:,.0f} steps/s, bare renderer {bare:,.0f} ({ratio:.2f}x); "
+              f"features {features:,.0f} ({features / reacher:.2f}x Reacher-v5); {', '.join(extras)}", flush=True)
+        first = size == CAMERA_SIZES[0]
+        rows.append(f"| {env_id} | {size}x{size} | {pixels:,.0f} | {bare:,.0f} | {ratio:.2f} | "
+                    f"{f'{features:,.0f} ({features / reacher:.2f}x)' if first else '-'} | {', '.join(extras) if first and extras else '-'} |")
+    rows = [row + (f" {'yes' if met else '**no**'} |" if i == 0 else " |") for i, row in enumerate(rows)]  # targets: per task
+    return rows, met
+
+
+def memory_probe(env_id: str, steps: int, resets: int, queue: multiprocessing.Queue, obs_mode: str | None = None) -> None:
     """In a fresh process: RSS after 1,000 steps, then after `steps` steps and `resets` resets."""
     process = psutil.Process()
-    env = gym.make(env_id)
+    env = gym.make(env_id) if obs_mode is None else gym.make(env_id, obs_mode=obs_mode)
     env.reset(seed=0)
     env.action_space.seed(0)
 
@@ -123,10 +202,10 @@ def memory_probe(env_id: str, steps: int, resets: int, queue: multiprocessing.Qu
     queue.put((before, after))
 
 
-def measure_memory(env_id: str, steps: int, resets: int) -> tuple[float, float]:
+def measure_memory(env_id: str, steps: int, resets: int, obs_mode: str | None = None) -> tuple[float, float]:
     context = multiprocessing.get_context("spawn")
     queue = context.Queue()
-    process = context.Process(target=memory_probe, args=(env_id, steps, resets, queue))
+    process = context.Process(target=memory_probe, args=(env_id, steps, resets, queue, obs_mode))
     process.start()
     before, after = queue.get()
     process.join()
@@ -151,15 +230,20 @@ def run(duration: float, memory_steps: int, memory_resets: int) -> tuple[str, bo
     print(f"Reacher-v5: {reacher:,.0f} steps/s (raw {reacher_raw:,.0f})", flush=True)
     rows = [f"| Reacher-v5 (Gymnasium) | {reacher:,.0f} | 1.00 | {reacher_raw:,.0f} | - | - | - | - |"]
     all_met = import_met
+    camera = []
     for name in smc_envs.TASKS:
         env_id = f"SMC/{name}-v0"
-        sps = benchmark_step(gym.make(env_id), target_duration=duration, seed=0)
+        sps = benchmark_step(gym.make(env_id, obs_mode="state"), target_duration=duration, seed=0)
         raw = raw_physics_rate(env_id, duration)
         pixels = benchmark_step(gym.make(env_id, obs_mode="pixels"), target_duration=duration, seed=0)
         decisions, bandit_steps = bandit_rate(f"SMC/{name}Bandit-v0", duration)
-        before, after = measure_memory(env_id, memory_steps, memory_resets)
+        before, after = measure_memory(env_id, memory_steps, memory_resets, "pixels" if is_camera_task(name) else None)
         ratio, growth = sps / reacher, after / before - 1.0
-        met = ratio >= TARGET_RATIO and growth <= MAX_GROWTH
+        met = ratio >= (CAMERA_TARGET_RATIO if is_camera_task(name) else TARGET_RATIO) and growth <= MAX_GROWTH
+        if is_camera_task(name):
+            rows_of_task, camera_met = camera_rows(name, reacher, duration)
+            camera += rows_of_task
+            all_met &= camera_met
         all_met &= met
         print(f"{env_id}: {sps:,.0f} steps/s ({ratio:.2f}x Reacher), raw {raw:,.0f}, pixels {pixels:,.0f}, "
               f"bandit {decisions:.1f}/s, RSS {before:.1f} -> {after:.1f} MiB ({growth:+.1%})", flush=True)
@@ -172,11 +256,12 @@ def run(duration: float, memory_steps: int, memory_resets: int) -> tuple[str, bo
         "## Environment throughput and memory",
         "",
         f"Measured {datetime.date.today().isoformat()} by `python benchmarks/bench_envs.py` on {machine_line()}.",
-        f"Steps/s through `gymnasium.make` with random actions (Gymnasium's `benchmark_step`, {duration:g} s each); "
-        "raw = `mj_step(nstep=frame_skip)` calls/s, the ceiling without Python; pixels = `obs_mode=\"pixels\"` at 64x64 "
-        "(software EGL); memory = resident set size after 1,000 steps -> after "
-        f"{memory_steps:,} more steps and {memory_resets:,} resets, in a fresh process. "
-        f"Targets: at least {TARGET_RATIO}x Reacher-v5 steps/s, memory growth at most {MAX_GROWTH:.0%}.",
+        f"Steps/s through `gymnasium.make` with random actions (Gymnasium's `benchmark_step`, {duration:g} s each), "
+        "with `obs_mode=\"state\"`; raw = `mj_step(nstep=frame_skip)` calls/s, the ceiling without Python; pixels = "
+        "`obs_mode=\"pixels\"` at 64x64 (software EGL); memory = resident set size after 1,000 steps -> after "
+        f"{memory_steps:,} more steps and {memory_resets:,} resets, in a fresh process (camera tasks in pixel mode). "
+        f"Targets: at least {TARGET_RATIO}x Reacher-v5 steps/s ({CAMERA_TARGET_RATIO}x for the camera tasks, which also "
+        f"project points and cast visibility rays every step), memory growth at most {MAX_GROWTH:.0%}.",
         "",
         f"`import smc_envs`: {import_s:.3f} s, the median of {IMPORT_RUNS} fresh processes timing the import alone "
         f"(goal: under {IMPORT_GOAL_S} s: {'met' if import_met else '**not met**'}; the whole `python -c \"import smc_envs\"` "
@@ -185,6 +270,19 @@ def run(duration: float, memory_steps: int, memory_resets: int) -> tuple[str, bo
         "| env | steps/s | x Reacher-v5 | raw physics steps/s | pixel-obs steps/s | bandit decisions/s | RSS MiB | targets met |",
         "|---|---:|---:|---:|---:|---:|---:|:---:|",
         *rows,
+        *([
+            "",
+            "### Camera tasks: pixels against MuJoCo's renderer, features, flow and retina",
+            "",
+            "Pixel-obs steps/s against a bare loop of `mujoco.Renderer` at the same size with the same lean scene flags "
+            f"(physics step, scene update, render; goal: at least {RENDER_TARGET_RATIO}x); feature-mode steps/s against "
+            f"Reacher-v5 (goal: at least {CAMERA_TARGET_RATIO}x); the extra cost per 64x64 pixel step of the ground-truth "
+            "flow (`info_flow=True`: a depth and a segmentation render, the flow) and of the retinal warp (`retina=True`).",
+            "",
+            "| env | image | pixel-obs steps/s | bare renderer steps/s | ratio | features steps/s (x Reacher-v5) | extra per step | targets met |",
+            "|---|---|---:|---:|---:|---:|---|:---:|",
+            *camera,
+        ] if camera else []),
         END,
     ])
     return section, all_met

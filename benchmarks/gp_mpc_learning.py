@@ -235,6 +235,11 @@ def ball_section(balls: list[dict]) -> list[str]:
             detail = ", ".join(f"{f:.0%}" if n >= 300 else f"off at {n}" for f, n in zip(c["fractions"], c["lengths"]))
             cells.append(f"{sum(c['held'])}/{len(c['held'])} ({detail}) [{c['episodes']} episodes]")
         lines.append(f"| {steps:,} | " + " | ".join(cells) + " |")
+    first = [next((f"{steps:,}" for steps, c in zip(BALL_CHECKPOINTS, ball["checkpoints"]) if all(c["held"])), "never") for ball in balls]
+    last = [ball["checkpoints"][-1]["held"] for ball in balls]
+    lines += ["", f"First checkpoint at which every evaluation episode held the ball, per seed: {', '.join(first)}. "
+              f"At {BALL_CHECKPOINTS[-1]:,} steps {sum(map(sum, last))}/{sum(map(len, last))} episodes held: more data does not "
+              "always help (a seed that held everything earlier can drop the ball later)."]
     return lines
 
 

@@ -131,15 +131,25 @@ def render_picture(name: str, path: str) -> None:
 
 
 def render_observation(name: str, path: str, scale: int = 4) -> None:
-    """Save the default-size pixel observation after `reset(seed=0)`, enlarged `scale` times (nearest neighbour)."""
+    """Save the default-size pixel observation after `reset(seed=0)`, enlarged `scale` times (nearest neighbour).
+
+    A task with a retinal mapping (a `retina` argument) gets its plain and retinal views side by side.
+    """
     import numpy as np
     from PIL import Image
 
-    env = gym.make(f"SMC/{name}-v0", obs_mode="pixels")
-    obs, _ = env.reset(seed=0)
-    env.close()
-    image = np.asarray(obs).repeat(scale, axis=0).repeat(scale, axis=1)
-    Image.fromarray(image).save(path)
+    variants = [{}]
+    if "retina" in inspect.signature(load_task_class(smc_envs.TASKS[name][0]).__init__).parameters:
+        variants.append({"retina": True})
+    views = []
+    for kwargs in variants:
+        env = gym.make(f"SMC/{name}-v0", obs_mode="pixels", **kwargs)
+        obs, _ = env.reset(seed=0)
+        env.close()
+        views.append(np.asarray(obs))
+    gap = np.full((views[0].shape[0], 2, 3), 255, dtype=np.uint8)
+    image = np.concatenate([part for view in views for part in (view, gap)][:-1], axis=1)
+    Image.fromarray(image.repeat(scale, axis=0).repeat(scale, axis=1)).save(path)
 
 
 def page_path(name: str) -> str:

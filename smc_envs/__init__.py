@@ -20,7 +20,8 @@ from gymnasium.envs.registration import WrapperSpec, register, registry
 from smc_envs.wrappers import EpisodeLengthFromTimeLimit, PersistentResetOptions
 
 __all__ = [
-    "ArmDynamicsEnv", "BallBalanceEnv", "BanditEnv", "EpisodeLengthFromTimeLimit", "PersistentResetOptions",
+    "ArmDynamicsEnv", "BallBalanceEnv", "BanditEnv", "EpisodeLengthFromTimeLimit", "GazeForwardModelEnv", "HandEyeReachEnv",
+    "PersistentResetOptions",
     "SMCMujocoEnv", "TASKS", "registered_ids",
 ]
 
@@ -28,6 +29,8 @@ __all__ = [
 TASKS = {
     "ArmDynamics": ("smc_envs.arm_dynamics:ArmDynamicsEnv", 100),
     "BallBalance": ("smc_envs.ball_balance:BallBalanceEnv", 300),
+    "GazeForwardModel": ("smc_envs.gaze:GazeForwardModelEnv", 10),
+    "HandEyeReach": ("smc_envs.hand_eye:HandEyeReachEnv", 50),
 }
 
 # Public names loaded on first use (they import MuJoCo): name -> module.
@@ -35,9 +38,11 @@ _LAZY = {
     "ArmDynamicsEnv": "smc_envs.arm_dynamics",
     "BallBalanceEnv": "smc_envs.ball_balance",
     "BanditEnv": "smc_envs.bandit",
+    "GazeForwardModelEnv": "smc_envs.gaze",
+    "HandEyeReachEnv": "smc_envs.hand_eye",
     "SMCMujocoEnv": "smc_envs.base",
 }
-_SUBMODULES = ("arm_dynamics", "ball_balance", "bandit", "base")
+_SUBMODULES = ("arm_dynamics", "ball_balance", "bandit", "base", "gaze", "hand_eye", "vision")
 
 
 def __getattr__(name: str) -> Any:

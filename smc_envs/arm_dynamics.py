@@ -145,6 +145,9 @@ class ArmDynamicsEnv(SMCMujocoEnv):
       "Action dimension mismatch" error; `observation_structure` counts elements as in
       Gymnasium v5, the slices moved to `observation_slices`; `obs_mode="goal"` added;
       `render_mode="human"` without a display raises at construction.
+    - v0, changed 2026-12-17: `render_mode="depth_array"` (and the depth of `"rgbd_tuple"`)
+      returns metric depth in metres along the optical axis, not the raw depth buffer; a
+      `camera_name` or `camera_id` the model lacks raises a ValueError at construction.
     """
 
     obs_modes = ("state", "pixels", "dict", "goal")

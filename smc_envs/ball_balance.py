@@ -159,6 +159,9 @@ class BallBalanceEnv(SMCMujocoEnv):
     - v0, changed 2026-12-17: a safety-layer change smaller than 1e-6 of `max_speed` is not
       counted as an intervention (the float32 rounding of a request at exactly the
       acceleration limit counted before); the executed commands are unchanged.
+    - v0, changed 2026-12-17: `render_mode="depth_array"` (and the depth of `"rgbd_tuple"`)
+      returns metric depth in metres along the optical axis, not the raw depth buffer; a
+      `camera_name` or `camera_id` the model lacks raises a ValueError at construction.
     """
 
     obs_modes = ("state", "pixels", "dict")

@@ -5,7 +5,8 @@ trajectory of shape `(horizon, action_dim)` (row t is the episodic action of ste
 same [-1, 1] units); the observation is the task's initial observation; `step` rolls the
 episodic task internally for `horizon` steps (or until it terminates) and returns the
 terminal reward with `terminated=True`. Reset with the same seed and replay the rows step
-by step in the episodic task, and you get the same outcome.
+by step in the episodic task made with `max_episode_steps=horizon`, and you get the same
+outcome.
 """
 
 from __future__ import annotations
@@ -42,6 +43,7 @@ class BanditEnv(gym.Env, EzPickle):
     Args:
         task: the episodic task, as `"module:Class"` or a class.
         horizon: trajectory length T (default: `episode_steps` if given, else the task's
+            `bandit_horizon` where it has one (one saccade for GazeForwardModel), else its
             `default_episode_steps`, the length of its episodic id).
         reward_mode: passed to the task (default `"terminal"`). The bandit reward is the
             sum of the task's rewards over the rollout, which in `"terminal"` and
@@ -72,7 +74,7 @@ class BanditEnv(gym.Env, EzPickle):
         episode_steps = task_kwargs.pop("episode_steps", None)
         if horizon is not None and episode_steps is not None and episode_steps != horizon:
             raise ValueError(f"horizon={horizon!r} and episode_steps={episode_steps!r} disagree; give one of them (the trajectory length)")
-        horizon = horizon if horizon is not None else episode_steps
+        horizon = horizon if horizon is not None else episode_steps if episode_steps is not None else task_cls.bandit_horizon
         # The task knows the rollout's length, so its terminal reward comes on the rollout's last step.
         self.task = task_cls(reward_mode=reward_mode, episode_steps=horizon, **task_kwargs)
         self.horizon = self.task.episode_steps

@@ -37,6 +37,8 @@ from gymnasium import spaces
 from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
 from gymnasium.utils import EzPickle
 
+from smc_envs.vision import CameraRenderer, check_camera_name, metric_depth
+
 if TYPE_CHECKING:  # torch is imported when task_cost is first called, not with the package
     import torch
 
@@ -125,6 +127,8 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
     perturbed_model_fields: ClassVar[tuple[str, ...]] = ()  # model arrays restored on reset
     task_error_unit: ClassVar[str] = ""
     default_episode_steps: ClassVar[int] = 1  # the length registered as max_episode_steps
+    image_size_default: ClassVar[int | None] = None  # camera tasks: the image size in every obs mode (features are its pixels)
+    bandit_horizon: ClassVar[int | None] = None  # the bandit's trajectory length, where not the episode's (one saccade)
     # For obs_mode="goal": the observation_structure parts that are the achieved and the desired goal.
     goal_parts: ClassVar[tuple[str, str] | None] = None
 
@@ -168,7 +172,7 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
         if not reset_noise_scale >= 0:
             raise ValueError(f"reset_noise_scale must be >= 0, got {reset_noise_scale!r}")
         uses_pixels = obs_mode in ("pixels", "dict")
-        default_size = 64 if uses_pixels else 480
+        default_size = self.image_size_default or (64 if uses_pixels else 480)
         width = default_size if width is None else int(width)
         height = default_size if height is None else int(height)
         if width < 1 or height < 1:
@@ -180,7 +184,7 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
         self._time_limit: int | None = None  # the TimeLimit's max_episode_steps, told by EpisodeLengthFromTimeLimit
         self.state_dim = sum(self.observation_structure.values())
         self._reset_noise_scale = float(reset_noise_scale)
-        self._obs_renderer: mujoco.Renderer | None = None
+        self._obs_renderer: CameraRenderer | None = None
 
         path = resolve_asset_path(xml_file)
         try:
@@ -197,6 +201,12 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
         except ValueError as error:  # MuJoCo's XML parser and compiler errors
             raise ValueError(f"xml_file {xml_file!r} could not be loaded by MuJoCo: {error}") from error
         self.metadata = {**self.metadata, "render_fps": int(np.round(1.0 / self.dt))}
+        if render_kwargs.get("camera_name") is not None:
+            check_camera_name(self.model, render_kwargs["camera_name"])
+        camera_id = render_kwargs.get("camera_id")
+        if camera_id is not None and not (isinstance(camera_id, (int, np.integer)) and -1 <= camera_id < self.model.ncam):
+            raise ValueError(f"camera_id={camera_id!r} is not a camera of this model; accepted values: -1 (the free camera) "
+                             f"to {self.model.ncam - 1}")
         self.xml_file = xml_file
 
         try:
@@ -349,17 +359,18 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
         rest[desired] = False
         return {"observation": state[rest], "achieved_goal": state[achieved].copy(), "desired_goal": state[desired].copy()}
 
+    @property
+    def observation_renderer(self) -> CameraRenderer:
+        """The renderer of `observation_camera` at the observation size (made on first use, closed with the env)."""
+        if self._obs_renderer is None:
+            self._obs_renderer = CameraRenderer(self.model, self.height, self.width, self.observation_camera, self.observation_geom_groups)
+        return self._obs_renderer
+
     def _pixels(self) -> np.ndarray:
         """A camera image from `observation_camera`, rendered with a lean scene."""
-        if self._obs_renderer is None:
-            self._obs_renderer = mujoco.Renderer(self.model, self.height, self.width)
-            for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION, mujoco.mjtRndFlag.mjRND_SKYBOX):
-                self._obs_renderer.scene.flags[flag] = 0
-            self._obs_scene_option = mujoco.MjvOption()
-            for group in self.observation_geom_groups:
-                self._obs_scene_option.geomgroup[group] = 1
-        self._obs_renderer.update_scene(self.data, camera=self.observation_camera, scene_option=self._obs_scene_option)
-        return self._obs_renderer.render()
+        renderer = self.observation_renderer
+        renderer.update(self.data)
+        return renderer.rgb()
 
     def _get_obs(self, state: np.ndarray) -> Any:
         if self.obs_mode == "state":
@@ -491,6 +502,18 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
         }
         info.update(self._extra_info(state))
         return info
+
+    def render(self) -> Any:
+        """Gymnasium's `render`, with depth images (`"depth_array"`, `"rgbd_tuple"`) in metres along the optical axis.
+
+        Gymnasium's own MuJoCo envs return MuJoCo's raw (reverse-Z) depth buffer there.
+        """
+        frame = super().render()
+        if self.render_mode == "depth_array":
+            return metric_depth(frame, self.model)
+        if self.render_mode == "rgbd_tuple":
+            return frame[0], metric_depth(frame[1], self.model)
+        return frame
 
     def close(self) -> None:
         if self._obs_renderer is not None:

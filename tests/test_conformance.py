@@ -133,7 +133,10 @@ def test_mujoco_reset_state(env_id):
 @pytest.mark.parametrize("env_id, kwargs", VARIANTS, ids=VARIANT_IDS)
 @pytest.mark.parametrize("mode", ["sync", "async"])
 def test_make_vec(env_id, kwargs, mode):
-    envs = gym.make_vec(env_id, num_envs=2, vectorization_mode=mode, **kwargs)
+    # Subprocesses are spawned: a forked child inherits this process's EGL contexts (earlier tests rendered) and hangs
+    # when it renders (camera tasks render every step).
+    vector_kwargs = {"context": "spawn"} if mode == "async" else None
+    envs = gym.make_vec(env_id, num_envs=2, vectorization_mode=mode, vector_kwargs=vector_kwargs, **kwargs)
     obs, _ = envs.reset(seed=0)
     assert envs.observation_space.contains(obs)
     for _ in range(3):
@@ -166,9 +169,11 @@ def test_pixel_and_dict_observations(env_id):
     obs, _ = env.reset(seed=0)
     assert env.observation_space.contains(obs)
     assert obs["pixels"].shape == (64, 64, 3) and obs["pixels"].dtype == np.uint8
-    state_env = gym.make(env_id)
+    state_env = gym.make(env_id, obs_mode="state")
     state_obs, _ = state_env.reset(seed=0)
     np.testing.assert_array_equal(obs["state"], state_obs)
+    if "features" in obs:  # camera tasks: the dict's features are the features observation
+        np.testing.assert_array_equal(obs["features"], gym.make(env_id, obs_mode="features").reset(seed=0)[0])
     again = gym.make(env_id, obs_mode="pixels")
     pixels, _ = again.reset(seed=0)
     np.testing.assert_array_equal(pixels, obs["pixels"])  # images are deterministic too
@@ -295,7 +300,7 @@ def test_explicit_episode_steps_must_agree_with_the_time_limit(env_id):
 
 @pytest.mark.parametrize("env_id", EPISODIC_IDS)
 def test_task_cost_is_minus_dense_reward(env_id):
-    env = gym.make(env_id)
+    env = gym.make(env_id, obs_mode="state")  # task_cost takes state observations (a camera task's default is its image)
     unwrapped = env.unwrapped
     obs_list, action_list, next_list, rewards = [], [], [], []
     env.action_space.seed(0)
@@ -330,8 +335,8 @@ def test_reset_info_has_the_state_keys(env_id):
 def test_bandit_equals_episodic_replay(env_id):
     episodic_id = env_id.replace("Bandit", "")
     bandit = gym.make(env_id)
-    episodic = gym.make(episodic_id, reward_mode="terminal")
     horizon = bandit.unwrapped.horizon
+    episodic = gym.make(episodic_id, reward_mode="terminal", max_episode_steps=horizon)  # GazeForwardModel's bandit: 1 of 10 steps
     assert bandit.action_space.shape == (horizon, *episodic.action_space.shape)
     rng = np.random.default_rng(0)
     trajectory = rng.uniform(-0.3, 0.3, size=bandit.action_space.shape).astype(np.float32)

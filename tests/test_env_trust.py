@@ -101,12 +101,13 @@ def test_arm_task_cost_gradient_is_finite_at_the_goal():
 
 # ---- reset_noise_scale=0 -----------------------------------------------------------------------------
 
-GOAL_OPTIONS = {"SMC/ArmDynamics-v0": {"target": [0.3, -0.2, 0.1]}, "SMC/BallBalance-v0": {"setpoint": 0.1}}
+GOAL_OPTIONS = {"SMC/ArmDynamics-v0": {"target": [0.3, -0.2, 0.1]}, "SMC/BallBalance-v0": {"setpoint": 0.1},
+                "SMC/GazeForwardModel-v0": {"target_offset": [3.0, -2.0, 2.0]}, "SMC/HandEyeReach-v0": {"target": [0.6, 0.1, 0.6]}}
 
 
 @pytest.mark.parametrize("env_id", EPISODIC_IDS)
 def test_zero_reset_noise_gives_the_same_start_for_every_seed(env_id):
-    env = gym.make(env_id, reset_noise_scale=0.0)
+    env = gym.make(env_id, reset_noise_scale=0.0, obs_mode="state")  # a camera task's scene is re-drawn per seed: not its state
     unwrapped = env.unwrapped
     size = mujoco.mj_stateSize(unwrapped.model, mujoco.mjtState.mjSTATE_INTEGRATION)
     states, observations = [], []

@@ -64,7 +64,7 @@ def test_zero_reset_noise_gives_the_initial_configuration():
 
 @pytest.mark.parametrize("env_id", EPISODIC_IDS)
 def test_observation_structure_has_the_v5_meaning_and_slices_cover_the_observation(env_id):
-    env = gym.make(env_id).unwrapped
+    env = gym.make(env_id, obs_mode="state").unwrapped  # the state observation (a camera task's default is its image)
     obs, _ = env.reset(seed=0)
     structure, slices = env.observation_structure, env.observation_slices
     assert all(isinstance(size, int) for size in structure.values())  # part name -> number of elements, as in Ant-v5
