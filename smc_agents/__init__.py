@@ -1,6 +1,6 @@
-"""Learning agents for the smc-gym tasks: the GP core (`smc_agents.gp`), the planners, GP-MPC and GP-Q.
+"""Learning agents for the smc-gym tasks: the GP core (`smc_agents.gp`), the planners, GP-MPC, GP-Q and the visual forward model.
 
-    from smc_agents import GPMPC, GPQ, ExactGP, GPForwardModel
+    from smc_agents import GPMPC, GPQ, ExactGP, GPForwardModel, VisualForwardModel
 
 The names are imported on first use (a module `__getattr__`), so `import smc_agents` stays
 light: GP-MPC and GP-Q bring in torch and Stable-Baselines3, the GP core scipy.
@@ -26,6 +26,7 @@ _EXPORTS = {  # public name -> the module that defines it
     "GPForwardModel": "smc_agents.gp.forward_model",
     "ModelRRTStar": "smc_agents.planning",
     "optimise_actions": "smc_agents.planning",
+    "VisualForwardModel": "smc_agents.visual_forward_model",
 }
 
 __all__ = ["__version__", "gp", *_EXPORTS]

@@ -44,6 +44,14 @@ def _quat_mul_many(a: np.ndarray, b: np.ndarray) -> np.ndarray:
                             w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2))
 
 
+def _not_target_red(colours: np.ndarray) -> np.ndarray:
+    """Colours (N, 3) with every red-dominant one made green-dominant (red and green swapped): the target stays the only red thing."""
+    colours = colours.copy()
+    reddish = (colours[:, 0] > 0.5) & (colours[:, 0] > 1.5 * colours[:, 1]) & (colours[:, 0] > 1.5 * colours[:, 2])
+    colours[reddish] = colours[reddish][:, [1, 0, 2]]
+    return colours
+
+
 # The walls patches go on (front, left, right): their inward normals, how often each is drawn, and the
 # quaternion turning a patch's local z axis onto the normal.
 WALL_NORMALS = np.array([[-1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 1.0, 0.0]])
@@ -67,7 +75,8 @@ class GazeForwardModelEnv(SMCMujocoEnv):
 
     On every reset the scene is re-drawn from the seed: the 64 wall patches (wall, position,
     size, in-plane angle, colour), the 4 objects (position, size, colour), the initial gaze
-    and the target. With `external_motion=True` a blue ball moves along a horizontal track
+    and the target. No patch or object is red-dominant: the target is the one salient red
+    thing, so it can be found in the image by its colour. With `external_motion=True` a blue ball moves along a horizontal track
     in front of the far wall on its own (a full back-and-forth every 24 steps, from a random
     phase), so that a learner must tell its motion from the motion its gaze shifts cause.
 
@@ -323,7 +332,7 @@ class GazeForwardModelEnv(SMCMujocoEnv):
         model.geom_size[self._patches] = sizes
         model.geom_rbound[self._patches] = np.linalg.norm(sizes, axis=1)  # the bounds MuJoCo's ray casting reads
         model.geom_aabb[self._patches] = np.column_stack((np.zeros((n, 3)), sizes))
-        model.geom_rgba[self._patches, :3] = rng.uniform(0.0, 1.0, size=(n, 3))
+        model.geom_rgba[self._patches, :3] = _not_target_red(rng.uniform(0.0, 1.0, size=(n, 3)))
         for geom in self._objects:
             scale = rng.uniform(0.7, 1.4)
             kind = model.geom_type[geom]
@@ -335,7 +344,7 @@ class GazeForwardModelEnv(SMCMujocoEnv):
                 size, half_height = np.array([0.18 * scale, 0.0, 0.0]), 0.18 * scale
             self._resize(geom, size)
             model.geom_pos[geom] = (rng.uniform(1.2, 2.7), rng.uniform(-2.0, 2.0), half_height)
-            model.geom_rgba[geom, :3] = rng.uniform(0.1, 0.9, size=3)
+            model.geom_rgba[geom, :3] = _not_target_red(rng.uniform(0.1, 0.9, size=(1, 3)))[0]
 
     def _resize(self, geom: int, size: Any) -> None:
         """Set a geom's size and the bounds MuJoCo's ray casting reads (rbound, aabb)."""
