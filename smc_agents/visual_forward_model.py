@@ -171,18 +171,17 @@ class VisualForwardModel:
         """Pixels of `image_b` whose change the model did not predict: bool (height, width).
 
         The first image is moved by the predicted flow (each pixel of the second image looks up
-        the first at its position minus the predicted displacement there, bilinearly); a pixel is
+        the first, bilinearly, where the flow says it came from: `smc_envs.vision.flow_sources`); a pixel is
         flagged where a colour channel differs from the second image by more than `threshold`
         (0-255), after a 3x3 opening that removes single-pixel edge noise. `flow` may pass a
         flow predicted earlier for the same command.
         """
         import cv2
 
+        from smc_envs.vision import flow_sources
+
         flow = self.predict_flow(command) if flow is None else flow
-        v, u = np.mgrid[0:self.height, 0:self.width].astype(np.float32)
-        source_u, source_v = u - flow[..., 0].astype(np.float32), v - flow[..., 1].astype(np.float32)
-        if self.angle_period is not None:
-            source_v = np.mod(source_v, self.angle_period)
+        source_u, source_v = flow_sources(flow, angle_period=self.angle_period)
         predicted = cv2.remap(np.asarray(image_a), source_u, source_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         difference = np.abs(predicted.astype(np.int16) - np.asarray(image_b).astype(np.int16))
         changed = (difference.max(axis=-1) if difference.ndim == 3 else difference) > threshold

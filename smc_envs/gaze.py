@@ -10,7 +10,7 @@ import numpy as np
 from gymnasium.utils import EzPickle
 
 from smc_envs.base import SMCMujocoEnv, safe_norm
-from smc_envs.vision import CameraHead, LogPolarRetina, PinholeCamera, camera_flow, observe_point, roll_camera
+from smc_envs.vision import CameraHead, LogPolarRetina, PinholeCamera, camera_flow, observe_point, roll_camera, transport_mask
 
 DEFAULT_CAMERA_CONFIG = {"distance": 2.8, "azimuth": 20.0, "elevation": -20.0, "lookat": np.array([1.0, 0.0, 1.0])}
 EYE = "eye"
@@ -131,8 +131,9 @@ class GazeForwardModelEnv(SMCMujocoEnv):
     `info["flow"]`, float32 `(height, width, 2)`, the displacement (du, dv) in pixels of the
     point each pixel of the previous image sees, caused by the gaze shift alone (from the
     previous image's metric depth and the two camera poses; the scene taken as static), and
-    `info["external_mask"]`, bool `(height, width)`, the pixels where the moving ball is in
-    the previous or the new image (changed by a motion of the world, not of the head). With
+    `info["external_mask"]`, bool `(height, width)`, the pixels of the new image that the
+    moving ball changed (a motion of the world, not of the head): where the ball is now, and
+    where it was in the previous image, carried into the new one by the gaze shift's flow. With
     `retina=True` both are in retinal coordinates (displacements in (d rho, d phi), the angle
     the short way round). After a reset the flow is 0 and the mask empty.
 
@@ -454,7 +455,8 @@ class GazeForwardModelEnv(SMCMujocoEnv):
         else:
             previous_depth, previous_pose, previous_mover = self._previous_view
             flow = camera_flow(previous_depth, self._eye, previous_pose, pose, self._retina)
-            mask = previous_mover | mover
+            # Changed by the ball: where it is now, and where it was, carried along by the camera's own flow.
+            mask = mover | transport_mask(previous_mover, flow, None if self._retina is None else self.height)
         self._previous_view = (depth, pose, mover)
         return {"flow": flow, "external_mask": mask}
 

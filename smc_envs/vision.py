@@ -313,6 +313,41 @@ def camera_flow(depth: np.ndarray, camera: PinholeCamera, before: CameraPose, af
     return flow.astype(np.float32)
 
 
+def flow_sources(flow: np.ndarray, iterations: int = 3, angle_period: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """For each pixel q of the next image, where it came from in the image the flow field belongs to.
+
+    Solves `s + flow(s) = q` by fixed-point steps `s <- q - flow(s)`, the flow read bilinearly at
+    `s` (OpenCV's remap), from `s = q - flow(q)`: exact to well under a pixel for the smooth flow
+    of a camera turn. Returns float32 maps (u, v), as `cv2.remap` takes them. With
+    `angle_period` (a retinal image's height) the row coordinate wraps round.
+    """
+    import cv2
+
+    height, width = flow.shape[:2]
+    v, u = np.mgrid[0:height, 0:width].astype(np.float32)
+    flow = np.ascontiguousarray(flow, dtype=np.float32)
+    source_u, source_v = u - flow[..., 0], v - flow[..., 1]
+    for _ in range(iterations):
+        if angle_period is not None:
+            source_v = np.mod(source_v, angle_period).astype(np.float32)
+        at_source = cv2.remap(flow, source_u, source_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        source_u, source_v = u - at_source[..., 0], v - at_source[..., 1]
+    if angle_period is not None:
+        source_v = np.mod(source_v, angle_period).astype(np.float32)
+    return source_u, source_v
+
+
+def transport_mask(mask: np.ndarray, flow: np.ndarray, angle_period: int | None = None) -> np.ndarray:
+    """A boolean mask of one image carried into the next by that image's flow field (nearest source pixel)."""
+    height, width = mask.shape
+    source_u, source_v = flow_sources(flow, angle_period=angle_period)
+    column, row = np.rint(source_u).astype(np.int64), np.rint(source_v).astype(np.int64)
+    inside = (column >= 0) & (column < width) & (row >= 0) & (row < height)
+    carried = np.zeros_like(mask, dtype=bool)
+    carried[inside] = mask[row[inside], column[inside]]
+    return carried
+
+
 @dataclass(frozen=True)
 class FlowSamples:
     """Feature matches between two images as forward-model samples.

@@ -280,3 +280,24 @@ def test_bad_reset_options_are_refused():
     with pytest.raises(ValueError, match="camera_fovy"):
         env.reset(seed=0, options={"camera_fovy": 500.0})
     env.close()
+
+
+def test_a_mask_carried_by_the_flow_lands_on_the_object():
+    """The target's pixels before a gaze shift, carried by the ground-truth flow, are its pixels after it."""
+    from smc_envs.vision import transport_mask
+
+    env = gaze(obs_mode="pixels", info_flow=True)
+    env.reset(seed=6)
+    unwrapped = env.unwrapped
+    renderer = unwrapped.observation_renderer
+
+    def target_pixels():
+        renderer.update(unwrapped.data)
+        return renderer.segmentation() == unwrapped._target_geom
+
+    before = target_pixels()
+    flow = env.step(np.array([0.9, 0.6]))[4]["flow"]
+    after, carried = target_pixels(), transport_mask(before, flow)
+    assert before.sum() >= 4 and (carried & after).sum() / (carried | after).sum() > 0.6
+    assert not (carried & before).any()  # it moved: about 12 pixels
+    env.close()
