@@ -67,7 +67,7 @@ def endpoint_error(model: VisualForwardModel, retina: bool) -> float:
     for seed, command in zip(EPE_SEEDS, commands):
         env.reset(seed=seed)
         truth = env.step(command)[4]["flow"]
-        error = np.linalg.norm(model._wrap(model.predict_flow(command) - truth), axis=-1)
+        error = np.linalg.norm(model.wrap(model.predict_flow(command) - truth), axis=-1)
         if retina:  # only the retinal pixels that see the plain image have a flow
             sources = env.unwrapped.retina.pixel_sources()
             error = error[(sources >= -0.5).all(axis=-1) & (sources[..., 0] <= 63.5) & (sources[..., 1] <= 63.5)]
@@ -109,7 +109,7 @@ def task(seed: int, retina: bool, shifts: int) -> dict:
 
     torch.set_num_threads(1)
     env = gym.make(GAZE, retina=retina, max_episode_steps=10**6)
-    model = VisualForwardModel(angle_period=64 if retina else None, seed=seed)
+    model = VisualForwardModel(retina=retina, seed=seed)
     rng = np.random.default_rng(seed)
     image, _ = env.reset(seed=100_000 + 1000 * seed)
     curve, start = [], time.perf_counter()

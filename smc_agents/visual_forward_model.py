@@ -21,8 +21,13 @@ What the model is used for, each a method:
 - `saccade(point)`: the gaze shift that brings an image point to the fovea (the image centre),
   by inverting the model with Gauss-Newton steps on its analytic input gradients: this solves
   `SMC/GazeForwardModelBandit-v0` from the image alone.
-Everything is in the images' own pixel coordinates, plain or retinal (with `angle_period`
-the angular axis of a retinal image, whose displacements are wrapped the short way round).
+Inputs and outputs are in the images' own pixel coordinates. With `retina=True` the images
+are retinal (log-polar, `smc_envs.vision.LogPolarRetina`, as `SMC/GazeForwardModel-v0` gives
+them with `retina=True`): the retina is a fixed, known warp, so the model maps each match back
+to plain coordinates, learns the motor part there, and maps its predictions through the warp
+(retinal displacements are then (d rho, d phi), the angle the short way round). Learning the
+retinal displacement directly fails near the fovea, where the warp stretches a few pixels over
+many columns: matches are rare there and the displacements huge.
 """
 
 from __future__ import annotations
@@ -49,14 +54,14 @@ class VisualForwardModel:
         outlier_pixels, outlier_sd: a sample whose error exceeds both (pixels, predictive
             standard deviations) where the model is confident is a mismatch and is dropped.
         adapt_threshold: the data manager's adapt rule (inf: off, see above).
-        angle_period: rows of a retinal image's full turn (its height), to wrap displacements; None for plain images.
+        retina: the images are retinal (log-polar about the image centre, OpenCV's warpPolar, the corners kept).
         seed: seeds the hyperparameter fits' restarts.
     """
 
     def __init__(self, width: int = 64, height: int = 64, command_dim: int = 2, max_points: int = 400, samples_per_shift: int = 20,
                  refit_every: int = 100,
                  outlier_pixels: float = 2.0, outlier_sd: float = 4.0, adapt_threshold: float = float("inf"),
-                 angle_period: int | None = None, seed: int = 0) -> None:
+                 retina: bool = False, seed: int = 0) -> None:
         if not (isinstance(width, (int, np.integer)) and width >= 2 and isinstance(height, (int, np.integer)) and height >= 2):
             raise ValueError(f"width and height must be integers >= 2, got {width!r} x {height!r}")
         if not (isinstance(command_dim, (int, np.integer)) and command_dim >= 1):
@@ -69,7 +74,9 @@ class VisualForwardModel:
             raise ValueError(f"samples_per_shift must be an integer >= 1, got {samples_per_shift!r}")
         self.samples_per_shift = int(samples_per_shift)
         self.outlier_pixels, self.outlier_sd = float(outlier_pixels), float(outlier_sd)
-        self.angle_period = None if angle_period is None else int(angle_period)
+        from smc_envs.vision import LogPolarRetina  # the camera tasks' retina (smc_envs <- smc_agents)
+
+        self.retina = LogPolarRetina(self.width, self.height) if retina else None
         self.seed = int(seed)
         self.gp = ExactGP(2 + self.command_dim, 2)
         self.data = IncrementalGPDataset(self.gp, max_points=max_points, adapt_threshold=adapt_threshold)
@@ -95,16 +102,20 @@ class VisualForwardModel:
         """
         from smc_envs.vision import match_flow_samples  # the data source lives with the envs (smc_envs <- smc_agents)
 
-        samples = match_flow_samples(image_a, image_b, command, **match_kwargs)
+        samples = match_flow_samples(image_a, image_b, command, retina=self.retina, **match_kwargs)
         keep = np.arange(len(samples.points))
         if len(keep) > self.samples_per_shift:
             keep = np.sort(self._rng.choice(len(keep), size=self.samples_per_shift, replace=False))
-        return self.add_samples(samples.inputs[keep], samples.displacements[keep])
+        points, moved = samples.points[keep], samples.points[keep] + samples.displacements[keep]
+        if self.retina is not None:  # learn in plain coordinates (see the module docstring)
+            points, moved = self.retina.from_retina(points), self.retina.from_retina(moved)
+        inputs = np.concatenate((points, samples.inputs[keep, 2:]), axis=1)
+        return self.add_samples(inputs, moved - points)
 
     def add_samples(self, inputs: np.ndarray, displacements: np.ndarray) -> int:
-        """Learn from samples `(u, v, command...) -> (du, dv)`; returns how many were accepted (not mismatches)."""
+        """Learn from samples `(u, v, command...) -> (du, dv)` in plain pixel coordinates; returns how many were accepted."""
         inputs = np.asarray(inputs, dtype=np.float64).reshape(-1, 2 + self.command_dim)
-        displacements = self._wrap(np.asarray(displacements, dtype=np.float64).reshape(-1, 2))
+        displacements = np.asarray(displacements, dtype=np.float64).reshape(-1, 2)
         accepted = 0
         for x, y in zip(inputs, displacements):
             if self._is_mismatch(x, y):
@@ -126,7 +137,7 @@ class VisualForwardModel:
         if not self._fitted:
             return False
         mean, var = self.gp.predict(x[None, :], include_noise=True)
-        error = np.abs(self._wrap(y - mean[0]))
+        error = np.abs(y - mean[0])
         return bool(np.any((error > self.outlier_pixels) & (error > self.outlier_sd * np.sqrt(var[0]))))
 
     def refit(self) -> None:
@@ -136,12 +147,9 @@ class VisualForwardModel:
         self._fitted = True
         self._since_fit = 0
 
-    def _wrap(self, displacements: np.ndarray) -> np.ndarray:
-        if self.angle_period is None:
-            return displacements
-        wrapped = np.array(displacements, dtype=np.float64, copy=True)
-        wrapped[..., 1] = np.mod(wrapped[..., 1] + self.angle_period / 2.0, self.angle_period) - self.angle_period / 2.0
-        return wrapped
+    def wrap(self, displacements: np.ndarray) -> np.ndarray:
+        """Displacements in the images' coordinates taken the short way round (retinal: the angle; plain: unchanged)."""
+        return displacements if self.retina is None else self.retina.wrap_angle(displacements)
 
     # ---- prediction ------------------------------------------------------------------------
     def _require_data(self) -> None:
@@ -156,15 +164,22 @@ class VisualForwardModel:
         return np.concatenate((points, np.broadcast_to(command, (len(points), self.command_dim))), axis=1)
 
     def predict(self, points: np.ndarray, command: Any) -> tuple[np.ndarray, np.ndarray]:
-        """Predicted displacement (N, 2) of image points (N, 2) for a gaze shift, and its variance (N, 2)."""
+        """Predicted displacement (N, 2) of plain-image points (N, 2) for a gaze shift, and its variance (N, 2)."""
         self._require_data()
         return self.gp.predict(self._inputs(points, command))
 
     def predict_flow(self, command: Any) -> np.ndarray:
-        """The predicted displacement of every pixel, (height, width, 2), for a gaze shift `command`."""
+        """The predicted displacement of every pixel of the image, (height, width, 2), for a gaze shift `command`.
+
+        Retinal with `retina=True`: each retinal pixel's plain source moved by the model, mapped back.
+        """
         v, u = np.mgrid[0:self.height, 0:self.width].astype(np.float64)
-        mean, _ = self.predict(np.stack((u.ravel(), v.ravel()), axis=1), command)
-        return mean.reshape(self.height, self.width, 2)
+        pixels = np.stack((u.ravel(), v.ravel()), axis=1)
+        points = pixels if self.retina is None else self.retina.from_retina(pixels)
+        mean, _ = self.predict(points, command)
+        if self.retina is None:
+            return mean.reshape(self.height, self.width, 2)
+        return self.wrap(self.retina.to_retina(points + mean) - pixels).reshape(self.height, self.width, 2)
 
     def external_motion(self, image_a: np.ndarray, image_b: np.ndarray, command: Any, threshold: float = 40.0,
                         flow: np.ndarray | None = None) -> np.ndarray:
@@ -181,7 +196,7 @@ class VisualForwardModel:
         from smc_envs.vision import flow_sources
 
         flow = self.predict_flow(command) if flow is None else flow
-        source_u, source_v = flow_sources(flow, angle_period=self.angle_period)
+        source_u, source_v = flow_sources(flow, angle_period=None if self.retina is None else self.height)
         predicted = cv2.remap(np.asarray(image_a), source_u, source_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         difference = np.abs(predicted.astype(np.int16) - np.asarray(image_b).astype(np.int16))
         changed = (difference.max(axis=-1) if difference.ndim == 3 else difference) > threshold
@@ -190,17 +205,20 @@ class VisualForwardModel:
         return opened.astype(bool) & inside  # pixels that came from outside the first image are unknown, not flagged
 
     def saccade(self, point: Any, bounds: tuple[float, float] = (-1.0, 1.0), iterations: int = 20) -> np.ndarray:
-        """The command that moves image point `point` (u, v) to the fovea, by damped Gauss-Newton on the model's mean.
+        """The command that moves image point `point` (u, v; retinal with `retina=True`) to the fovea.
 
-        Solves `point + f(point, c) = fovea` for `c` within `bounds`, from `c = 0`, with the
-        GP's analytic gradient of the mean with respect to the command.
+        Solves `p + f(p, c) = fovea` for `c` within `bounds` (p the plain position), from
+        `c = 0`, by damped Gauss-Newton steps with the GP's analytic gradient of the mean with
+        respect to the command.
         """
         self._require_data()
         point = np.asarray(point, dtype=np.float64).reshape(2)
+        if self.retina is not None:
+            point = self.retina.from_retina(point)
         command = np.zeros(self.command_dim)
         for _ in range(iterations):
             mean, gradient = self.gp.predict_mean_with_grad(self._inputs(point, command))
-            residual = self._wrap(point + mean[0] - self.fovea)
+            residual = point + mean[0] - self.fovea
             jacobian = gradient[0][:, 2:]  # d displacement / d command, (2, command_dim)
             step = np.linalg.solve(jacobian.T @ jacobian + 1e-6 * np.eye(self.command_dim), jacobian.T @ residual)
             command = np.clip(command - step, *bounds)
@@ -214,7 +232,7 @@ class VisualForwardModel:
         settings = {"width": self.width, "height": self.height, "command_dim": self.command_dim,
                     "max_points": self.data.max_points, "samples_per_shift": self.samples_per_shift, "refit_every": self.refit_every, "outlier_pixels": self.outlier_pixels,
                     "outlier_sd": self.outlier_sd, "adapt_threshold": self.data.adapt_threshold,
-                    "angle_period": self.angle_period, "seed": self.seed}
+                    "retina": self.retina is not None, "seed": self.seed}
         header = {"settings": settings, "counts": self.counts, "since_fit": self._since_fit, "fitted": self._fitted,
                   "rng": self._rng.bit_generator.state}
         arrays = {f"data_{key}": np.asarray(value) for key, value in self.data.state_dict(include_factors=True).items()}

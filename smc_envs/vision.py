@@ -365,7 +365,8 @@ class FlowSamples:
 
 
 def match_flow_samples(image_a: np.ndarray, image_b: np.ndarray, command: Any = (), detector: str = "orb",
-                       ratio: float = 0.8, ransac_threshold: float = 1.5, upscale: int = 4) -> FlowSamples:
+                       ratio: float = 0.8, ransac_threshold: float = 1.5, upscale: int = 4,
+                       retina: LogPolarRetina | None = None) -> FlowSamples:
     """Forward-model samples `(pixel position, command) -> displacement` from OpenCV feature matches.
 
     Keypoints of `detector` (`"orb"` or `"sift"`) are found in both images, upscaled `upscale`
@@ -374,7 +375,10 @@ def match_flow_samples(image_a: np.ndarray, image_b: np.ndarray, command: Any = 
     the nearest is closer than `ratio` times the second (Lowe's ratio test); the survivors are
     filtered by RANSAC on a homography (`ransac_threshold` pixels at the images' own size),
     which a camera that turns about (nearly) its optical centre obeys. Positions and
-    displacements are in the images' own pixel coordinates.
+    displacements are in the images' own pixel coordinates. For retinal images pass their
+    `retina`: the matches are mapped back to plain coordinates for the homography test (a turn
+    is no homography in log-polar coordinates), and the displacements' angular part is taken
+    the short way round.
     """
     import cv2
 
@@ -411,8 +415,10 @@ def match_flow_samples(image_a: np.ndarray, image_b: np.ndarray, command: Any = 
     start = (np.array([keys_a[m.queryIdx].pt for m in good]) - offset) / upscale
     end = (np.array([keys_b[m.trainIdx].pt for m in good]) - offset) / upscale
     if len(good) >= 4:
-        _, inliers = cv2.findHomography(start, end, cv2.RANSAC, ransac_threshold)
+        plain_start, plain_end = (start, end) if retina is None else (retina.from_retina(start), retina.from_retina(end))
+        _, inliers = cv2.findHomography(plain_start, plain_end, cv2.RANSAC, ransac_threshold)
         keep = inliers.ravel().astype(bool) if inliers is not None else np.zeros(len(good), dtype=bool)
         start, end = start[keep], end[keep]
+    displacements = end - start if retina is None else retina.wrap_angle(end - start)
     inputs = np.concatenate((start, np.broadcast_to(command, (len(start), command.size))), axis=1)
-    return FlowSamples(start, end - start, inputs, len(good))
+    return FlowSamples(start, displacements, inputs, len(good))

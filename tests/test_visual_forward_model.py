@@ -130,3 +130,32 @@ def test_bad_arguments():
         VisualForwardModel().predict_flow([0.0, 0.0])
     with pytest.raises(ValueError, match="command must have 2"):
         synthetic_model(60).predict([[1.0, 2.0]], [0.0])
+
+
+def test_retinal_model_learns_in_plain_coordinates_and_predicts_through_the_retina():
+    """With retina=True samples are stored in plain coordinates and flows come out retinal, through the known warp."""
+    from smc_envs.vision import LogPolarRetina
+
+    rng = np.random.default_rng(0)
+    points, commands = rng.uniform(0, 63, size=(300, 2)), rng.uniform(-1, 1, size=(300, 2))
+    model = VisualForwardModel(retina=True, seed=0)
+    model.add_samples(np.concatenate((points, commands), axis=1), linear_flow(points, commands))
+    retina, command = LogPolarRetina(64, 64), np.array([0.5, -0.2])
+    flow = model.predict_flow(command)
+    phi, rho = np.mgrid[0:64, 0:64].astype(float)
+    grid = np.stack((rho, phi), axis=-1)
+    sources = retina.from_retina(grid)
+    expected = retina.wrap_angle(retina.to_retina(sources + linear_flow(sources, command)) - grid)
+    outer = np.hypot(*(sources - 31.5).transpose(2, 0, 1)) > 8  # away from the fovea, where the warp magnifies errors
+    assert np.abs(flow - expected)[outer].mean() < 0.5 and np.abs(flow[..., 1]).max() <= 32
+
+    env = gym.make("SMC/GazeForwardModel-v0", retina=True, max_episode_steps=1000)  # and from retinal images
+    learner = VisualForwardModel(retina=True, seed=0)
+    image, _ = env.reset(seed=0)
+    for _ in range(5):
+        command = rng.uniform(-1, 1, size=2)
+        after, *_ = env.step(command)
+        learner.observe(image, after, command)
+        image = after
+    assert learner.n_points > 10 and np.abs(learner.gp.X[:, :2] - 31.5).max() < 50  # plain pixel positions
+    env.close()
