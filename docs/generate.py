@@ -162,6 +162,29 @@ AGENTS = {
     "gp_q": ("smc_agents.gp_q", "GPQ", ("bench-gp-q-learning",)),
 }
 AGENT_DIR = os.path.join(DOCS_DIR, "agents")
+# Learned models that are not SB3-style agents: key -> (module, class, benchmark markers, usage code).
+MODELS = {
+    "visual_forward_model": ("smc_agents.visual_forward_model", "VisualForwardModel", ("bench-visual-forward-model",), """\
+import gymnasium as gym
+import numpy as np
+import smc_envs
+from smc_agents import VisualForwardModel
+
+env = gym.make("SMC/GazeForwardModel-v0")      # 64x64 eye images, 10 gaze shifts an episode
+model = VisualForwardModel(seed=0)
+rng = np.random.default_rng(0)
+image, _ = env.reset(seed=0)
+for shift in range(10):                          # docs/benchmarks.md measures 200
+    command = rng.uniform(-1, 1, size=2)
+    after, *_ = env.step(command)
+    model.observe(image, after, command)         # ORB matches -> (pixel, command) -> displacement samples
+    image = after
+flow = model.predict_flow([0.5, -0.2])           # (64, 64, 2): where every pixel goes for this gaze shift
+command = model.saccade([40.0, 20.0])            # the gaze shift that brings pixel (40, 20) to the fovea
+model.save("gaze_model")                         # gaze_model.npz: arrays + JSON, no pickle
+model = VisualForwardModel.load("gaze_model")
+"""),
+}
 
 
 def benchmark_link(marker: str) -> str:
@@ -224,6 +247,24 @@ def agent_page(key: str) -> str:
     ])
 
 
+def model_page(key: str) -> str:
+    """The page of a learned model that is not an SB3-style agent: method, usage, parameters, measurements."""
+    import importlib
+
+    module_name, class_name, markers, usage = MODELS[key]
+    cls = getattr(importlib.import_module(module_name), class_name)
+    return "\n".join([
+        f"# {class_name}", "",
+        f"`from {module_name.rsplit('.', 1)[0]} import {class_name}`: a learned model, used through its methods (not an SB3-style agent).", "",
+        "## Method", inspect.cleandoc(importlib.import_module(module_name).__doc__), "",
+        "## Usage", "```python", usage.rstrip("\n"), "```", "",
+        "## Parameters", arguments_table(cls), "",
+        "## Measured",
+        "The measurements live in one place, [docs/benchmarks.md](../benchmarks.md), written by committed scripts:", "",
+        *(benchmark_link(marker) for marker in markers), "",
+    ])
+
+
 def agent_path(key: str) -> str:
     return os.path.join(AGENT_DIR, f"{key}.md")
 
@@ -234,6 +275,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     pages = [(page_path(name), env_page(name), name) for name in smc_envs.TASKS]
     pages += [(agent_path(key), agent_page(key), None) for key in AGENTS]
+    pages += [(agent_path(key), model_page(key), None) for key in MODELS]
     stale = []
     for path, text, task in pages:
         if args.check:

@@ -46,13 +46,15 @@ class VisualForwardModel:
     """GP forward model of self-induced image motion: (pixel position, motor command) -> displacement.
 
     Args:
-        width, height: image size in pixels (the fovea is the centre, ((width-1)/2, (height-1)/2)).
+        width: image width in pixels (the fovea is the image centre, ((width-1)/2, (height-1)/2)).
+        height: image height in pixels.
         command_dim: number of motor command values (2 for a pan-tilt gaze shift).
         max_points: the data manager's cap on stored samples.
         samples_per_shift: the most feature matches `observe` uses from one gaze shift.
         refit_every: refit the hyperparameters after this many accepted samples.
-        outlier_pixels, outlier_sd: a sample whose error exceeds both (pixels, predictive
-            standard deviations) where the model is confident is a mismatch and is dropped.
+        outlier_pixels: a sample whose error exceeds this many pixels and `outlier_sd` predictive
+            standard deviations, once the model is fitted, is a mismatch and is dropped.
+        outlier_sd: the standard-deviation part of that test.
         adapt_threshold: the data manager's adapt rule (inf: off, see above).
         retina: the images are retinal (log-polar about the image centre, OpenCV's warpPolar, the corners kept).
         seed: seeds the hyperparameter fits' restarts.

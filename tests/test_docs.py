@@ -81,3 +81,12 @@ def test_python_block_runs(path, index, code, tmp_path, monkeypatch, capsys):
     """Run the block as a script would, in a scratch folder (blocks may write files)."""
     monkeypatch.chdir(tmp_path)
     exec(compile(code, f"{path}[block {index}]", "exec"), {"__name__": "__main__"})
+
+
+def test_model_pages_are_current():
+    generator = load_generator()
+    for key in generator.MODELS:
+        path = generator.agent_path(key)
+        assert os.path.exists(path), f"{path} missing: run python docs/generate.py"
+        with open(path) as handle:
+            assert handle.read() == generator.model_page(key), f"{path} is stale: run python docs/generate.py"
