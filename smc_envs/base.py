@@ -621,9 +621,22 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
         Takes state observations (the `"state"` part in dict mode) of shape (..., state_dim)
         and actions of shape (..., action_dim); returns shape (...). Actions are clipped
         to [-1, 1] as `step` does. The gradient is finite everywhere (the goal included).
+        With `obs_mode="features"`, a task whose features carry everything its reward reads
+        (`features_reward_terms`, HandEyeReach) takes feature observations instead, so a
+        model-based agent can learn and plan on the features alone.
         """
         import torch  # here, not at module level: `import smc_envs` stays light
 
         obs, action, next_obs = (torch.as_tensor(x, dtype=torch.float64) for x in (obs, action, next_obs))
-        terms = self.dense_reward_terms(obs, action.clip(-1.0, 1.0), next_obs)
+        reward_terms = self.features_reward_terms if self.obs_mode == "features" and self.has_features_cost else self.dense_reward_terms
+        terms = reward_terms(obs, action.clip(-1.0, 1.0), next_obs)
         return -sum(terms.values())
+
+    @property
+    def has_features_cost(self) -> bool:
+        """Whether `task_cost` can take feature observations (the task defines `features_reward_terms`)."""
+        return type(self).features_reward_terms is not SMCMujocoEnv.features_reward_terms
+
+    def features_reward_terms(self, obs: Any, action: Any, next_obs: Any) -> dict[str, Any]:
+        """The dense reward terms from feature observations, for tasks whose features carry what the reward reads."""
+        raise NotImplementedError

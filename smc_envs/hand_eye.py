@@ -59,7 +59,9 @@ class HandEyeReachEnv(SMCMujocoEnv):
     `obs_mode="features"` (default): `Box(-inf, inf, (12,), float64)`: the marker's and the
     target's image coordinates in the head camera (`u`, `v` in pixels, column and row from the
     top-left pixel's centre, each followed by a flag that is 1 when the point is in view and
-    not occluded), the 4 arm joint angles and the 2 head angles (rad).
+    not occluded), the 4 arm joint angles and the 2 head angles (rad). The features carry all
+    the reward reads, so with `obs_mode="features"` `env.unwrapped.task_cost` takes feature
+    observations: a model-based agent can learn and plan on the features alone.
     `obs_mode="pixels"`: the head camera image, `Box(0, 255, (height, width, 3), uint8)` (64x64
     by default, any size). `obs_mode="state"`: `Box(-inf, inf, (16,), float64)`, below.
     `obs_mode="dict"`: `"state"`, `"pixels"` and `"features"` together.
@@ -307,10 +309,15 @@ class HandEyeReachEnv(SMCMujocoEnv):
                                self._project(hand), self._project(target)))
 
     def _features_obs(self) -> np.ndarray:
-        hand_uv, hand_seen = observe_point(self._eye, self.model, self.data, self.data.geom_xpos[self._marker_geom], self._marker_geom)
-        target_uv, target_seen = observe_point(self._eye, self.model, self.data, self.data.mocap_pos[self._target_mocap], self._target_geom)
-        return np.concatenate((hand_uv, [float(hand_seen)], target_uv, [float(target_seen)],
+        """Marker and target pixels (the state's: so the features' cost is the reward exactly), their flags, the joints."""
+        hand, target = self.data.geom_xpos[self._marker_geom], self.data.mocap_pos[self._target_mocap]
+        hand_seen = observe_point(self._eye, self.model, self.data, hand, self._marker_geom)[1]
+        target_seen = observe_point(self._eye, self.model, self.data, target, self._target_geom)[1]
+        return np.concatenate((self._project(hand), [float(hand_seen)], self._project(target), [float(target_seen)],
                                self.data.qpos[self._arm_qpos], self.data.qpos[self._head.qpos]))
+
+    def features_reward_terms(self, obs: Any, action: Any, next_obs: Any) -> dict[str, Any]:
+        return {"dist": -self.reward_dist_weight * safe_norm(next_obs[..., 0:2] - next_obs[..., 3:5])}
 
     def _features_obs_shape(self) -> tuple[int, ...]:
         return (12,)

@@ -101,3 +101,24 @@ def test_target_option_and_bad_input():
         gym.make(REACH, max_step=0.0)
     with pytest.raises(ValueError, match="obs_mode"):
         gym.make(REACH, obs_mode="goal")
+
+
+def test_task_cost_on_features_is_minus_the_reward():
+    import torch
+
+    env = gym.make(REACH)  # features, the default
+    env.action_space.seed(0)
+    obs, _ = env.reset(seed=0)
+    rows, rewards = [], []
+    for _ in range(30):
+        action = env.action_space.sample()
+        next_obs, reward, *_ = env.step(action)
+        rows.append((obs, action, next_obs))
+        rewards.append(reward)
+        obs = next_obs
+    batch = [torch.tensor(np.array(column), dtype=torch.float64, requires_grad=True) for column in zip(*rows)]
+    cost = env.unwrapped.task_cost(*batch)
+    np.testing.assert_allclose(cost.detach().numpy(), -np.array(rewards), rtol=1e-12, atol=1e-12)
+    cost.sum().backward()
+    assert torch.isfinite(batch[2].grad).all() and batch[2].grad.abs().sum() > 0
+    assert env.unwrapped.has_features_cost and not gym.make("SMC/GazeForwardModel-v0").unwrapped.has_features_cost
