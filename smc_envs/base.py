@@ -627,8 +627,11 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
         """
         import torch  # here, not at module level: `import smc_envs` stays light
 
+        if self.obs_mode == "features" and not self.has_features_cost:
+            raise ValueError(f"task_cost takes state observations, and {type(self).__name__}'s features do not carry its reward; "
+                             "make the env with obs_mode='state' or 'dict' to plan on its state")
         obs, action, next_obs = (torch.as_tensor(x, dtype=torch.float64) for x in (obs, action, next_obs))
-        reward_terms = self.features_reward_terms if self.obs_mode == "features" and self.has_features_cost else self.dense_reward_terms
+        reward_terms = self.features_reward_terms if self.obs_mode == "features" else self.dense_reward_terms
         terms = reward_terms(obs, action.clip(-1.0, 1.0), next_obs)
         return -sum(terms.values())
 

@@ -121,4 +121,7 @@ def test_task_cost_on_features_is_minus_the_reward():
     np.testing.assert_allclose(cost.detach().numpy(), -np.array(rewards), rtol=1e-12, atol=1e-12)
     cost.sum().backward()
     assert torch.isfinite(batch[2].grad).all() and batch[2].grad.abs().sum() > 0
-    assert env.unwrapped.has_features_cost and not gym.make("SMC/GazeForwardModel-v0").unwrapped.has_features_cost
+    assert env.unwrapped.has_features_cost
+    gaze = gym.make("SMC/GazeForwardModel-v0", obs_mode="features").unwrapped  # its features do not carry its reward
+    with pytest.raises(ValueError, match="obs_mode='state'"):
+        gaze.task_cost(np.zeros(5), np.zeros(2), np.zeros(5))

@@ -66,3 +66,24 @@ SMC/BallBalanceBandit-v0:
   learning_rate: lin_0.000442
   policy_kwargs: {log_std_init: -1.8795490567414603, net_arch: {pi: [256, 256], vf: [256, 256]}, ortho_init: false}
   vf_coef: 0.6561574163343038
+
+# The camera tasks (added 2026-12-17): the defaults, not tuned yet. GazeForwardModel's default
+# observation is its image, which an MlpPolicy cannot take: its entries observe the features
+# (the target's pixel position and visibility, the head angles). HandEyeReach observes
+# features by default.
+SMC/GazeForwardModel-v0:
+  <<: *a2c-default
+  n_timesteps: !!float 2e4
+  env_kwargs: {obs_mode: features}
+
+SMC/HandEyeReach-v0:
+  <<: *a2c-default
+  n_timesteps: !!float 5e4
+
+SMC/GazeForwardModelBandit-v0:
+  <<: *a2c-bandit
+  n_timesteps: !!float 5e3
+  env_kwargs: {obs_mode: features}
+
+SMC/HandEyeReachBandit-v0:
+  <<: *a2c-bandit

@@ -23,3 +23,13 @@ SMC/BallBalance-v0:
   exploration_scale: 0.3
   exploration_steps: 200
   smoothness: 1.0
+
+# The camera tasks (added 2026-12-17), default GPMPC settings. GazeForwardModel plans on its
+# state (head angles, the target in the eye's frame): its features carry no cost. HandEyeReach
+# plans on its features (task_cost takes them): how the hand moves in the image.
+SMC/GazeForwardModel-v0:
+  n_timesteps: 500
+  env_kwargs: {obs_mode: state}
+
+SMC/HandEyeReach-v0:
+  n_timesteps: 1000

@@ -66,3 +66,24 @@ SMC/BallBalanceBandit-v0:
   n_epochs: 20
   n_steps: 512
   policy_kwargs: {activation_fn: nn.Tanh, log_std_init: -0.8667970915868497, net_arch: {pi: [256, 256], vf: [256, 256]}, ortho_init: false}
+
+# The camera tasks (added 2026-12-17): the defaults, not tuned yet. GazeForwardModel's default
+# observation is its image, which an MlpPolicy cannot take: its entries observe the features
+# (the target's pixel position and visibility, the head angles). HandEyeReach observes
+# features by default.
+SMC/GazeForwardModel-v0:
+  <<: *ppo-default
+  n_timesteps: !!float 2e4
+  env_kwargs: {obs_mode: features}
+
+SMC/HandEyeReach-v0:
+  <<: *ppo-default
+  n_timesteps: !!float 5e4
+
+SMC/GazeForwardModelBandit-v0:
+  <<: *ppo-bandit
+  n_timesteps: !!float 5e3
+  env_kwargs: {obs_mode: features}
+
+SMC/HandEyeReachBandit-v0:
+  <<: *ppo-bandit

@@ -62,3 +62,24 @@ SMC/BallBalanceBandit-v0:
   learning_starts: 200
   tau: 0.05
   train_freq: 1
+
+# The camera tasks (added 2026-12-17): the defaults, not tuned yet. GazeForwardModel's default
+# observation is its image, which an MlpPolicy cannot take: its entries observe the features
+# (the target's pixel position and visibility, the head angles). HandEyeReach observes
+# features by default.
+SMC/GazeForwardModel-v0:
+  <<: *sac-default
+  n_timesteps: !!float 2e4
+  env_kwargs: {obs_mode: features}
+
+SMC/HandEyeReach-v0:
+  <<: *sac-default
+  n_timesteps: !!float 5e4
+
+SMC/GazeForwardModelBandit-v0:
+  <<: *sac-bandit
+  n_timesteps: !!float 5e3
+  env_kwargs: {obs_mode: features}
+
+SMC/HandEyeReachBandit-v0:
+  <<: *sac-bandit

@@ -61,3 +61,24 @@ SMC/ArmDynamicsBandit-v0: &td3-bandit
 # the best trial's settings are those of the ArmDynamicsBandit entry (scripts/tune_baselines.sh reproduces the search).
 SMC/BallBalanceBandit-v0:
   <<: *td3-bandit
+
+# The camera tasks (added 2026-12-17): the defaults, not tuned yet. GazeForwardModel's default
+# observation is its image, which an MlpPolicy cannot take: its entries observe the features
+# (the target's pixel position and visibility, the head angles). HandEyeReach observes
+# features by default.
+SMC/GazeForwardModel-v0:
+  <<: *td3-default
+  n_timesteps: !!float 2e4
+  env_kwargs: {obs_mode: features}
+
+SMC/HandEyeReach-v0:
+  <<: *td3-default
+  n_timesteps: !!float 5e4
+
+SMC/GazeForwardModelBandit-v0:
+  <<: *td3-bandit
+  n_timesteps: !!float 5e3
+  env_kwargs: {obs_mode: features}
+
+SMC/HandEyeReachBandit-v0:
+  <<: *td3-bandit
