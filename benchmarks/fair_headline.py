@@ -307,8 +307,8 @@ def env_section(env_id: str, setup: Setup, choices: dict[str, dict[str, Any]], r
         if ours_reached < len(ours):
             caveat += f" {len(ours) - ours_reached} GP-MPC seeds did not reach 80% and count at GP-MPC's budget."
         if ours_reached == len(ours) and np.all(ours == setup.eval_freq):
-            caveat += (f" Every GP-MPC seed reached 80% at the first checkpoint after step 0, so GP-MPC's steps are an upper "
-                       f"bound and so is the ratio's denominator: a finer grid could only raise the ratio.")
+            caveat += (" Every GP-MPC seed reached 80% at the first checkpoint after step 0, so GP-MPC's steps are an upper "
+                       "bound and so is the ratio's denominator: a finer grid could only raise the ratio.")
         lines.append(f"**GP-MPC needs {ratio:.1f}x fewer environment steps than the best baseline ({best}) to reach 80% "
                      f"success** (95% CI [{lo:.1f}, {hi:.1f}]; {theirs.mean():,.0f} against {ours.mean():,.0f} steps, "
                      f"mean over {len(ours)} seeds).{caveat}")
