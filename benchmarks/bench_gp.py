@@ -50,6 +50,14 @@ def best_time(function, repeats: int) -> float:
     return float(np.median(times))
 
 
+def machine_speed_ms() -> float:
+    """Median time of a float64 500x500 Cholesky (numpy's BLAS): a yardstick for comparing runs on different machines or days."""
+    rng = np.random.default_rng(0)
+    a = rng.normal(size=(500, 500))
+    spd = a @ a.T + 500 * np.eye(500)
+    return 1e3 * best_time(lambda: np.linalg.cholesky(spd), 50)
+
+
 def data(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     rng = np.random.default_rng(seed)
     X = rng.uniform(-1, 1, (n, INPUTS))
@@ -192,6 +200,8 @@ def peak_memory(cap: int, extra: int) -> tuple[float, int, int]:
 
 def run(repeats: int) -> str:
     torch.set_num_threads(1)
+    load = os.getloadavg()[0]  # before this run's own work: whether something else was using the cores
+    yardstick = machine_speed_ms()
     rows = []
     for n in (100, 300, 1000):
         latency, append, refactor = ours(n, repeats)
@@ -213,7 +223,9 @@ def run(repeats: int) -> str:
         f"Measured {datetime.date.today().isoformat()} by `python benchmarks/bench_gp.py` on {machine}. "
         f"One query's predictive mean, variance and their input gradients, d = {INPUTS}, D = {OUTPUTS} outputs, float64, "
         "median of repeated calls. GPyTorch: exact GP per output, input gradients by autograd. scikit-learn: mean + std "
-        "only (it has no input gradients), for scale. Goal: ours at least 5x faster than GPyTorch at every N.",
+        "only (it has no input gradients), for scale. Goal: ours at least 5x faster than GPyTorch at every N. "
+        f"Machine yardstick: a float64 500x500 Cholesky took {yardstick:.2f} ms; 1-minute load average at the start {load:.1f}. "
+        "Timings scale with the yardstick from run to run: compare ratios, or runs with similar yardsticks.",
         "",
         "| N | ours ms | GPyTorch ms | GPyTorch / ours | scikit-learn ms (no grad) | rank-1 append ms | full refactor ms | refactor / append |",
         "|---:|---:|---:|---:|---:|---:|---:|---:|",

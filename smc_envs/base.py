@@ -131,6 +131,10 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
     bandit_horizon: ClassVar[int | None] = None  # the bandit's trajectory length, where not the episode's (one saccade)
     # For obs_mode="goal": the observation_structure parts that are the achieved and the desired goal.
     goal_parts: ClassVar[tuple[str, str] | None] = None
+    # Parts that carry the desired goal in another form (the target's world position beside its
+    # pixel): left out of the goal observation's "observation", so that a relabelled goal is not
+    # contradicted by what the policy sees.
+    goal_hidden_parts: ClassVar[tuple[str, ...]] = ()
 
     def __init__(
         self,
@@ -352,11 +356,12 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
         raise NotImplementedError
 
     def _goal_obs(self, state: np.ndarray) -> dict[str, np.ndarray]:
-        """The GoalEnv observation: the state without the desired goal, the achieved and the desired goal."""
+        """The GoalEnv observation: the state without the desired goal (and `goal_hidden_parts`), the achieved and the desired goal."""
         slices = self.observation_slices
         achieved, desired = (slices[name] for name in self.goal_parts)
         rest = np.ones(self.state_dim, dtype=bool)
-        rest[desired] = False
+        for name in (self.goal_parts[1], *self.goal_hidden_parts):
+            rest[slices[name]] = False
         return {"observation": state[rest], "achieved_goal": state[achieved].copy(), "desired_goal": state[desired].copy()}
 
     @property

@@ -64,7 +64,12 @@ class HandEyeReachEnv(SMCMujocoEnv):
     observations: a model-based agent can learn and plan on the features alone.
     `obs_mode="pixels"`: the head camera image, `Box(0, 255, (height, width, 3), uint8)` (64x64
     by default, any size). `obs_mode="state"`: `Box(-inf, inf, (16,), float64)`, below.
-    `obs_mode="dict"`: `"state"`, `"pixels"` and `"features"` together.
+    `obs_mode="dict"`: `"state"`, `"pixels"` and `"features"` together. `obs_mode="goal"`: a
+    gymnasium-robotics `GoalEnv`-style `Dict` for goal relabelling (SB3's `HerReplayBuffer`):
+    `"achieved_goal"` the marker's image coordinates `(2,)`, `"desired_goal"` the target's
+    `(2,)`, `"observation"` the state without the target (joint and head angles, the marker's
+    world position and pixel: `(11,)`); the target's world position is left out, as it would give
+    the desired goal away. With `head_control=True` the desired goal moves when the head does.
 
     | Num | State observation | Unit |
     |-----|-------------------|------|
@@ -92,7 +97,11 @@ class HandEyeReachEnv(SMCMujocoEnv):
     as `reward_dist`. `reward_mode="terminal"` gives `-task_error` on the last step of the
     episode and 0 before; `reward_mode="qualitative"` gives the category on the last step. The
     last step is the episode's length however it is set (`max_episode_steps` of
-    `gymnasium.make`, `episode_steps`, or the registered 50).
+    `gymnasium.make`, `episode_steps`, or the registered 50). With `obs_mode="goal"` (which
+    needs `reward_mode="dense"`) the reward is the same distance, from the goals alone:
+    `env.unwrapped.compute_reward(achieved_goal, desired_goal, info)` computes it, vectorised
+    over batches of goals; `compute_terminated` is `info["sim_unstable"]`, `compute_truncated`
+    is False.
 
     `task_error` is the image-plane distance in pixels; `info["distance_3d"]` the distance
     between marker and target centres in metres; `info["hand_visible"]` and
@@ -127,10 +136,12 @@ class HandEyeReachEnv(SMCMujocoEnv):
 
     ## Arguments
     ## Version History
-    - v0: first version.
+    - v0: first version; `obs_mode="goal"` added (2026-12-17, same id: nothing else changed).
     """
 
-    obs_modes = ("features", "pixels", "state", "dict")
+    obs_modes = ("features", "pixels", "state", "dict", "goal")
+    goal_parts = ("hand_pixel", "target_pixel")  # achieved goal: the marker's pixel; desired goal: the target's
+    goal_hidden_parts = ("target",)  # the target's world position would give the desired goal away
     default_episode_steps = 50
     success_hold_steps = 3
     perturbations = {
@@ -168,7 +179,7 @@ class HandEyeReachEnv(SMCMujocoEnv):
         Args:
             xml_file: MJCF model; a bare name is looked up in `smc_envs/assets/`.
             frame_skip: MuJoCo steps (0.005 s each) per control step.
-            obs_mode: `"features"`, `"pixels"`, `"state"` or `"dict"`.
+            obs_mode: `"features"`, `"pixels"`, `"state"`, `"dict"` or `"goal"` (a `GoalEnv`-style dict).
             reward_mode: `"dense"`, `"terminal"` or `"qualitative"`.
             episode_steps: control steps per episode, where the terminal reward comes (None: the
                 `max_episode_steps` of the `TimeLimit` from `gymnasium.make`, else 50; an explicit
@@ -323,7 +334,10 @@ class HandEyeReachEnv(SMCMujocoEnv):
         return (12,)
 
     def dense_reward_terms(self, obs: Any, action: Any, next_obs: Any) -> dict[str, Any]:
-        return {"dist": -self.reward_dist_weight * safe_norm(next_obs[..., 12:14] - next_obs[..., 14:16])}
+        return self.goal_reward_terms(next_obs[..., 12:14], next_obs[..., 14:16])
+
+    def goal_reward_terms(self, achieved_goal: Any, desired_goal: Any) -> dict[str, Any]:
+        return {"dist": -self.reward_dist_weight * safe_norm(achieved_goal - desired_goal)}
 
     def _task_error(self, state: np.ndarray) -> float:
         offset = state[12:14] - state[14:16]

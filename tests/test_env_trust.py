@@ -222,8 +222,11 @@ def test_mujoco_warnings_become_python_warnings_and_no_log_file(tmp_path, monkey
 
 # ---- the goal-conditioned interface -------------------------------------------------------------------
 
-def goal_env(**kwargs) -> gym.Env:
-    return gym.make("SMC/ArmDynamics-v0", obs_mode="goal", **kwargs)
+GOAL_TASKS = ["SMC/ArmDynamics-v0", "SMC/HandEyeReach-v0"]
+
+
+def goal_env(env_id: str = "SMC/ArmDynamics-v0", **kwargs) -> gym.Env:
+    return gym.make(env_id, obs_mode="goal", **kwargs)
 
 
 def test_goal_observation_splits_the_state():
@@ -236,8 +239,20 @@ def test_goal_observation_splits_the_state():
     assert env.observation_space["observation"].shape == (8,) and env.observation_space.contains(obs)
 
 
-def test_goal_env_passes_both_checkers():
-    env = goal_env().unwrapped
+def test_hand_eye_goal_observation_hides_the_target():
+    """The goals are the marker's and the target's pixels; the target's world position is not in "observation"."""
+    env, state_env = goal_env("SMC/HandEyeReach-v0"), gym.make("SMC/HandEyeReach-v0", obs_mode="state")
+    obs, _ = env.reset(seed=4)
+    state, _ = state_env.reset(seed=4)
+    np.testing.assert_array_equal(obs["achieved_goal"], state[12:14])
+    np.testing.assert_array_equal(obs["desired_goal"], state[14:16])
+    np.testing.assert_array_equal(obs["observation"], np.concatenate((state[0:9], state[12:14])))
+    assert env.observation_space["observation"].shape == (11,) and env.observation_space.contains(obs)
+
+
+@pytest.mark.parametrize("env_id", GOAL_TASKS)
+def test_goal_env_passes_both_checkers(env_id):
+    env = goal_env(env_id).unwrapped
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         gym_check_env(env, skip_render_check=True)
@@ -245,8 +260,9 @@ def test_goal_env_passes_both_checkers():
     assert untolerated(caught) == []
 
 
-def test_compute_reward_is_vectorised_and_matches_the_step_reward():
-    env = goal_env()
+@pytest.mark.parametrize("env_id", GOAL_TASKS)
+def test_compute_reward_is_vectorised_and_matches_the_step_reward(env_id):
+    env = goal_env(env_id)
     unwrapped = env.unwrapped
     env.action_space.seed(0)
     env.reset(seed=0)
@@ -264,16 +280,17 @@ def test_compute_reward_is_vectorised_and_matches_the_step_reward():
     relabelled = unwrapped.compute_reward(np.array(achieved), np.array(achieved), empty_infos)
     assert np.all(relabelled == 0.0)  # the achieved goal as the desired one: no distance left
     assert unwrapped.compute_terminated(np.array(achieved), np.array(desired), np.array(infos)).shape == (30,)
-    assert not hasattr(gym.make("SMC/ArmDynamics-v0").unwrapped, "compute_reward")  # other modes are not goal envs
+    assert not hasattr(gym.make(env_id).unwrapped, "compute_reward")  # other modes are not goal envs
     with pytest.raises(ValueError, match="obs_mode='goal' needs reward_mode='dense'"):
-        goal_env(reward_mode="terminal")
+        goal_env(env_id, reward_mode="terminal")
 
 
-def test_sac_with_her_runs_on_the_goal_env():
+@pytest.mark.parametrize("env_id", GOAL_TASKS)
+def test_sac_with_her_runs_on_the_goal_env(env_id):
     from stable_baselines3 import SAC, HerReplayBuffer
 
     torch.manual_seed(0)
-    env = goal_env()
+    env = goal_env(env_id)
     model = SAC("MultiInputPolicy", env, replay_buffer_class=HerReplayBuffer,
                 replay_buffer_kwargs={"n_sampled_goal": 4, "goal_selection_strategy": "future"},
                 learning_starts=100, batch_size=32, train_freq=4, policy_kwargs={"net_arch": [16, 16]}, seed=0, device="cpu")
@@ -289,5 +306,6 @@ def test_sac_with_her_runs_on_the_goal_env():
 
 def test_goal_mode_is_offered_only_by_goal_reaching_tasks():
     assert "goal" in smc_envs.ArmDynamicsEnv.obs_modes and smc_envs.ArmDynamicsEnv.goal_parts == ("qpos", "target")
+    assert smc_envs.HandEyeReachEnv.goal_parts == ("hand_pixel", "target_pixel")
     with pytest.raises(ValueError, match="accepted values"):
         gym.make("SMC/BallBalance-v0", obs_mode="goal")

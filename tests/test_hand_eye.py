@@ -100,7 +100,7 @@ def test_target_option_and_bad_input():
     with pytest.raises(ValueError, match="max_step"):
         gym.make(REACH, max_step=0.0)
     with pytest.raises(ValueError, match="obs_mode"):
-        gym.make(REACH, obs_mode="goal")
+        gym.make(REACH, obs_mode="rgb")
 
 
 def test_task_cost_on_features_is_minus_the_reward():

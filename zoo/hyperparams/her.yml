@@ -32,3 +32,10 @@ SMC/ArmDynamics-v0:
   learning_starts: 200
   train_freq: 4
   gradient_steps: 4
+
+# HandEyeReach (added 2026-12-17): the marker's pixel is the achieved goal, the target's the
+# desired one; 50-step episodes, so learning_starts is two of them. Defaults, not tuned.
+SMC/HandEyeReach-v0:
+  <<: *her-default
+  env_kwargs: {obs_mode: goal}
+  learning_starts: 100
