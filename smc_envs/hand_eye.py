@@ -10,7 +10,7 @@ import numpy as np
 from gymnasium.utils import EzPickle
 
 from smc_envs.base import SMCMujocoEnv, safe_norm
-from smc_envs.vision import CameraHead, PinholeCamera, observe_point, roll_camera
+from smc_envs.vision import CameraHead, PinholeCamera, observe_point, occluded, roll_camera
 
 DEFAULT_CAMERA_CONFIG = {"distance": 2.5, "azimuth": 150.0, "elevation": -20.0, "lookat": np.array([0.35, 0.1, 0.9])}
 ARM_JOINTS = ("shoulder_pan", "shoulder_lift", "upper_arm_roll", "elbow_flex")
@@ -247,6 +247,7 @@ class HandEyeReachEnv(SMCMujocoEnv):
         self._target_mocap = model.body_mocapid[model.body("target").id]
         self._arm_command = HOME.copy()
         self._motor_gain = 1.0
+        self._points: tuple[np.ndarray, np.ndarray] | None = None  # _image_points' cache, cleared whenever the scene changes
 
     def reset_model(self) -> None:
         rng = self.np_random
@@ -291,6 +292,7 @@ class HandEyeReachEnv(SMCMujocoEnv):
         self.model.geom_size[self._stand_geom, 1] = half
         self.model.geom_pos[self._stand_geom] = (0.0, 0.0, -half)
         self.model.geom_rbound[self._stand_geom] = math.hypot(half, self.model.geom_size[self._stand_geom, 0])
+        self._points = None
 
     def _apply_reset_option(self, name: str, value: Any) -> None:
         point = np.asarray(value, dtype=np.float64)
@@ -306,25 +308,43 @@ class HandEyeReachEnv(SMCMujocoEnv):
             self._head.shift(self.data, self.max_head_step * action[4:6])
         self.do_simulation(self.data.ctrl.copy(), self.frame_skip)
         mujoco.mj_forward(self.model, self.data)  # poses at the step's end, for the images and the projections
+        self._points = None
 
-    def _project(self, point: np.ndarray) -> np.ndarray:
-        pose = self._eye.pose(self.data)
-        local = self._eye.to_camera(point, pose)
-        depth = max(-local[2], MIN_DEPTH)
-        focal = self._eye.focal
-        return np.array([self._eye.cx + focal * local[0] / depth, self._eye.cy - focal * local[1] / depth])
+    def _image_points(self) -> tuple[np.ndarray, np.ndarray]:
+        """The marker's and the target's image coordinates (2, 2) and whether each is seen (2,): in view and not occluded.
+
+        Computed once per scene change (a step, a reset, a perturbation) with one camera pose: the
+        state, the features and `info` all read them. Points nearer than MIN_DEPTH to the camera
+        plane project as if that far (finite pixels); whether they are in view uses their true depth.
+        """
+        if self._points is None:
+            eye, data = self._eye, self.data
+            pose = eye.pose(data)
+            points = np.stack((data.geom_xpos[self._marker_geom], data.mocap_pos[self._target_mocap]))
+            local = np.stack([eye.to_camera(point, pose) for point in points])  # one at a time: the same bits as a single point's
+            depth = -local[:, 2]
+            clamped = np.maximum(depth, MIN_DEPTH)
+            focal = eye.focal
+            uv = np.stack((eye.cx + focal * local[:, 0] / clamped, eye.cy - focal * local[:, 1] / clamped), axis=-1)
+            seen = np.zeros(2, dtype=bool)
+            for index, geom in enumerate((self._marker_geom, self._target_geom)):
+                if depth[index] > 0:
+                    true_uv = uv[index] if depth[index] >= MIN_DEPTH else np.array(
+                        [eye.cx + focal * local[index, 0] / depth[index], eye.cy - focal * local[index, 1] / depth[index]])
+                    seen[index] = bool(eye.in_view(true_uv, depth[index])) and not occluded(
+                        self.model, data, pose.position, points[index], geom)
+            self._points = (uv, seen)
+        return self._points
 
     def _state_obs(self) -> np.ndarray:
         hand, target = self.data.geom_xpos[self._marker_geom], self.data.mocap_pos[self._target_mocap]
-        return np.concatenate((self.data.qpos[self._arm_qpos], self.data.qpos[self._head.qpos], hand, target,
-                               self._project(hand), self._project(target)))
+        uv, _ = self._image_points()
+        return np.concatenate((self.data.qpos[self._arm_qpos], self.data.qpos[self._head.qpos], hand, target, uv.ravel()))
 
     def _features_obs(self) -> np.ndarray:
         """Marker and target pixels (the state's: so the features' cost is the reward exactly), their flags, the joints."""
-        hand, target = self.data.geom_xpos[self._marker_geom], self.data.mocap_pos[self._target_mocap]
-        hand_seen = observe_point(self._eye, self.model, self.data, hand, self._marker_geom)[1]
-        target_seen = observe_point(self._eye, self.model, self.data, target, self._target_geom)[1]
-        return np.concatenate((self._project(hand), [float(hand_seen)], self._project(target), [float(target_seen)],
+        uv, seen = self._image_points()
+        return np.concatenate((uv[0], [float(seen[0])], uv[1], [float(seen[1])],
                                self.data.qpos[self._arm_qpos], self.data.qpos[self._head.qpos]))
 
     def features_reward_terms(self, obs: Any, action: Any, next_obs: Any) -> dict[str, Any]:
@@ -348,13 +368,13 @@ class HandEyeReachEnv(SMCMujocoEnv):
 
     def _extra_info(self, state: np.ndarray) -> dict[str, Any]:
         offset = state[6:9] - state[9:12]
-        features = self._features_obs()
-        return {"distance_3d": math.sqrt(offset @ offset), "hand_visible": bool(features[2]), "target_visible": bool(features[5])}
+        _, seen = self._image_points()
+        return {"distance_3d": math.sqrt(offset @ offset), "hand_visible": bool(seen[0]), "target_visible": bool(seen[1])}
 
     @property
     def goal(self) -> np.ndarray:
         """The target's image coordinates (u, v) in pixels: the task error is measured against them."""
-        return self._project(self.data.mocap_pos[self._target_mocap])
+        return self._image_points()[0][1].copy()
 
     @property
     def eye_camera(self) -> PinholeCamera:
@@ -372,6 +392,7 @@ class HandEyeReachEnv(SMCMujocoEnv):
 
     def _apply_perturbation(self, name: str, value: float) -> None:
         model, nominal = self.model, self._nominal_model
+        self._points = None
         if name == "motor_gain":
             self._motor_gain = float(value)
         elif name == "forearm_scale":
