@@ -286,7 +286,7 @@ def env_section(env_id: str, setup: Setup, choices: dict[str, dict[str, Any]], r
         elif algo == "her":
             settings = "zoo/hyperparams/her.yml (SAC + HerReplayBuffer, `obs_mode=\"goal\"`)"
         else:
-            settings = "zoo/hyperparams/gp_mpc.yml"
+            settings = f"zoo/hyperparams/{algo}.yml"
         per_seed = ", ".join(f"{s:,}" if s is not None else f">{r['budget']:,}" for s, r in zip(reach, runs))
         bound = "" if reached == len(runs) else " (lower bound)"
         final = np.mean([r["success"][-1] for r in runs])

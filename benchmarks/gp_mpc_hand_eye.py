@@ -1,6 +1,7 @@
 """GP-MPC reaching visual targets on SMC/HandEyeReach-v0 from its features (thesis paper B), over seeds.
 
     python benchmarks/gp_mpc_hand_eye.py [--seeds 0 1 2] [--jobs 2] [--episodes 20] [--no-write] [--from-results]
+    python benchmarks/gp_mpc_hand_eye.py --compare [-f logs/hand_eye] [--jobs 2] [--no-write]
 
 In one run, on one machine, written into docs/benchmarks.md with a plot
 (docs/images/bench_gp_mpc_hand_eye.png); each seed is a separate, single-threaded process:
@@ -14,6 +15,12 @@ In one run, on one machine, written into docs/benchmarks.md with a plot
 The zero action on the same evaluation seeds, for scale. Goal: at least 80% success after at
 most 20 training episodes on every seed. The numbers are kept in
 benchmarks/results/gp_mpc_hand_eye.json; `--from-results` rewrites the section from them.
+
+`--compare`: the runs of `smc-zoo compare --algos gp_mpc sac her --envs SMC/HandEyeReach-v0
+--seeds 3 -n 30000 --eval-freq 250 --stop-at-success 0.8` (resumable, in `-f`; the finished runs'
+numbers are copied to benchmarks/results/hand_eye_compare/, committed), reported as the
+headline is (`fair_headline.py`): steps to 80% success per seed, bootstrap intervals, the ratio.
+SAC and SAC + HER use their zoo entries, the defaults (not tuned for this task).
 """
 
 from __future__ import annotations
@@ -48,6 +55,10 @@ EVAL_SEEDS = range(9000, 9010)
 CHUNK = 5  # training episodes between evaluations
 PLOT = os.path.join(ROOT, "docs", "images", "bench_gp_mpc_hand_eye.png")
 RESULTS = os.path.join(ROOT, "benchmarks", "results", "gp_mpc_hand_eye.json")
+COMPARE_START, COMPARE_END = "<!-- bench-hand-eye-compare:start -->", "<!-- bench-hand-eye-compare:end -->"
+COMPARE_ALGOS, COMPARE_BUDGET, COMPARE_GRID = ("gp_mpc", "sac", "her"), 30_000, 250
+COMPARE_RESULTS = os.path.join(ROOT, "benchmarks", "results", "hand_eye_compare")
+COMPARE_PLOT = os.path.join(ROOT, "docs", "images", "bench_hand_eye_compare.png")
 
 
 def zoo_hyperparams() -> dict:
@@ -158,6 +169,32 @@ def section(run: dict) -> str:
     return "\n".join(lines)
 
 
+def compare(log_folder: str, jobs: int, write: bool) -> None:
+    """GP-MPC against SAC and SAC + HER through the zoo's compare runs, reported as the headline is."""
+    import fair_headline as headline
+
+    setup = headline.Setup(eval_freq=COMPARE_GRID, budgets=dict.fromkeys(COMPARE_ALGOS, COMPARE_BUDGET), check_budgets={},
+                           check_eval_freq=COMPARE_GRID, stop_at_threshold=True)
+    start = time.perf_counter()
+    results = {algo: headline.run_compare(log_folder, algo, REACH, [0, 1, 2], COMPARE_BUDGET, COMPARE_GRID, {}, {}, jobs,
+                                          stop_at_success=headline.THRESHOLD, results_folder=COMPARE_RESULTS)
+               for algo in COMPARE_ALGOS}
+    measured = (f"Measured {datetime.date.today().isoformat()} by `python benchmarks/gp_mpc_hand_eye.py --compare` "
+                f"(the runs of `smc-zoo compare --algos {' '.join(COMPARE_ALGOS)} --envs {REACH} --seeds 3 -n {COMPARE_BUDGET} "
+                f"--eval-freq {COMPARE_GRID} --stop-at-success 0.8`; this call {(time.perf_counter() - start) / 60:.0f} min, reusing "
+                "finished runs). GP-MPC plans on the features; SAC observes the same features; SAC + HER the goal observation "
+                "(the marker's and the target's pixels as the goals). SAC and SAC + HER use the zoo's default entries: they "
+                "are not tuned for this task.")
+    lines = [COMPARE_START, "## GP-MPC against SAC on HandEyeReach (`smc-zoo compare`)", "",
+             *headline.env_section(REACH, setup, {}, results, COMPARE_PLOT, measured), COMPARE_END]
+    text = "\n".join(lines)
+    print(text)
+    if write:
+        headline.plot(REACH, setup, results, COMPARE_PLOT)
+        write_section(text, COMPARE_START, COMPARE_END)
+        print(f"wrote {REPORT} and {COMPARE_PLOT}")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
@@ -165,7 +202,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=20, help="training episodes (chunks of 5)")
     parser.add_argument("--no-write", action="store_true")
     parser.add_argument("--from-results", action="store_true", help=f"rewrite the section from {os.path.relpath(RESULTS, ROOT)}")
+    parser.add_argument("--compare", action="store_true", help="GP-MPC, SAC and SAC + HER through the zoo's compare runs")
+    parser.add_argument("-f", "--log-folder", default=os.path.join(ROOT, "logs", "hand_eye"), help="the compare runs' folder")
     args = parser.parse_args(argv)
+    if args.compare:
+        compare(args.log_folder, args.jobs, not args.no_write)
+        return 0
     if args.from_results:
         with open(RESULTS) as handle:
             run = json.load(handle)
