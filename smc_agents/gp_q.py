@@ -54,7 +54,10 @@ Q-function adds, against the look's rewards alone, is measured by benchmarks/gp_
 With the plank's acceleration limit as `max_action_change`, every action it chooses stays within
 it of the one before and the look ramps to its second action at that rate, so the layer's rate
 limiter never steps in on them; babbling (not limited) and the angle limit still count
-(docs/benchmarks.md).
+(docs/benchmarks.md). On ArmDynamics no setting tried reaches the target at rest (0% success
+where GP-MPC has 90-100%; zoo/hyperparams/gp_q.yml lists what was tried): the Q-function does
+not learn to brake a 3-joint arm from a few hundred points, and looks that hold one action
+overshoot, so GP-Q is a plank-task agent for now.
 """
 
 from __future__ import annotations

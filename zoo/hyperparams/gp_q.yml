@@ -5,8 +5,15 @@
 default:
   n_timesteps: 2000
 
-# One-step-backup acting over 25 fixed actions and the goal offsets, as for BallBalance below
-# (chosen by hand in short seeded runs; no committed script measures ArmDynamics yet).
+# One-step-backup acting over 25 fixed actions and the goal offsets, as for BallBalance below.
+# benchmarks/gp_q_learning.py measures it at 0% success after 5-20 episodes on 3 seeds (GP-MPC:
+# 90-100% after 20). Tried on 2026-12-17 (training seed 10, evaluation seeds 2000-2004, 15
+# episodes), none above 0%: the one-step backup over 50 actions with gamma 0.95; equation 3.6
+# as written (no look) with omega 0, and with omega 1, gamma 0.95 and 4 imagined rollouts; looks
+# of 3 and 8 steps holding each action; a 3-step look switching after 1 step. The one-step and
+# no-look variants end 0.1-0.4 rad from the target (success needs 0.05 rad, at rest): the
+# Q-function does not learn to brake. Looks holding an action pick the zero action: a full
+# action held 8 steps moves a joint about 2.6 rad (the model agrees), past every target.
 SMC/ArmDynamics-v0:
   n_timesteps: 2000
   lookahead_actions: 25
