@@ -1,6 +1,7 @@
 """What the visual forward model learns from its own gaze shifts (thesis paper A), over seeds.
 
     python benchmarks/visual_forward_model.py [--seeds 0 1 2] [--jobs 2] [--shifts 200] [--no-write]
+    python benchmarks/visual_forward_model.py --matches [--no-write]
 
 In one run, on one machine, written into docs/benchmarks.md with a plot
 (docs/images/bench_visual_forward_model.png); each seed and image kind is a separate,
@@ -23,6 +24,13 @@ single-threaded process:
    `saccade` to it; success = within 2 degrees. Goal: at least 90%. The zero action, for scale.
 The evaluation seeds (5000-7029) were not used while developing the model (the tests use
 others).
+
+`--matches` measures the samples the model learns from, in a section of its own: for 50 random
+gaze shifts (seeds 8000-8049, a seeded command each), `smc_envs.vision.match_flow_samples`
+between the images before and after, ORB and SIFT, plain and retinal, each sample's
+displacement against the ground-truth flow at its pixel (`info_flow=True`): samples per shift,
+the outlier rate (error over 1 pixel, and over 3) and the median error, after the ratio test
+alone and after the RANSAC filter.
 """
 
 from __future__ import annotations
@@ -51,6 +59,8 @@ GAZE, GAZE_BANDIT = "SMC/GazeForwardModel-v0", "SMC/GazeForwardModelBandit-v0"
 CHECKPOINTS = (25, 50, 100, 200)
 EPE_SEEDS, EXTERNAL_SEEDS, SACCADE_SEEDS = range(5000, 5010), range(6000, 6020), range(7000, 7030)
 PLOT = os.path.join(ROOT, "docs", "images", "bench_visual_forward_model.png")
+MATCH_START, MATCH_END = "<!-- bench-flow-matches:start -->", "<!-- bench-flow-matches:end -->"
+MATCH_SEEDS = range(8000, 8050)
 
 
 def red_blob(image: np.ndarray) -> np.ndarray | None:
@@ -195,13 +205,83 @@ def section(results: list[dict], args: argparse.Namespace, minutes: float) -> st
     return "\n".join(lines)
 
 
+def bilinear(field: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """`field` (H, W, C) at sub-pixel (u, v) `points` (N, 2), bilinearly, clamped to the image."""
+    height, width = field.shape[:2]
+    u, v = np.clip(points[:, 0], 0, width - 1), np.clip(points[:, 1], 0, height - 1)
+    u0, v0 = np.minimum(np.floor(u).astype(int), width - 2), np.minimum(np.floor(v).astype(int), height - 2)
+    du, dv = (u - u0)[:, None], (v - v0)[:, None]
+    return ((1 - du) * (1 - dv) * field[v0, u0] + du * (1 - dv) * field[v0, u0 + 1]
+            + (1 - du) * dv * field[v0 + 1, u0] + du * dv * field[v0 + 1, u0 + 1])
+
+
+def match_errors(detector: str, retina: bool, ransac: bool) -> tuple[np.ndarray, int]:
+    """Every match sample's |displacement - true displacement| (pixels) over the MATCH_SEEDS shifts, and the number of shifts.
+
+    The true displacement of a sample at p: p + flow(p), the plain ground-truth flow interpolated
+    there; for retinal images p is taken to plain coordinates and the end back to retinal ones
+    (the retinal flow itself changes too fast near the fovea to interpolate)."""
+    from smc_envs.vision import match_flow_samples
+
+    plain_env = gym.make(GAZE, info_flow=True)
+    env = gym.make(GAZE, retina=True) if retina else plain_env
+    warp = env.unwrapped.retina
+    commands = np.random.default_rng(8000).uniform(-1, 1, size=(len(MATCH_SEEDS), 2))
+    errors = []
+    for seed, command in zip(MATCH_SEEDS, commands):
+        before, _ = env.reset(seed=seed)
+        after, _, _, _, info = env.step(command)
+        if retina:
+            plain_env.reset(seed=seed)
+            info = plain_env.step(command)[4]
+        samples = match_flow_samples(before, after, command, detector, ransac_threshold=1.5 if ransac else 1e9, retina=warp)
+        if retina:
+            start = warp.from_retina(samples.points)
+            truth = warp.wrap_angle(warp.to_retina(start + bilinear(info["flow"], start)) - samples.points)
+            offset = warp.wrap_angle(samples.displacements - truth)
+        else:
+            offset = samples.displacements - bilinear(info["flow"], samples.points)
+        errors.append(np.linalg.norm(offset, axis=1))
+    env.close()
+    plain_env.close()
+    return np.concatenate(errors), len(MATCH_SEEDS)
+
+
+def match_section() -> str:
+    lines = [MATCH_START, "### Feature-match samples against the ground-truth flow", "",
+             f"Measured {datetime.date.today().isoformat()} by `python benchmarks/visual_forward_model.py --matches`: "
+             f"`smc_envs.vision.match_flow_samples` on {len(MATCH_SEEDS)} random gaze shifts of SMC/GazeForwardModel-v0 "
+             "(64x64, seeds 8000-8049), each sample's displacement against the ground-truth one (the plain flow, interpolated at "
+             "the sample's point; for retinal images at its plain point, mapped back). Outliers: "
+             "samples more than 1 (3) pixels off. The RANSAC filter is the default (a homography, 1.5 pixels); "
+             "\"ratio test only\" turns it off.", "",
+             "| detector | images | filter | samples per shift | outliers > 1 px | outliers > 3 px | median error (px) |",
+             "|:---|:---|:---|---:|---:|---:|---:|"]
+    for detector in ("orb", "sift"):
+        for retina in (False, True):
+            for ransac in (False, True):
+                errors, shifts = match_errors(detector, retina, ransac)
+                lines.append(f"| {detector.upper()} | {'retinal' if retina else 'plain'} | {'RANSAC' if ransac else 'ratio test only'} | "
+                             f"{len(errors) / shifts:.1f} | {np.mean(errors > 1):.1%} | {np.mean(errors > 3):.1%} | {np.median(errors):.2f} |")
+    lines.append(MATCH_END)
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--shifts", type=int, default=200)
     parser.add_argument("--no-write", action="store_true")
+    parser.add_argument("--matches", action="store_true", help="only the match samples' outlier rates, in a section of their own")
     args = parser.parse_args(argv)
+    if args.matches:
+        text = match_section()
+        print(text)
+        if not args.no_write:
+            write_section(text, MATCH_START, MATCH_END)
+            print(f"wrote {REPORT}")
+        return 0
     start = time.perf_counter()
     tasks = [(seed, retina, args.shifts) for retina in (False, True) for seed in args.seeds]
     with multiprocessing.get_context("spawn").Pool(args.jobs, maxtasksperchild=1) as pool:

@@ -27,7 +27,10 @@ them with `retina=True`): the retina is a fixed, known warp, so the model maps e
 to plain coordinates, learns the motor part there, and maps its predictions through the warp
 (retinal displacements are then (d rho, d phi), the angle the short way round). Learning the
 retinal displacement directly fails near the fovea, where the warp stretches a few pixels over
-many columns: matches are rare there and the displacements huge.
+many columns: matches are rare there and the displacements huge. The retinal samples are the
+weak part (`benchmarks/visual_forward_model.py --matches`): after the RANSAC filter about half of
+the ORB matches between retinal images are more than 1 pixel off the true displacement, against
+a tenth between plain images, so the retinal flow error stays above the plain one.
 """
 
 from __future__ import annotations

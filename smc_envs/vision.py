@@ -378,7 +378,8 @@ def match_flow_samples(image_a: np.ndarray, image_b: np.ndarray, command: Any = 
     displacements are in the images' own pixel coordinates. For retinal images pass their
     `retina`: the matches are mapped back to plain coordinates for the homography test (a turn
     is no homography in log-polar coordinates), and the displacements' angular part is taken
-    the short way round.
+    the short way round. How many samples are off the true flow, per detector and image kind:
+    `python benchmarks/visual_forward_model.py --matches` (docs/benchmarks.md).
     """
     import cv2
 
