@@ -167,7 +167,11 @@ def _cache_path(task: tuple) -> str:
 
     name, args = task
     algo, env_id, seeds = (args[0], BALL, BALL_EVAL_SEEDS) if name == "ball" else (args[0], ARM, tuple(ARM_EVAL_SEEDS))
-    settings = json.dumps({"hyperparams": zoo_hyperparams(algo, env_id), "eval_seeds": seeds}, sort_keys=True, default=str)
+    hyperparams = zoo_hyperparams(algo, env_id)
+    settings = {"hyperparams": hyperparams, "eval_seeds": seeds}
+    if algo == "gp_q" and hyperparams.get("max_action_change") is not None:
+        settings["babbling"] = "rate-limited"  # GP-Q's babbling under max_action_change changed on 2026-12-17 (same settings)
+    settings = json.dumps(settings, sort_keys=True, default=str)
     digest = hashlib.sha256(settings.encode()).hexdigest()[:10]
     return os.path.join(CACHE, f"{name}-" + "-".join(map(str, args)) + f"-{digest}.json")
 

@@ -561,6 +561,10 @@ class GPMPC(BaseAlgorithm):
         with single_threaded():
             return self._learn(total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, progress_bar)
 
+    def _babble_action(self, state: PlannerState) -> np.ndarray:
+        """One babbling action of learn(): uniform in +-exploration_scale (GPQ limits its change, see there)."""
+        return self.rng.uniform(-self.exploration_scale, self.exploration_scale, self.action_dim)
+
     def _learn(self, total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, progress_bar) -> "GPMPC":
         env_reset = reset_num_timesteps or self._last_obs is None  # as in _setup_learn, which resets the env then
         total_timesteps, callback = self._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
@@ -571,7 +575,7 @@ class GPMPC(BaseAlgorithm):
         while self.num_timesteps < total_timesteps:
             state = np.asarray(obs[0], dtype=np.float64)
             if self.is_exploring:
-                action = self.rng.uniform(-self.exploration_scale, self.exploration_scale, self.action_dim)
+                action = self._babble_action(self.learn_state)
             else:
                 action = self._decide(self.learn_state, state)
             new_obs, rewards, dones, infos = self.env.step(self._denormalise(action)[None].astype(self.action_space.dtype))

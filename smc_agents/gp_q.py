@@ -53,8 +53,8 @@ A 10-step look with a switch after 2 steps does (zoo/hyperparams/gp_q.yml); how 
 Q-function adds, against the look's rewards alone, is measured by benchmarks/gp_q_learning.py.
 With the plank's acceleration limit as `max_action_change`, every action it chooses stays within
 it of the one before and the look ramps to its second action at that rate, so the layer's rate
-limiter never steps in on them; babbling (not limited) and the angle limit still count
-(docs/benchmarks.md). On ArmDynamics no setting tried reaches the target at rest (0% success
+limiter never steps in on them; babbling is held to the same rate, so what still counts is the
+angle and height limits (docs/benchmarks.md). On ArmDynamics no setting tried reaches the target at rest (0% success
 where GP-MPC has 90-100%; zoo/hyperparams/gp_q.yml lists what was tried): the Q-function does
 not learn to brake a 3-joint arm from a few hundred points, and looks that hold one action
 overshoot, so GP-Q is a plank-task agent for now.
@@ -151,7 +151,7 @@ class GPQ(GPMPC):
             the one before, so a rate-limiting safety layer never has to step in (BallBalance:
             1 m/s^2 * 0.1 s / 0.25 m/s = 0.4). With `lookahead_actions` the grid then spans previous
             +- max_action_change, and with `lookahead_switch` the look goes to its second action at
-            that rate. Babbling is not limited.
+            that rate. Babbling moves toward each uniform draw at most that far a step.
         variance_bound: trust region: largest normalised predictive variance of the forward model for an action taken.
         max_points: dataset cap of the forward model.
         variance_threshold: forward model's data manager: variance ratio above which a point is added.
@@ -364,6 +364,16 @@ class GPQ(GPMPC):
         values, _ = self.q.ucb(obs, options, self.omega)
         _, _, ratios = self.model.predict_distribution(np.repeat(obs[None], len(options), axis=0), options)
         return _best_known(options, values, ratios <= self.variance_bound, ratios)
+
+    def _babble_action(self, state: PlannerState) -> np.ndarray:
+        """GP-MPC's uniform babbling; with `max_action_change`, each draw is moved at most that far from the
+        previous action (the robot's acceleration limit), so the safety layer's rate limiter never steps in."""
+        action = super()._babble_action(state)
+        if self.max_action_change is not None:
+            low, high = self._reachable(state.last_actions.get(0))
+            action = np.clip(action, low, high)
+            state.last_actions[0] = action
+        return action
 
     def _reachable(self, previous: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
         """The box of actions `max_action_change` allows after `previous` (None: an episode's first step, after rest)."""

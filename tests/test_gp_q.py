@@ -375,6 +375,39 @@ def test_lookahead_acting_picks_the_best_one_step_backup(tmp_path):
         GPQ(ball_env(), lookahead_actions=5, lookahead_steps=3, lookahead_switch=3)
 
 
+class ActionRecorder(BaseCallback):
+    """The planning-unit actions learn() takes, and whether each was babbled."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.actions, self.babbled, self.interventions = [], [], 0
+
+    def _on_step(self) -> bool:
+        self.actions.append(np.array(self.locals["action"]))
+        self.babbled.append(self.model.is_exploring)
+        if self.locals["dones"][0]:
+            self.interventions += int(self.locals["infos"][0]["safety_interventions"])
+        return True
+
+
+def test_babbling_keeps_to_max_action_change():
+    """With max_action_change, babbling moves toward its uniform draws at most that far a step (from rest at an
+    episode's start), so the plank's rate limiter never steps in while the agent babbles; without it, it jumps."""
+    def babble(limit):
+        agent = GPQ(ball_env(20), seed=0, max_action_change=limit, **{**SMALL, "exploration_steps": 80})
+        recorder = ActionRecorder()
+        agent.learn(80, callback=recorder)
+        assert all(recorder.babbled)
+        steps = np.array(recorder.actions)[:, 0].reshape(4, 20)  # four episodes of 20 babbling steps
+        changes = np.abs(np.diff(np.hstack((np.zeros((4, 1)), steps)), axis=1))
+        return changes.max(), np.abs(steps).max(), recorder.interventions
+
+    change, amplitude, interventions = babble(0.1)
+    assert change <= 0.1 + 1e-12 and amplitude <= 0.3 and interventions == 0
+    change, amplitude, interventions = babble(None)
+    assert change > 0.2 and amplitude <= 0.3 and interventions > 0  # the rate limiter had to step in
+
+
 def episode_lengths(policy, seeds) -> list[int]:
     env = gym.make(BALL, human="passive")
     lengths = []
