@@ -22,7 +22,7 @@ from smc_envs.wrappers import EpisodeLengthFromTimeLimit, PersistentResetOptions
 __all__ = [
     "ArmDynamicsEnv", "BallBalanceEnv", "BanditEnv", "EpisodeLengthFromTimeLimit", "GazeForwardModelEnv", "HandEyeReachEnv",
     "PersistentResetOptions",
-    "SMCMujocoEnv", "TASKS", "registered_ids",
+    "SMCMujocoEnv", "TASKS", "ThrowEnv", "registered_ids",
 ]
 
 # name -> (entry point of the episodic class, episode length in control steps: the class's default_episode_steps)
@@ -31,6 +31,7 @@ TASKS = {
     "BallBalance": ("smc_envs.ball_balance:BallBalanceEnv", 300),
     "GazeForwardModel": ("smc_envs.gaze:GazeForwardModelEnv", 10),
     "HandEyeReach": ("smc_envs.hand_eye:HandEyeReachEnv", 50),
+    "Throw": ("smc_envs.throw:ThrowEnv", 20),
 }
 
 # Public names loaded on first use (they import MuJoCo): name -> module.
@@ -40,9 +41,10 @@ _LAZY = {
     "BanditEnv": "smc_envs.bandit",
     "GazeForwardModelEnv": "smc_envs.gaze",
     "HandEyeReachEnv": "smc_envs.hand_eye",
+    "ThrowEnv": "smc_envs.throw",
     "SMCMujocoEnv": "smc_envs.base",
 }
-_SUBMODULES = ("arm_dynamics", "ball_balance", "bandit", "base", "gaze", "hand_eye", "vision")
+_SUBMODULES = ("arm7", "arm_dynamics", "ball_balance", "bandit", "base", "gaze", "hand_eye", "throw", "vision")
 
 
 def __getattr__(name: str) -> Any:

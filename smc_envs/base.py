@@ -286,6 +286,10 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
         """Task failure that ends the episode (ball off the plank, ...)."""
         return False
 
+    def _qualitative(self, state: np.ndarray, task_error: float) -> int:
+        """The qualitative category (3 excellent .. 0 bad): by default the task error against `qualitative_thresholds`."""
+        return qualitative_category(task_error, self.qualitative_thresholds)
+
     def _terminal_reward(self, task_error: float) -> float:
         """The reward of reward_mode="terminal", given on the last step: minus the task error."""
         return -task_error
@@ -434,7 +438,7 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
         elif self.reward_mode == "terminal":
             terms = {"terminal": self._terminal_reward(error) if final else 0.0}
         else:
-            terms = {"qualitative": float(qualitative_category(error, self.qualitative_thresholds)) if final else 0.0}
+            terms = {"qualitative": float(self._qualitative(state, error)) if final else 0.0}
         info = {"reward_" + name: float(value) for name, value in terms.items()}
         reward = sum(info.values())
 
@@ -500,7 +504,7 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
         info = {
             "is_success": self._success_streak >= self.success_hold_steps,
             "task_error": error,
-            "qualitative_reward": qualitative_category(error, self.qualitative_thresholds),
+            "qualitative_reward": self._qualitative(state, error),
             "task_state": self._task_state(state),
             "sim_unstable": bool(unstable),
             "perturbation_active": self._perturbation_active,

@@ -68,7 +68,12 @@ def test_without_a_time_limit_the_task_uses_its_own_length(env_id):
     env = gym.make(env_id, reward_mode="terminal", max_episode_steps=-1)  # no TimeLimit at all
     length = type(env.unwrapped).default_episode_steps
     env.reset(seed=0, options={"rolling_damping": 50.0} if "Ball" in env_id else None)
-    rewards = [env.step(np.zeros(env.action_space.shape))[1] for _ in range(length)]
+    rewards = []
+    for _ in range(length):  # a task may end sooner (Throw: when the ball lands); its terminal reward comes then
+        _, reward, terminated, _, _ = env.step(np.zeros(env.action_space.shape))
+        rewards.append(reward)
+        if terminated:
+            break
     assert env.unwrapped.episode_steps == length
     assert all(reward == 0.0 for reward in rewards[:-1]) and rewards[-1] != 0.0
 
@@ -102,7 +107,8 @@ def test_arm_task_cost_gradient_is_finite_at_the_goal():
 # ---- reset_noise_scale=0 -----------------------------------------------------------------------------
 
 GOAL_OPTIONS = {"SMC/ArmDynamics-v0": {"target": [0.3, -0.2, 0.1]}, "SMC/BallBalance-v0": {"setpoint": 0.1},
-                "SMC/GazeForwardModel-v0": {"target_offset": [3.0, -2.0, 2.0]}, "SMC/HandEyeReach-v0": {"target": [0.6, 0.1, 0.6]}}
+                "SMC/GazeForwardModel-v0": {"target_offset": [3.0, -2.0, 2.0]}, "SMC/HandEyeReach-v0": {"target": [0.6, 0.1, 0.6]},
+                "SMC/Throw-v0": {"target": [2.0, 0.3]}}
 
 
 @pytest.mark.parametrize("env_id", EPISODIC_IDS)

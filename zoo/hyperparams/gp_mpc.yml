@@ -33,3 +33,9 @@ SMC/GazeForwardModel-v0:
 
 SMC/HandEyeReach-v0:
   n_timesteps: 1000
+
+# Throw (added 2026-12-17): the default settings on the state observation (the image has no
+# task_cost); the landing distance is a terminal cost, which GP-MPC's short horizon hardly sees.
+SMC/Throw-v0:
+  n_timesteps: 1000
+  env_kwargs: {obs_mode: state}

@@ -82,3 +82,15 @@ SMC/GazeForwardModelBandit-v0:
 
 SMC/HandEyeReachBandit-v0:
   <<: *td3-bandit
+
+# Throw (added 2026-12-17): the defaults, not tuned. Its default observation is the image, which
+# an MlpPolicy cannot take: these entries observe the state (joints, ball, the target bin).
+SMC/Throw-v0:
+  <<: *td3-default
+  n_timesteps: !!float 2e4
+  env_kwargs: {obs_mode: state}
+
+SMC/ThrowBandit-v0:
+  <<: *td3-bandit
+  n_timesteps: !!float 2e3
+  env_kwargs: {obs_mode: state}

@@ -1,0 +1,113 @@
+"""Scripted experts for the manipulation tasks: open-loop trajectories that succeed given the true task state.
+
+They make the data the deep agents' behaviour super-layer is trained on (thesis chapter 4:
+several thousand valid 20 x 7 trajectories), so each draws its free parameters at random and
+returns them with the trajectory.
+
+`ThrowExpert` throws underarm: it turns the arm toward the red bin over the first two steps,
+then swings the shoulder up at a constant commanded speed so that the commanded shoulder
+angle passes a random release angle exactly at the release instant. The landing distance of
+each (release angle, speed) pair is calibrated once, in simulation, from the ball's state at
+the release and the drag-free projectile formula (tests/test_throw.py checks that the
+simulated flight obeys it); the expert interpolates the speed that lands the ball on the
+bin's centre.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+THROW_RELEASE_ANGLES = np.linspace(0.55, 0.95, 5)  # rad below horizontal: the shoulder angle at the release, drawn from this range
+THROW_SPEEDS = np.linspace(1.5, 7.5, 25)  # rad/s: the shoulder swing speeds the calibration tries
+THROW_START_STEP = 3  # the swing starts no earlier: the pan has turned by then
+
+
+def landing_distance(position: np.ndarray, velocity: np.ndarray, radius: float, gravity: float = 9.81) -> float:
+    """Horizontal distance from the origin at which a ball released at `position` with `velocity` reaches the floor."""
+    height = position[2] - radius
+    time = (velocity[2] + math.sqrt(max(velocity[2] ** 2 + 2 * gravity * height, 0.0))) / gravity
+    return float(np.hypot(*(position[:2] + velocity[:2] * time)))
+
+
+class ThrowExpert:
+    """Underarm throws into the red bin of `SMC/Throw-v0` (see the module docstring).
+
+    Args:
+        env: an unwrapped `ThrowEnv` (`gymnasium.make("SMC/Throw-v0").unwrapped`); its release
+            step, step length and joint speed limit shape the throws. It is reset for the
+            calibration, so pass one that is not in use.
+    """
+
+    def __init__(self, env: Any) -> None:
+        from smc_envs.throw import BALL_RADIUS
+
+        if env.release != "step":
+            raise ValueError(f"ThrowExpert needs release='step' (it times the swing to the release step), got {env.release!r}")
+        self.release_step, self.dt, self.max_step = env.release_step, env.dt, env.max_step
+        self.steps = env.episode_steps
+        if self.release_step <= THROW_START_STEP:
+            raise ValueError(f"ThrowExpert needs release_step > {THROW_START_STEP}, got {self.release_step}")
+        self.table = np.full((len(THROW_RELEASE_ANGLES), len(THROW_SPEEDS)), np.nan)  # landing distance (m)
+        for i, angle in enumerate(THROW_RELEASE_ANGLES):
+            for j, speed in enumerate(THROW_SPEEDS):
+                actions = self._swing(0.0, angle, speed)
+                if actions is None:
+                    continue
+                env.reset(seed=0, options={"target": [2.0, 1.5]})
+                state = None
+                for action in actions[: self.release_step]:
+                    state = env.step(action)[0] if env.obs_mode == "state" else env.step(action)[0]["state"]
+                    if state[24]:
+                        break
+                self.table[i, j] = landing_distance(state[14:17], state[17:20], BALL_RADIUS)
+
+    def _swing(self, pan: float, release_angle: float, speed: float) -> np.ndarray | None:
+        """The (steps, 7) actions of one throw, or None if the swing cannot start late enough or is too fast."""
+        from smc_envs.throw import START_POSE
+
+        release_time = self.release_step * self.dt
+        start_time = release_time - (START_POSE[1] - release_angle) / speed
+        if start_time < THROW_START_STEP * self.dt or speed * self.dt > self.max_step:
+            return None
+        actions = np.zeros((self.steps, 7))
+        for step in range(2):  # the pan in two equal parts (at most 2 * max_step)
+            actions[step, 0] = pan / 2.0 / self.max_step
+        times = np.arange(self.steps + 1) * self.dt
+        commanded = START_POSE[1] - speed * np.clip(times - start_time, 0.0, None)  # the shoulder's commanded angle
+        commanded = np.maximum(commanded, -1.6)
+        actions[:, 1] = np.diff(commanded) / self.max_step
+        return np.clip(actions, -1.0, 1.0)
+
+    def _distances(self, angle: float) -> np.ndarray:
+        """Calibrated landing distances (m) of every speed for release angle `angle`, interpolated between the table's rows."""
+        position = np.interp(angle, THROW_RELEASE_ANGLES, np.arange(len(THROW_RELEASE_ANGLES)))
+        low = int(min(math.floor(position), len(THROW_RELEASE_ANGLES) - 2))
+        weight = position - low
+        return (1 - weight) * self.table[low] + weight * self.table[low + 1]
+
+    def trajectory(self, task_state: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, dict[str, float]]:
+        """A throw at the red bin of `task_state` (`info["task_state"]`): the (steps, 7) actions and its parameters.
+
+        The release angle is drawn uniformly from the calibrated range; the speed is the one
+        the calibration says lands the ball at the bin's distance (linear interpolation in both).
+        """
+        target = np.asarray(task_state[20:22], dtype=np.float64)
+        distance, pan = float(np.hypot(*target)), float(math.atan2(target[1], target[0]))
+        for _ in range(50):  # a release angle whose calibrated throws reach the distance (low angles cannot reach far)
+            angle = rng.uniform(THROW_RELEASE_ANGLES[0], THROW_RELEASE_ANGLES[-1])
+            distances = self._distances(angle)
+            valid = np.isfinite(distances)
+            if distances[valid].min() <= distance <= distances[valid].max():
+                break
+        else:
+            raise ValueError(f"no calibrated throw reaches {distance:.2f} m")
+        speeds, distances = THROW_SPEEDS[valid], distances[valid]
+        order = np.argsort(distances)
+        speed = float(np.interp(distance, distances[order], speeds[order]))
+        actions = self._swing(pan, angle, speed)
+        if actions is None:
+            raise ValueError(f"no throw reaches {distance:.2f} m with a release at {angle:.2f} rad")
+        return actions, {"release_angle": angle, "speed": speed, "pan": pan, "distance": distance}
