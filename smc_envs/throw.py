@@ -43,6 +43,10 @@ class ThrowEnv(SMCMujocoEnv):
     instant. The ball, the bins and the floor collide; the arm's links collide with the
     floor. Each bin: inner radius 0.2 m, walls 0.16 m high.
 
+    A scripted expert, `smc_envs.experts.ThrowExpert`, makes valid throws from the true task
+    state (`info["task_state"]`), its release angle drawn at random: the data a trajectory
+    model is trained on. `benchmarks/experts.py` measures its success (docs/benchmarks.md).
+
     ## Action Space
     `Box(-1, 1, (7,), float32)`: joint position increments, in units of `max_step` (0.4 rad)
     a step (8 rad/s at 20 Hz), for shoulder pan, shoulder lift, upper-arm roll, elbow flex,

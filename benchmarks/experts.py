@@ -1,0 +1,95 @@
+"""How often the scripted experts of the manipulation tasks succeed, written into docs/benchmarks.md.
+
+    python benchmarks/experts.py [--episodes 200] [--no-write]
+
+For each task with an expert (so far SMC/Throw-v0: `smc_envs.experts.ThrowExpert`): the
+expert's trajectory for each of `--episodes` episodes (seeds 20000 on, never used while the
+expert was developed: that used 100-199, the tests 300-309), replayed step by step; the
+success rate with a 95% Wilson interval, the median task error, and the time a trajectory
+takes (calibration apart). Goal: at least 90% on each task.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import math
+import os
+import sys
+import time
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import gymnasium as gym  # noqa: E402
+import numpy as np  # noqa: E402
+
+import smc_envs  # noqa: E402, F401
+from smc_envs.experts import ThrowExpert  # noqa: E402
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from bench_envs import REPORT, write_section  # noqa: E402
+
+START, END = "<!-- bench-experts:start -->", "<!-- bench-experts:end -->"
+FIRST_SEED = 20_000
+EXPERTS = {"SMC/Throw-v0": ThrowExpert}
+
+
+def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95% Wilson score interval of a success rate."""
+    rate = successes / n
+    centre = (rate + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(rate * (1 - rate) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return centre - half, centre + half
+
+
+def measure(env_id: str, episodes: int) -> dict:
+    began = time.perf_counter()
+    expert = EXPERTS[env_id](gym.make(env_id, obs_mode="state").unwrapped)
+    calibration_s = time.perf_counter() - began
+    env = gym.make(env_id, obs_mode="state")
+    rng = np.random.default_rng(FIRST_SEED)
+    successes, errors, began = 0, [], time.perf_counter()
+    for seed in range(FIRST_SEED, FIRST_SEED + episodes):
+        _, info = env.reset(seed=seed)
+        actions, _ = expert.trajectory(info["task_state"], rng)
+        for action in actions:
+            _, _, terminated, truncated, info = env.step(action)
+            if terminated or truncated:
+                break
+        successes += bool(info["is_success"])
+        errors.append(info["task_error"])
+    env.close()
+    return {"env": env_id, "episodes": episodes, "successes": successes, "median_error": float(np.median(errors)),
+            "unit": env.unwrapped.task_error_unit, "episode_s": (time.perf_counter() - began) / episodes, "calibration_s": calibration_s}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--episodes", type=int, default=200)
+    parser.add_argument("--no-write", action="store_true")
+    args = parser.parse_args(argv)
+    rows = []
+    for env_id in EXPERTS:
+        result = measure(env_id, args.episodes)
+        low, high = wilson(result["successes"], result["episodes"])
+        rate = result["successes"] / result["episodes"]
+        rows.append(f"| {env_id} | {EXPERTS[env_id].__name__} | {result['successes']}/{result['episodes']} = {rate:.1%} "
+                    f"[{low:.1%}, {high:.1%}] | {result['median_error']:.3f} {result['unit']} | {1e3 * result['episode_s']:.0f} | "
+                    f"{result['calibration_s']:.1f} | {'yes' if rate >= 0.9 else '**no**'} |")
+        print(rows[-1], flush=True)
+    text = "\n".join([
+        START, "## Scripted experts of the manipulation tasks", "",
+        f"Measured {datetime.date.today().isoformat()} by `python benchmarks/experts.py --episodes {args.episodes}` (one thread): each "
+        f"expert's trajectory replayed in the episodic task on seeds {FIRST_SEED}-{FIRST_SEED + args.episodes - 1} (not used while "
+        "developing the experts); success = the task's `is_success`, with a 95% Wilson interval. Goal: at least 90%.", "",
+        "| task | expert | success [95% CI] | median task error | ms an episode | calibration (s) | goal met |",
+        "|---|---|---:|---:|---:|---:|:---:|", *rows, END])
+    print(text)
+    if not args.no_write:
+        write_section(text, START, END)
+        print(f"wrote {REPORT}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
