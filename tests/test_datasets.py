@@ -1,0 +1,60 @@
+"""Expert trajectory data sets (smc_envs.datasets, `smc-envs dataset`): deterministic, pickle-free, checked input."""
+
+from __future__ import annotations
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import smc_envs  # noqa: F401  (registers the SMC/ ids)
+from smc_envs.__main__ import main
+from smc_envs.datasets import read_trajectories, write_trajectories
+
+THROW = "SMC/Throw-v0"
+
+
+def test_a_data_set_is_the_same_whatever_the_workers_and_replays(tmp_path):
+    one = write_trajectories(THROW, 4, seed=2, path=str(tmp_path / "one.npz"), jobs=1, progress=False)
+    meta, two = read_trajectories(str(tmp_path / "one.npz"))
+    assert meta["env_id"] == THROW and meta["n"] == 4 and meta["expert"] == "ThrowExpert"
+    assert set(meta["parameters"]) == {"release_angle", "speed", "pan", "distance"}
+    assert all(np.array_equal(one[key], two[key]) for key in one)
+    assert two["images"].shape == (4, 64, 64, 3) and two["images"].dtype == np.uint8 and two["actions"].shape == (4, 20, 7)
+    # each episode replays: its seed and its trajectory give its outcome, and its image is the pixel observation
+    env = gym.make(THROW)
+    for index in (0, 3):
+        obs, _ = env.reset(seed=int(two["seeds"][index]))
+        np.testing.assert_array_equal(obs, two["images"][index])
+        for action in two["actions"][index]:
+            _, _, terminated, truncated, info = env.step(action)
+            if terminated or truncated:
+                break
+        assert info["is_success"] == two["success"][index] and info["task_error"] == pytest.approx(two["task_error"][index])
+
+
+def test_workers_split_the_episodes_without_changing_them(tmp_path):
+    alone = write_trajectories(THROW, 3, seed=5, path=str(tmp_path / "a.npz"), jobs=1, progress=False)
+    shared = write_trajectories(THROW, 3, seed=5, path=str(tmp_path / "b.npz"), jobs=2, progress=False)
+    assert all(np.array_equal(alone[key], shared[key]) for key in alone)
+
+
+def test_bad_input_and_foreign_files_raise_clearly(tmp_path, capsys):
+    with pytest.raises(ValueError, match="no scripted expert"):
+        write_trajectories("SMC/ArmDynamics-v0", 2, 0, str(tmp_path / "x.npz"))
+    with pytest.raises(ValueError, match="n must be"):
+        write_trajectories(THROW, 0, 0, str(tmp_path / "x.npz"))
+    with pytest.raises(ValueError, match="seed must be"):
+        write_trajectories(THROW, 1, -1, str(tmp_path / "x.npz"))
+    np.savez(tmp_path / "other.npz", a=np.zeros(2))
+    with pytest.raises(ValueError, match="not an SMC trajectory data set"):
+        read_trajectories(str(tmp_path / "other.npz"))
+    np.savez(tmp_path / "future.npz", meta=np.array(json.dumps({"format": "smc_envs.trajectories/99"})))
+    with pytest.raises(ValueError, match="format"):
+        read_trajectories(str(tmp_path / "future.npz"))
+    with pytest.raises(SystemExit) as exit_info:
+        main(["dataset", "--env", "SMC/Nothing-v0", "-n", "2", "-o", str(tmp_path / "x.npz")])
+    assert exit_info.value.code == 2 and "no scripted expert" in capsys.readouterr().err
+    assert main(["dataset", "--env", THROW, "-n", "1", "-o", str(tmp_path / "y.npz"), "--no-progress"]) == 0
+    assert "1 episodes" in capsys.readouterr().out
