@@ -24,14 +24,13 @@ import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 
 import smc_envs  # noqa: E402, F401
-from smc_envs.experts import ThrowExpert  # noqa: E402
+from smc_envs.experts import EXPERTS  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_envs import REPORT, write_section  # noqa: E402
 
 START, END = "<!-- bench-experts:start -->", "<!-- bench-experts:end -->"
 FIRST_SEED = 20_000
-EXPERTS = {"SMC/Throw-v0": ThrowExpert}
 
 
 def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:

@@ -82,6 +82,8 @@ def env_page(name: str) -> str:
     env_id, bandit_id = f"SMC/{name}-v0", f"SMC/{name}Bandit-v0"
     env, bandit = gym.make(env_id), gym.make(bandit_id)
     spec = gym.spec(env_id)
+    expert_gif = (f"\n![the scripted expert](../images/{snake_case(name)}_expert.gif)\n\n"
+                  "The scripted expert (`smc_envs.experts`) on seed 0.\n") if has_expert(name) else ""
     header = textwrap.dedent(
         f"""\
         # {name}
@@ -99,6 +101,8 @@ def env_page(name: str) -> str:
     )
     env.close()
     bandit.close()
+    picture = f"![{name}](../images/{snake_case(name)}.png)\n"
+    header = header.replace(picture, picture + expert_gif, 1)
     body = inspect.cleandoc(cls.__doc__)
     arguments = (
         "## Arguments\n"
@@ -112,6 +116,12 @@ def env_page(name: str) -> str:
         raise ValueError(f"{cls.__name__}'s docstring has no '## Arguments' section")
     body = body.replace("## Arguments", arguments, 1)
     return header + "\n" + body + "\n"
+
+
+def has_expert(name: str) -> bool:
+    from smc_envs.experts import EXPERTS
+
+    return f"SMC/{name}-v0" in EXPERTS
 
 
 def render_picture(name: str, path: str) -> None:
@@ -150,6 +160,35 @@ def render_observation(name: str, path: str, scale: int = 4) -> None:
     gap = np.full((views[0].shape[0], 2, 3), 255, dtype=np.uint8)
     image = np.concatenate([part for view in views for part in (view, gap)][:-1], axis=1)
     Image.fromarray(image.repeat(scale, axis=0).repeat(scale, axis=1)).save(path)
+
+
+def render_expert_gif(name: str, path: str, size: tuple[int, int] = (240, 160), steps: int = 36) -> None:
+    """Save an animated GIF of the task's scripted expert (seed 0), one frame a control step.
+
+    The episode runs `steps` steps (the expert's trajectory, then the arm at rest) so the ball's
+    flight falls on ordinary steps, not on the last step's fly-to-rest.
+    """
+    import numpy as np
+    from PIL import Image
+
+    from smc_envs.experts import EXPERTS
+
+    env_id = f"SMC/{name}-v0"
+    expert = EXPERTS[env_id](gym.make(env_id, obs_mode="state").unwrapped)
+    env = gym.make(env_id, obs_mode="state", render_mode="rgb_array", width=size[0], height=size[1], max_episode_steps=steps)
+    _, info = env.reset(seed=0)
+    actions, _ = expert.trajectory(info["task_state"], np.random.default_rng(0))
+    frames = [env.render()]
+    for step in range(steps):
+        action = actions[step] if step < len(actions) else np.zeros(env.action_space.shape)
+        _, _, terminated, truncated, _ = env.step(action)
+        frames.append(env.render())
+        if terminated or truncated:
+            break
+    env.close()
+    images = [Image.fromarray(np.asarray(frame)).quantize(colors=64, method=Image.Quantize.MEDIANCUT) for frame in frames]
+    images += [images[-1]] * 10  # hold the end
+    images[0].save(path, save_all=True, append_images=images[1:], duration=int(1000 * 0.05), loop=0, optimize=True)
 
 
 def page_path(name: str) -> str:
@@ -290,6 +329,8 @@ def main(argv: list[str] | None = None) -> int:
             os.makedirs(os.path.join(DOCS_DIR, "images"), exist_ok=True)
             render_picture(task, os.path.join(DOCS_DIR, "images", f"{snake_case(task)}.png"))
             render_observation(task, os.path.join(DOCS_DIR, "images", f"{snake_case(task)}_observation.png"))
+            if has_expert(task):
+                render_expert_gif(task, os.path.join(DOCS_DIR, "images", f"{snake_case(task)}_expert.gif"))
         print(f"wrote {path}")
     if stale:
         print("stale pages (run python docs/generate.py):", *stale, sep="\n  ")

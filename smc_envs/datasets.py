@@ -25,9 +25,9 @@ SEED_STRIDE = 1_000_000
 
 
 def _experts() -> dict[str, Any]:
-    from smc_envs.experts import ThrowExpert
+    from smc_envs.experts import EXPERTS
 
-    return {"SMC/Throw-v0": ThrowExpert}
+    return EXPERTS
 
 
 _CALIBRATED: dict[str, Any] = {}  # env id -> expert, calibrated once per process

@@ -111,3 +111,7 @@ class ThrowExpert:
         if actions is None:
             raise ValueError(f"no throw reaches {distance:.2f} m with a release at {angle:.2f} rad")
         return actions, {"release_angle": angle, "speed": speed, "pan": pan, "distance": distance}
+
+
+# The tasks that have a scripted expert: env id -> expert class (each takes an unwrapped env of that id).
+EXPERTS = {"SMC/Throw-v0": ThrowExpert}

@@ -13,7 +13,7 @@ from smc_envs.arm7 import SevenJointArm, weld_at_current_pose
 from smc_envs.base import SMCMujocoEnv, safe_norm
 from smc_envs.vision import roll_camera
 
-DEFAULT_CAMERA_CONFIG = {"distance": 4.2, "azimuth": 205.0, "elevation": -22.0, "lookat": np.array([1.4, 0.0, 0.5])}
+DEFAULT_CAMERA_CONFIG = {"distance": 3.6, "azimuth": -60.0, "elevation": -18.0, "lookat": np.array([1.3, 0.0, 0.5])}
 START_POSE = np.array([0.0, 1.4, 0.0, 0.0, 0.0, 0.0, 0.0])  # rad: the arm hanging forward-down, ready for an underarm swing
 N_BINS = 3  # bin 0 (red) is the target; bins 1 and 2 (green, blue) are distractors
 BALL_RADIUS, BIN_HEIGHT = 0.03, 0.16  # m
