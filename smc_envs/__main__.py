@@ -1,7 +1,7 @@
 """`smc-envs` (or `python -m smc_envs`): list every registered SMC environment with its spaces, or write a data set.
 
     smc-envs                                   list the environments
-    smc-envs dataset --env SMC/Throw-v0 -n 5000 --seed 0 -o throw.npz [--jobs 2] [--no-progress]
+    smc-envs dataset --env SMC/Throw-v0 -n 5000 --seed 0 -o throw.npz [--jobs 2] [--labeled 2000] [--no-progress]
                                                expert trajectories (smc_envs.datasets)
 """
 
@@ -37,6 +37,7 @@ def main(argv: list[str] | None = None) -> int:
     dataset.add_argument("--seed", type=int, default=0)
     dataset.add_argument("-o", "--output", required=True, help="the .npz file to write")
     dataset.add_argument("--jobs", type=int, default=1, help="worker processes")
+    dataset.add_argument("--labeled", type=int, default=0, help="labeled images to add (domain-randomised, with boxes)")
     dataset.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
     if args.command is None:
@@ -45,7 +46,8 @@ def main(argv: list[str] | None = None) -> int:
     from smc_envs.datasets import write_trajectories
 
     try:
-        arrays = write_trajectories(args.env, args.n, args.seed, args.output, jobs=args.jobs, progress=not args.no_progress)
+        arrays = write_trajectories(args.env, args.n, args.seed, args.output, jobs=args.jobs, progress=not args.no_progress,
+                                    labeled=args.labeled)
     except ValueError as error:
         parser.error(str(error))
     print(f"wrote {args.output}: {len(arrays['seeds'])} episodes, success {arrays['success'].mean():.1%}")

@@ -8,7 +8,11 @@ outcome (success, task error, qualitative category). Episode `i` of a data set m
 the file is the same whatever `jobs` splits the work. `read_trajectories` loads one back
 without unpickling anything.
 
-    smc-envs dataset --env SMC/Throw-v0 -n 5000 --seed 0 -o throw.npz [--jobs 2]
+    smc-envs dataset --env SMC/Throw-v0 -n 5000 --seed 0 -o throw.npz [--jobs 2] [--labeled 2000]
+
+With `labeled`, the same file holds labeled images for auxiliary vision losses (thesis equations
+4.10 and 4.11): domain-randomised scenes with each object's class, box, centre and visible pixels
+(`labeled_images`), from segmentation renders.
 """
 
 from __future__ import annotations
@@ -62,10 +66,85 @@ def _episodes(arguments: tuple[str, int, range]) -> dict[str, np.ndarray]:
     return {key: np.array(values) for key, values in columns.items()}
 
 
-def write_trajectories(env_id: str, n: int, seed: int, path: str, jobs: int = 1, progress: bool = True) -> dict[str, np.ndarray]:
-    """Write `n` expert episodes of `env_id` to `path` (npz); return the arrays written.
+# Labeled images: per task, the objects labeled in each image (name, class) and how to find them.
+LABEL_CLASSES = {"SMC/Throw-v0": ("target_bin", "distractor_bin", "ball")}
+THROW_OBJECTS = (("bin0", 0), ("bin1", 1), ("bin2", 1), ("ball", 2))  # (body, class): the red bin, the two others, the ball
 
-    Work goes out in chunks of 50 episodes to `jobs` spawned processes (1: this process), with a progress bar.
+
+def _random_colour(rng: np.random.Generator) -> np.ndarray:
+    """An RGBA colour that is not red (hue 0.12-0.88): only the target may be red."""
+    import colorsys
+
+    return np.array([*colorsys.hsv_to_rgb(rng.uniform(0.12, 0.88), rng.uniform(0.4, 1.0), rng.uniform(0.45, 1.0)), 1.0])
+
+
+def labeled_images(env_id: str, indices: range, seed: int) -> dict[str, np.ndarray]:
+    """Images of random scenes with their objects' labels, for auxiliary detection and localisation losses.
+
+    Each image `i`: the task reset with seed `seed * SEED_STRIDE + i` (a larger start-pose noise) and
+    domain randomisation from its own generator: the floor's tint, the light, the distractors' and the
+    ball's colours (never red: the target bin stays red, its shade varies). Per object (THROW_OBJECTS
+    order): its class, its box (u_min, v_min, u_max, v_max, pixels inclusive; -1 where not seen) and its
+    visible pixels from a segmentation render, and its centre's projection (u, v), seen or not.
+    """
+    import gymnasium as gym
+    import mujoco
+
+    from smc_envs.vision import PinholeCamera
+
+    if env_id not in LABEL_CLASSES:
+        raise ValueError(f"env_id={env_id!r} has no labeled images; accepted values: {sorted(LABEL_CLASSES)}")
+    env = gym.make(env_id, obs_mode="pixels", reset_noise_scale=0.1)
+    task = env.unwrapped
+    model = task.model
+    bodies = [model.body(name).id for name, _ in THROW_OBJECTS]
+    owner = np.full(model.ngeom + 1, -1)  # geom id + 1 -> object index (-1: none), so that background -1 maps to -1
+    for index, body in enumerate(bodies):
+        owner[1 + np.flatnonzero(model.geom_bodyid == body)] = index
+    camera = PinholeCamera(model, task.observation_camera, task.width, task.height)
+    floor, nominal_rgba = model.mat("floor").id, model.geom_rgba.copy()
+    columns: dict[str, list] = {}
+    for index in indices:
+        rng = np.random.default_rng([seed, 1, index])
+        model.geom_rgba[:] = nominal_rgba
+        model.mat_rgba[floor, :3] = rng.uniform(0.55, 1.0, 3)
+        model.vis.headlight.diffuse[:] = rng.uniform(0.3, 0.7)
+        model.vis.headlight.ambient[:] = rng.uniform(0.3, 0.6)
+        for body in bodies[1:]:
+            model.geom_rgba[model.geom_bodyid == body] = _random_colour(rng)
+        model.geom_rgba[model.geom_bodyid == bodies[0]] = (rng.uniform(0.7, 1.0), rng.uniform(0.0, 0.2), rng.uniform(0.0, 0.2), 1.0)
+        env.reset(seed=seed * SEED_STRIDE + index)
+        mujoco.mj_forward(model, task.data)
+        renderer = task.observation_renderer
+        renderer.update(task.data)
+        image, segmentation = renderer.rgb(), owner[renderer.segmentation() + 1]
+        boxes, pixels = np.full((len(bodies), 4), -1), np.zeros(len(bodies), dtype=np.int64)
+        for k in range(len(bodies)):
+            v, u = np.nonzero(segmentation == k)
+            pixels[k] = len(u)
+            if len(u):
+                boxes[k] = (u.min(), v.min(), u.max(), v.max())
+        centres = task.data.xpos[bodies].copy()
+        centres[:3, 2] += 0.08  # a bin's centre: half its wall height up
+        uv, _ = camera.project(centres, camera.pose(task.data))
+        for key, value in (("labeled_images", image), ("labeled_boxes", boxes), ("labeled_pixels", pixels),
+                           ("labeled_centres", np.nan_to_num(uv, nan=-1.0)), ("labeled_classes", np.array([c for _, c in THROW_OBJECTS]))):
+            columns.setdefault(key, []).append(value)
+    env.close()
+    return {key: np.array(values) for key, values in columns.items()}
+
+
+def _labeled_chunk(arguments: tuple[str, int, range]) -> dict[str, np.ndarray]:
+    env_id, seed, indices = arguments
+    return labeled_images(env_id, indices, seed)
+
+
+def write_trajectories(env_id: str, n: int, seed: int, path: str, jobs: int = 1, progress: bool = True,
+                       labeled: int = 0) -> dict[str, np.ndarray]:
+    """Write `n` expert episodes of `env_id` (and `labeled` labeled images, see `labeled_images`) to `path` (npz).
+
+    Returns the arrays written. Work goes out in chunks of 50 episodes (images) to `jobs` spawned
+    processes (1: this process), with a progress bar.
     """
     if env_id not in _experts():
         raise ValueError(f"env_id={env_id!r} has no scripted expert; accepted values: {sorted(_experts())}")
@@ -73,28 +152,40 @@ def write_trajectories(env_id: str, n: int, seed: int, path: str, jobs: int = 1,
         raise ValueError(f"n must be an integer >= 1, got {n!r}")
     if not (isinstance(seed, (int, np.integer)) and seed >= 0):
         raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
-    from tqdm import tqdm
-
-    chunks = [(env_id, int(seed), range(start, min(start + 50, n))) for start in range(0, n, 50)]
-    bar = tqdm(total=n, desc=f"{env_id} expert episodes", unit="ep", disable=not progress)
-    parts = []
-    if jobs <= 1:
-        for chunk in chunks:
-            parts.append(_episodes(chunk))
-            bar.update(len(chunk[2]))
-    else:
-        with multiprocessing.get_context("spawn").Pool(jobs) as pool:
-            for part in pool.imap(_episodes, chunks):
-                parts.append(part)
-                bar.update(len(part["seeds"]))
-    bar.close()
-    arrays = {key: np.concatenate([part[key] for part in parts]) for key in parts[0]}
+    if not (isinstance(labeled, (int, np.integer)) and labeled >= 0):
+        raise ValueError(f"labeled must be an integer >= 0, got {labeled!r}")
+    if labeled and env_id not in LABEL_CLASSES:
+        raise ValueError(f"env_id={env_id!r} has no labeled images; accepted values: {sorted(LABEL_CLASSES)}")
+    arrays = _run_chunks(_episodes, env_id, seed, n, jobs, progress, "expert episodes")
+    if labeled:
+        arrays.update(_run_chunks(_labeled_chunk, env_id, seed, labeled, jobs, progress, "labeled images"))
     meta = {"format": FORMAT, "env_id": env_id, "n": int(n), "seed": int(seed), "expert": _experts()[env_id].__name__,
-            "parameters": sorted(key[len("param_"):] for key in arrays if key.startswith("param_"))}
+            "parameters": sorted(key[len("param_"):] for key in arrays if key.startswith("param_")),
+            "labeled": int(labeled), "classes": list(LABEL_CLASSES.get(env_id, ())), "objects": [name for name, _ in THROW_OBJECTS]}
     directory = os.path.dirname(os.path.abspath(path))
     os.makedirs(directory, exist_ok=True)
     np.savez_compressed(path, meta=np.array(json.dumps(meta)), **arrays)
     return arrays
+
+
+def _run_chunks(work: Any, env_id: str, seed: int, n: int, jobs: int, progress: bool, what: str) -> dict[str, np.ndarray]:
+    """`work` over chunks of 50 of `range(n)`, here or in `jobs` spawned processes, in order, with a progress bar."""
+    from tqdm import tqdm
+
+    chunks = [(env_id, int(seed), range(start, min(start + 50, n))) for start in range(0, n, 50)]
+    bar = tqdm(total=n, desc=f"{env_id} {what}", unit="", disable=not progress)
+    parts = []
+    if jobs <= 1:
+        for chunk in chunks:
+            parts.append(work(chunk))
+            bar.update(len(chunk[2]))
+    else:
+        with multiprocessing.get_context("spawn").Pool(jobs) as pool:
+            for chunk, part in zip(chunks, pool.imap(work, chunks)):
+                parts.append(part)
+                bar.update(len(chunk[2]))
+    bar.close()
+    return {key: np.concatenate([part[key] for part in parts]) for key in parts[0]}
 
 
 def read_trajectories(path: str) -> tuple[dict[str, Any], dict[str, np.ndarray]]:

@@ -58,3 +58,28 @@ def test_bad_input_and_foreign_files_raise_clearly(tmp_path, capsys):
     assert exit_info.value.code == 2 and "no scripted expert" in capsys.readouterr().err
     assert main(["dataset", "--env", THROW, "-n", "1", "-o", str(tmp_path / "y.npz"), "--no-progress"]) == 0
     assert "1 episodes" in capsys.readouterr().out
+
+
+def test_labeled_images_have_boxes_around_their_objects_and_repeat_from_the_seed(tmp_path):
+    arrays = write_trajectories(THROW, 1, seed=4, path=str(tmp_path / "l.npz"), progress=False, labeled=6)
+    meta, read = read_trajectories(str(tmp_path / "l.npz"))
+    assert meta["labeled"] == 6 and meta["classes"] == ["target_bin", "distractor_bin", "ball"]
+    assert read["labeled_images"].shape == (6, 64, 64, 3) and read["labeled_boxes"].shape == (6, 4, 4)
+    np.testing.assert_array_equal(read["labeled_classes"], np.tile([0, 1, 1, 2], (6, 1)))
+    seen = read["labeled_pixels"] > 0
+    assert seen[:, :3].mean() > 0.8  # the bins are mostly in view
+    for boxes, centres, visible in zip(read["labeled_boxes"], read["labeled_centres"], seen):
+        for box, centre, shown in zip(boxes, centres, visible):
+            if shown:  # a seen object's box holds its projected centre (within a pixel)
+                assert box[0] - 1 <= centre[0] <= box[2] + 1 and box[1] - 1 <= centre[1] <= box[3] + 1
+            else:
+                assert (box == -1).all()
+    red = read["labeled_images"][..., 0].astype(int) - read["labeled_images"][..., 1:].max(axis=-1)
+    for image, box, shown in zip(red, read["labeled_boxes"][:, 0], seen[:, 0]):  # the target bin is the red thing in its box
+        if shown:
+            assert image[box[1]:box[3] + 1, box[0]:box[2] + 1].max() > 100
+    assert len({img.tobytes() for img in read["labeled_images"]}) == 6  # every scene is drawn anew
+    again = write_trajectories(THROW, 1, seed=4, path=str(tmp_path / "m.npz"), progress=False, labeled=6)
+    assert all(np.array_equal(arrays[key], again[key]) for key in arrays)
+    with pytest.raises(ValueError, match="labeled must be"):
+        write_trajectories(THROW, 1, 0, str(tmp_path / "x.npz"), labeled=-1)
