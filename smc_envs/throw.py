@@ -17,6 +17,8 @@ DEFAULT_CAMERA_CONFIG = {"distance": 3.6, "azimuth": -60.0, "elevation": -18.0, 
 START_POSE = np.array([0.0, 1.4, 0.0, 0.0, 0.0, 0.0, 0.0])  # rad: the arm hanging forward-down, ready for an underarm swing
 N_BINS = 3  # bin 0 (red) is the target; bins 1 and 2 (green, blue) are distractors
 BALL_RADIUS, BIN_HEIGHT = 0.03, 0.16  # m
+LANDING_CEILING = BIN_HEIGHT + BALL_RADIUS + 0.02  # m: above this the ball's centre touches nothing it can land on
+GRAVITY = 9.81  # m/s^2, as in throw.xml
 BIN_INNER_RADIUS, BIN_SEGMENTS = 0.2, 16  # m: the wall's inner faces (16 segments)
 # The farthest a ball inside can be from the centre: in a corner of the 16-gon, plus 1 cm for the soft contacts' give
 # (a ball outside is at least 0.245 m from the centre).
@@ -34,7 +36,8 @@ class ThrowEnv(SMCMujocoEnv):
     floor 1 to 3 m ahead, at random places redrawn at every reset: the red one is the target,
     the green and the blue ones are distractors. The arm swings for 20 steps; the ball is
     released at a set step (or, with `release="action"`, when the policy says so); the
-    episode ends when the ball has landed and come to rest. The task reproduces the throwing
+    episode ends when the ball has landed: on the floor (a ball there can no longer get into a
+    bin), or in or on a bin once it has come to rest. The task reproduces the throwing
     experiment of the thesis's paper E (IROS 2017): a policy sees one image of the scene and
     must produce the whole arm trajectory that puts the ball in the red bin.
 
@@ -81,7 +84,7 @@ class ThrowEnv(SMCMujocoEnv):
     | 20-21 | target (red) bin centre (x, y) | m |
     | 22-23 | touchdown point (x, y): where the ball first touched the floor or a bin (0 before) | m |
     | 24 | released: 1 once the ball has left the hand | |
-    | 25 | landed: 1 once the ball has touched down and come to rest | |
+    | 25 | landed: 1 once the ball has landed (touched the floor, or come to rest after touching a bin) | |
 
     `env.unwrapped.observation_structure` is
     `{"arm_qpos": 7, "arm_qvel": 7, "ball_pos": 3, "ball_vel": 3, "target": 2, "touchdown": 2, "released": 1, "landed": 1}`.
@@ -101,9 +104,9 @@ class ThrowEnv(SMCMujocoEnv):
     exactly when the ball rests in the target bin, else 2 (good) for a touchdown within 0.5 m
     of its centre, 1 (fair) within 1 m, 0 (bad) beyond. `is_success` is true exactly when the
     ball has landed and rests in the target bin (its centre at most 0.183 m from the bin's
-    centre and below the rim). The last step is the one where the ball comes to rest, or the
+    centre and below the rim). The last step is the one where the ball lands, or the
     episode's length (`max_episode_steps` of `gymnasium.make`, `episode_steps`, or the
-    registered 20) if that comes first; a ball still in the air then is flown to its rest
+    registered 20) if that comes first; a ball still in the air then is flown until it lands
     within that step.
 
     ## Starting State
@@ -125,8 +128,8 @@ class ThrowEnv(SMCMujocoEnv):
 
     ## Episode End
     ### Termination
-    When the ball has landed and come to rest, or if the simulation becomes unstable
-    (`info["sim_unstable"]`).
+    When the ball has landed (touched the floor, or come to rest after touching a bin), or if
+    the simulation becomes unstable (`info["sim_unstable"]`).
     ### Truncation
     After 20 steps (1 s of swinging), by the `TimeLimit` wrapper that `gymnasium.make` adds.
 
@@ -239,17 +242,18 @@ class ThrowEnv(SMCMujocoEnv):
         self._ball_qpos, self._ball_dof = joint.qposadr[0], joint.dofadr[0]
         self._hold = model.equality("hold").id
         self._bins = np.array([model.body(f"bin{index}").id for index in range(N_BINS)])
-        self._landing_geoms = np.array([model.geom("ground").id] + [g for g in range(model.ngeom) if model.geom_bodyid[g] in self._bins])
+        self._ground = model.geom("ground").id
+        self._landing_geoms = np.array([self._ground] + [g for g in range(model.ngeom) if model.geom_bodyid[g] in self._bins])
         self._camera = model.camera(self.observation_camera).id
         model.geom_size[model.geom("floor").id, 0:2] = 5.0  # the shared scene's floor is 6 m square: bins stand up to 3.2 m out
         self._motor_gain = 1.0
-        self._released = self._landed = self._touched_down = False
+        self._released = self._landed = self._touched_down = self._touched_bin = False
         self._touchdown = np.zeros(2)
 
     def reset_model(self) -> None:
         rng = self.np_random
         self._motor_gain = 1.0
-        self._released = self._landed = self._touched_down = False
+        self._released = self._landed = self._touched_down = self._touched_bin = False
         self._touchdown = np.zeros(2)
         noise = self._reset_noise_scale
         self._place_bins(self._draw_bins(rng))
@@ -305,27 +309,56 @@ class ThrowEnv(SMCMujocoEnv):
         mujoco.mj_forward(self.model, self.data)
 
     def _advance(self, substeps: int) -> None:
-        """Step the physics `substeps` times; once the ball is released, stop at the substep it first touches down."""
+        """Step the physics `substeps` times; once the ball is released, stop at the substep it first touches down.
+
+        High in the air the ball cannot touch anything it lands on, so the steps until it could
+        (by the projectile formula, less a margin) go to MuJoCo in one call; only the last part of
+        the descent is checked substep by substep. The physics is the same either way.
+        """
         if not self._released:
             mujoco.mj_step(self.model, self.data, nstep=substeps)
             return
-        for _ in range(substeps):
+        while substeps > 0:
+            clear = min(self._substeps_clear(), substeps)
+            if clear > 0:
+                mujoco.mj_step(self.model, self.data, nstep=clear)
+                substeps -= clear
+                continue
             mujoco.mj_step(self.model, self.data)
-            if self._ball_touches_down():
-                self._touched_down = True
+            substeps -= 1
+            touched = self._ball_touches_down()
+            if touched is not None:
+                self._touched_down, self._touched_bin = True, touched != self._ground
                 self._touchdown = self.data.qpos[self._ball_qpos:self._ball_qpos + 2].copy()
                 return
 
-    def _ball_touches_down(self) -> bool:
+    def _substeps_clear(self) -> int:
+        """Whole substeps the flying ball surely stays above everything it can land on (a bin's rim), 0 when it is low."""
+        height = self.data.qpos[self._ball_qpos + 2] - LANDING_CEILING
+        if height <= 0.0:
+            return 0
+        rise = self.data.qvel[self._ball_dof + 2]
+        time = (rise + math.sqrt(rise * rise + 2.0 * GRAVITY * height)) / GRAVITY
+        return max(int(time / self.model.opt.timestep) - 2, 0)
+
+    def _ball_touches_down(self) -> int | None:
+        """The floor or bin geom the ball touches now (None: none)."""
         contacts = self.data.contact.geom[: self.data.ncon]
-        touching = (contacts[:, 0] == self._ball_geom) | (contacts[:, 1] == self._ball_geom)
-        return bool(np.isin(contacts[touching], self._landing_geoms).any())
+        touching = contacts[(contacts[:, 0] == self._ball_geom) | (contacts[:, 1] == self._ball_geom)].ravel()
+        landed = touching[np.isin(touching, self._landing_geoms)]
+        return int(landed[0]) if len(landed) else None
 
     def _settle(self) -> None:
-        """After the ball touched down: step until it rests (or SETTLE_LIMIT), then mark it landed."""
+        """After the ball touched down: mark it landed, after letting it come to rest if it touched a bin.
+
+        A ball on the floor can no longer get into a bin (the walls stand 0.16 m high, and the
+        contacts hardly bounce), so its episode ends at once; one on a bin's rim or floor may
+        still fall in or out, so it is stepped, a control step's substeps at a time, until it
+        rests (or SETTLE_LIMIT).
+        """
         velocity = self.data.qvel[self._ball_dof:self._ball_dof + 3]
-        for _ in range(int(round(SETTLE_LIMIT / self.model.opt.timestep))):
-            mujoco.mj_step(self.model, self.data)
+        for _ in range(int(round(SETTLE_LIMIT / self.dt)) if self._touched_bin else 0):
+            mujoco.mj_step(self.model, self.data, nstep=self.frame_skip)
             if velocity @ velocity < SETTLED_SPEED**2:
                 break
         self._landed = True
@@ -338,7 +371,7 @@ class ThrowEnv(SMCMujocoEnv):
                                self._touchdown, [float(self._released), float(self._landed)]))
 
     def dense_reward_terms(self, obs: Any, action: Any, next_obs: Any) -> dict[str, Any]:
-        landing = next_obs[..., 25] - obs[..., 25]  # 1 on the step the ball comes to rest
+        landing = next_obs[..., 25] - obs[..., 25]  # 1 on the step the ball lands
         return {
             "dist": -self.reward_dist_weight * landing * safe_norm(next_obs[..., 22:24] - next_obs[..., 20:22]),
             "ctrl": -self.reward_ctrl_weight * (action**2).sum(-1),
