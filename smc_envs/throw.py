@@ -302,7 +302,7 @@ class ThrowEnv(SMCMujocoEnv):
             self.data.eq_active[self._hold] = 0
             self._arm.set_opening(self.data, OPEN_WIDE)
             self._released = True
-        if last and self._released and not self._touched_down:  # the episode's last step: fly the ball to its rest
+        if last and self._released and not self._touched_down:  # the episode's last step: fly the ball until it lands
             self._advance(int(round(FLIGHT_LIMIT / self.model.opt.timestep)))
         if self._touched_down and not self._landed:
             self._settle()
