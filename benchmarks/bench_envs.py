@@ -1,7 +1,7 @@
 """Environment throughput and memory benchmark, written into docs/benchmarks.md.
 
     python benchmarks/bench_envs.py [--duration 3] [--memory-steps 100000] [--no-write]
-    python benchmarks/bench_envs.py --only-throughput   # steps/s against Reacher-v5 only, printed
+    python benchmarks/bench_envs.py --only-throughput   # state-mode steps/s against the reference envs only, printed
 
 In one run on one machine:
 - `import smc_envs` time: the median over fresh processes of the import alone (goal: under
@@ -55,6 +55,9 @@ TARGET_RATIO = 0.9
 CAMERA_TARGET_RATIO = 0.8  # camera tasks' state and feature modes against Reacher-v5 (they also project points and cast rays)
 RENDER_TARGET_RATIO = 0.9  # camera tasks' pixel mode against a bare mujoco.Renderer loop
 CAMERA_SIZES = (64, 128)
+# Tasks measured against another Gymnasium env than Reacher-v5: name -> (reference env, target ratio in state mode).
+# The manipulation tasks use Pusher-v5, Gymnasium's env with the same 7-joint arm.
+SPEED_REFERENCES = {"Throw": ("Pusher-v5", 0.8)}
 MAX_GROWTH = 0.05
 IMPORT_GOAL_S = 0.3
 IMPORT_RUNS = 7
@@ -73,11 +76,17 @@ def import_time(runs: int = IMPORT_RUNS) -> tuple[float, float]:
 
 
 def throughput(duration: float) -> dict[str, float]:
-    """Steps/s through gymnasium.make of Reacher-v5 and of every episodic task, in this order, in one run."""
-    rates = {"Reacher-v5": benchmark_step(gym.make("Reacher-v5"), target_duration=duration, seed=0)}
+    """Steps/s through gymnasium.make of the reference envs and of every episodic task (state mode), in this order, in one run."""
+    rates = {reference: benchmark_step(gym.make(reference), target_duration=duration, seed=0)
+             for reference in ["Reacher-v5", *sorted({env for env, _ in SPEED_REFERENCES.values()})]}
     for name in smc_envs.TASKS:
-        rates[f"SMC/{name}-v0"] = benchmark_step(gym.make(f"SMC/{name}-v0"), target_duration=duration, seed=0)
+        rates[f"SMC/{name}-v0"] = benchmark_step(gym.make(f"SMC/{name}-v0", obs_mode="state"), target_duration=duration, seed=0)
     return rates
+
+
+def speed_goal(name: str) -> tuple[str, float]:
+    """The env a task's state-mode steps/s are compared to, and the ratio it must reach."""
+    return SPEED_REFERENCES.get(name, ("Reacher-v5", CAMERA_TARGET_RATIO if is_camera_task(name) else TARGET_RATIO))
 
 
 def raw_physics_rate(env_id: str, duration: float) -> float:
@@ -229,6 +238,12 @@ def run(duration: float, memory_steps: int, memory_resets: int) -> tuple[str, bo
     reacher_raw = raw_physics_rate("Reacher-v5", duration)
     print(f"Reacher-v5: {reacher:,.0f} steps/s (raw {reacher_raw:,.0f})", flush=True)
     rows = [f"| Reacher-v5 (Gymnasium) | {reacher:,.0f} | 1.00 | {reacher_raw:,.0f} | - | - | - | - |"]
+    references = {"Reacher-v5": reacher}
+    for reference in sorted({env for env, _ in SPEED_REFERENCES.values()}):
+        references[reference] = benchmark_step(gym.make(reference), target_duration=duration, seed=0)
+        reference_raw = raw_physics_rate(reference, duration)
+        print(f"{reference}: {references[reference]:,.0f} steps/s (raw {reference_raw:,.0f})", flush=True)
+        rows.append(f"| {reference} (Gymnasium) | {references[reference]:,.0f} | 1.00 (x {reference}) | {reference_raw:,.0f} | - | - | - | - |")
     all_met = import_met
     camera = []
     for name in smc_envs.TASKS:
@@ -238,17 +253,18 @@ def run(duration: float, memory_steps: int, memory_resets: int) -> tuple[str, bo
         pixels = benchmark_step(gym.make(env_id, obs_mode="pixels"), target_duration=duration, seed=0)
         decisions, bandit_steps = bandit_rate(f"SMC/{name}Bandit-v0", duration)
         before, after = measure_memory(env_id, memory_steps, memory_resets, "pixels" if is_camera_task(name) else None)
-        ratio, growth = sps / reacher, after / before - 1.0
-        met = ratio >= (CAMERA_TARGET_RATIO if is_camera_task(name) else TARGET_RATIO) and growth <= MAX_GROWTH
+        reference, target = speed_goal(name)
+        ratio, growth = sps / references[reference], after / before - 1.0
+        met = ratio >= target and growth <= MAX_GROWTH
         if is_camera_task(name):
             rows_of_task, camera_met = camera_rows(name, reacher, duration)
             camera += rows_of_task
             all_met &= camera_met
         all_met &= met
-        print(f"{env_id}: {sps:,.0f} steps/s ({ratio:.2f}x Reacher), raw {raw:,.0f}, pixels {pixels:,.0f}, "
+        print(f"{env_id}: {sps:,.0f} steps/s ({ratio:.2f}x {reference}), raw {raw:,.0f}, pixels {pixels:,.0f}, "
               f"bandit {decisions:.1f}/s, RSS {before:.1f} -> {after:.1f} MiB ({growth:+.1%})", flush=True)
         rows.append(
-            f"| {env_id} | {sps:,.0f} | {ratio:.2f} | {raw:,.0f} | {pixels:,.0f} | {decisions:,.1f} ({bandit_steps:,.0f} steps/s) "
+            f"| {env_id} | {sps:,.0f} | {ratio:.2f}{'' if reference == 'Reacher-v5' else f' (x {reference})'} | {raw:,.0f} | {pixels:,.0f} | {decisions:,.1f} ({bandit_steps:,.0f} steps/s) "
             f"| {before:.1f} -> {after:.1f} ({growth:+.1%}) | {'yes' if met else '**no**'} |"
         )
     section = "\n".join([
@@ -261,7 +277,9 @@ def run(duration: float, memory_steps: int, memory_resets: int) -> tuple[str, bo
         "`obs_mode=\"pixels\"` at 64x64 (software EGL); memory = resident set size after 1,000 steps -> after "
         f"{memory_steps:,} more steps and {memory_resets:,} resets, in a fresh process (camera tasks in pixel mode). "
         f"Targets: at least {TARGET_RATIO}x Reacher-v5 steps/s ({CAMERA_TARGET_RATIO}x for the camera tasks, which also "
-        f"project points and cast visibility rays every step), memory growth at most {MAX_GROWTH:.0%}.",
+        "project points and cast visibility rays every step; the manipulation tasks against Pusher-v5, Gymnasium's 7-joint arm: "
+        + ", ".join(f"{name} {target}x" for name, (_, target) in SPEED_REFERENCES.items())
+        + f"), memory growth at most {MAX_GROWTH:.0%}.",
         "",
         f"`import smc_envs`: {import_s:.3f} s, the median of {IMPORT_RUNS} fresh processes timing the import alone "
         f"(goal: under {IMPORT_GOAL_S} s: {'met' if import_met else '**not met**'}; the whole `python -c \"import smc_envs\"` "
@@ -305,14 +323,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--memory-steps", type=int, default=100_000)
     parser.add_argument("--memory-resets", type=int, default=1_000)
     parser.add_argument("--no-write", action="store_true", help="print only, leave docs/benchmarks.md alone")
-    parser.add_argument("--only-throughput", action="store_true", help="only steps/s against Reacher-v5, printed (writes nothing)")
+    parser.add_argument("--only-throughput", action="store_true", help="only state-mode steps/s against the reference envs, printed (writes nothing)")
     args = parser.parse_args(argv)
     if args.only_throughput:
         rates = throughput(args.duration)
-        reacher = rates["Reacher-v5"]
-        for env_id, rate in rates.items():
-            print(f"{env_id}: {rate:,.0f} steps/s ({rate / reacher:.2f}x Reacher-v5)")
-        return 0 if all(rate >= TARGET_RATIO * reacher for rate in rates.values()) else 1
+        all_met = True
+        for name in smc_envs.TASKS:
+            reference, target = speed_goal(name)
+            ratio = rates[f"SMC/{name}-v0"] / rates[reference]
+            all_met &= ratio >= target
+            print(f"SMC/{name}-v0: {rates[f'SMC/{name}-v0']:,.0f} steps/s ({ratio:.2f}x {reference}; goal {target}x)")
+        return 0 if all_met else 1
     section, all_met = run(args.duration, args.memory_steps, args.memory_resets)
     if not args.no_write:
         write_section(section)
