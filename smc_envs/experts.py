@@ -8,7 +8,7 @@ returns them with the trajectory.
 then swings the shoulder up at a constant commanded speed so that the commanded shoulder
 angle passes a random release angle exactly at the release instant. The landing distance of
 each (release angle, speed) pair is calibrated once, in simulation, from the ball's state at
-the release and the drag-free projectile formula (tests/test_throw.py checks that the
+the release and the drag-free projectile formula (tests/test_physics.py checks that the
 simulated flight obeys it); the expert interpolates the speed that lands the ball on the
 bin's centre.
 """

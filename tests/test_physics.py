@@ -1,4 +1,4 @@
-"""Physics a reader can check: gravity, payloads, locked joints, the rolling ball, the safety layer."""
+"""Physics a reader can check: gravity, payloads, locked joints, the rolling ball, the safety layer, the thrown ball."""
 
 from __future__ import annotations
 
@@ -259,3 +259,26 @@ def test_persistent_reset_options_apply_on_every_reset():
         assert env.unwrapped.model.body_mass[payload] == pytest.approx(0.5) and info["perturbation_active"]
     env.reset(options={"payload_mass": 0.2})
     assert env.unwrapped.model.body_mass[payload] == pytest.approx(0.2)
+
+
+# ---- Throw -------------------------------------------------------------------------------------
+def test_a_released_ball_flies_as_the_projectile_formula_says():
+    """The touchdown point matches drag-free ballistic flight from the release state within 2% of the distance flown."""
+    from test_throw import THROW, predicted_touchdown, run, underarm_throw
+
+    env = gym.make(THROW, obs_mode="state")
+    for seed in range(20):  # a seed whose bins are away from the flight path, so the ball lands on the floor
+        observations, _, infos = run(env, underarm_throw(0.35), seed)
+        release = observations[10]  # the state at the end of step 10, the release
+        assert release[24] == 1 and observations[9][24] == 0
+        predicted = predicted_touchdown(release[14:17], release[17:20])
+        bins = infos[-1]["task_state"][26:].reshape(3, 2)
+        if np.min(np.linalg.norm(bins - predicted, axis=1)) > 0.5:
+            break
+    else:
+        pytest.fail("no seed in 0-19 kept the bins off the flight path")
+    touchdown = observations[-1][22:24]
+    flown = np.linalg.norm(predicted - release[14:16])
+    assert flown > 0.3
+    assert np.linalg.norm(touchdown - predicted) <= 0.02 * flown, (touchdown, predicted, flown)
+    assert observations[-1][25] == 1 and infos[-1]["task_error"] == pytest.approx(np.linalg.norm(touchdown - observations[-1][20:22]))

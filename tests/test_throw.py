@@ -60,26 +60,6 @@ def test_the_arm_has_the_pr2_joints_and_the_ball_starts_in_the_hand():
         assert obs[24] == 0
 
 
-def test_a_released_ball_flies_as_the_projectile_formula_says():
-    """The touchdown point matches drag-free ballistic flight from the release state within 2% of the distance flown."""
-    env = gym.make(THROW, obs_mode="state")
-    for seed in range(20):  # a seed whose bins are away from the flight path, so the ball lands on the floor
-        observations, _, infos = run(env, underarm_throw(0.35), seed)
-        release = observations[10]  # the state at the end of step 10, the release
-        assert release[24] == 1 and observations[9][24] == 0
-        predicted = predicted_touchdown(release[14:17], release[17:20])
-        bins = infos[-1]["task_state"][26:].reshape(3, 2)
-        if np.min(np.linalg.norm(bins - predicted, axis=1)) > 0.5:
-            break
-    else:
-        pytest.fail("no seed in 0-19 kept the bins off the flight path")
-    touchdown = observations[-1][22:24]
-    flown = np.linalg.norm(predicted - release[14:16])
-    assert flown > 0.3
-    assert np.linalg.norm(touchdown - predicted) <= 0.02 * flown, (touchdown, predicted, flown)
-    assert observations[-1][25] == 1 and infos[-1]["task_error"] == pytest.approx(np.linalg.norm(touchdown - observations[-1][20:22]))
-
-
 def test_a_ball_thrown_into_the_red_bin_is_a_success_and_excellent():
     env = gym.make(THROW, obs_mode="state", reward_mode="qualitative")
     observations, _, _ = run(env, underarm_throw(0.35), seed=3)
