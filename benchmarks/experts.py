@@ -1,12 +1,14 @@
 """How often the scripted experts of the manipulation tasks succeed, written into docs/benchmarks.md.
 
-    python benchmarks/experts.py [--episodes 200] [--no-write]
+    python benchmarks/experts.py [--episodes 200] [--dataset 5000] [--jobs 2] [--no-write]
 
 For each task with an expert (so far SMC/Throw-v0: `smc_envs.experts.ThrowExpert`): the
 expert's trajectory for each of `--episodes` episodes (seeds 20000 on, never used while the
 expert was developed: that used 100-199, the tests 300-309), replayed step by step; the
 success rate with a 95% Wilson interval, the median task error, and the time a trajectory
-takes (calibration apart). Goal: at least 90% on each task.
+takes (calibration apart). Goal: at least 90% on each task. With `--dataset N`, also the wall
+time of `smc-envs dataset --env ENV -n N --jobs J` (written to a temporary file). Goal: 5,000
+throwing trajectories in under 10 minutes on 2 cores.
 """
 
 from __future__ import annotations
@@ -62,12 +64,26 @@ def measure(env_id: str, episodes: int) -> dict:
             "unit": env.unwrapped.task_error_unit, "episode_s": (time.perf_counter() - began) / episodes, "calibration_s": calibration_s}
 
 
+def dataset_minutes(env_id: str, episodes: int, jobs: int) -> float:
+    """Wall-clock minutes of writing an expert data set of `episodes` episodes with `jobs` workers."""
+    import tempfile
+
+    from smc_envs.datasets import write_trajectories
+
+    with tempfile.TemporaryDirectory() as folder:
+        began = time.perf_counter()
+        write_trajectories(env_id, episodes, 0, os.path.join(folder, "data.npz"), jobs=jobs, progress=True)
+        return (time.perf_counter() - began) / 60
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--episodes", type=int, default=200)
+    parser.add_argument("--dataset", type=int, default=0, help="also time writing a data set of this many episodes")
+    parser.add_argument("--jobs", type=int, default=2, help="workers for --dataset")
     parser.add_argument("--no-write", action="store_true")
     args = parser.parse_args(argv)
-    rows = []
+    rows, timings = [], []
     for env_id in EXPERTS:
         result = measure(env_id, args.episodes)
         low, high = wilson(result["successes"], result["episodes"])
@@ -76,13 +92,18 @@ def main(argv: list[str] | None = None) -> int:
                     f"[{low:.1%}, {high:.1%}] | {result['median_error']:.3f} {result['unit']} | {1e3 * result['episode_s']:.0f} | "
                     f"{result['calibration_s']:.1f} | {'yes' if rate >= 0.9 else '**no**'} |")
         print(rows[-1], flush=True)
+        if args.dataset:
+            minutes = dataset_minutes(env_id, args.dataset, args.jobs)
+            timings.append(f"`smc-envs dataset --env {env_id} -n {args.dataset} --jobs {args.jobs}`: {minutes:.1f} min "
+                           f"(goal for Throw: 5,000 in under 10 min on 2 cores).")
+            print(timings[-1], flush=True)
     text = "\n".join([
         START, "## Scripted experts of the manipulation tasks", "",
         f"Measured {datetime.date.today().isoformat()} by `python benchmarks/experts.py --episodes {args.episodes}` (one thread): each "
         f"expert's trajectory replayed in the episodic task on seeds {FIRST_SEED}-{FIRST_SEED + args.episodes - 1} (not used while "
         "developing the experts); success = the task's `is_success`, with a 95% Wilson interval. Goal: at least 90%.", "",
         "| task | expert | success [95% CI] | median task error | ms an episode | calibration (s) | goal met |",
-        "|---|---|---:|---:|---:|---:|:---:|", *rows, END])
+        "|---|---|---:|---:|---:|---:|:---:|", *rows, *(["", *timings] if timings else []), END])
     print(text)
     if not args.no_write:
         write_section(text, START, END)
