@@ -49,8 +49,9 @@ gradients against finite differences, the looks against their definition, the sa
 trip). Acting on mu_q alone does not learn the plank task: the Q GP's action lengthscale comes
 out far longer than the action range, so mu_q hardly ranks actions; nor does the one-step
 backup (4% of the time within 5 cm with the cooperative human after 3,000 steps, on one seed).
-A 10-step look with a switch after 2 steps does (zoo/hyperparams/gp_q.yml); how much of that the
-Q-function adds, against the look's rewards alone, is measured by benchmarks/gp_q_learning.py.
+A 10-step look with a switch after 2 steps does (zoo/hyperparams/gp_q.yml), and the Q-function's
+value at the look's end is most of it: with the cooperative human, 89% of the time within 5 cm
+against 30% for the same agents scoring their looks' rewards alone (benchmarks/gp_q_learning.py).
 With the plank's acceleration limit as `max_action_change`, every action it chooses stays within
 it of the one before and the look ramps to its second action at that rate, so the layer's rate
 limiter never steps in on them; babbling is held to the same rate, so what still counts is the

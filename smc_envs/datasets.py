@@ -46,7 +46,9 @@ def _episodes(arguments: tuple[str, int, range]) -> dict[str, np.ndarray]:
         _CALIBRATED[env_id] = _experts()[env_id](gym.make(env_id, obs_mode="state").unwrapped)
     expert = _CALIBRATED[env_id]
     # The first image is rendered alone, at the pixel observation's default size: the rollout needs none.
-    size = gym.make(env_id, obs_mode="pixels").observation_space.shape[0]
+    probe = gym.make(env_id, obs_mode="pixels")
+    size = probe.observation_space.shape[0]
+    probe.close()
     env = gym.make(env_id, obs_mode="state", width=size, height=size)
     columns: dict[str, list] = {}
     for index in indices:

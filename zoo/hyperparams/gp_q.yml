@@ -29,9 +29,10 @@ SMC/ArmDynamics-v0:
 # after 3,000 steps (cooperative human, seed 0). max_action_change 0.38: every chosen action stays
 # within the plank's acceleration limit of the one before (0.4 = 1 m/s^2 * 0.1 s / 0.25 m/s, less
 # a margin), so the rate limiter never steps in on a chosen action (seed 0: all 31 training
-# interventions came while babbling; benchmarks/gp_q_learning.py: 43 on average over seeds 0-2,
-# with 6 angle/height limit hits; 11 actions and no limit: 438). Since 2026-12-17 the babbling is
-# held to the same rate (see benchmarks/gp_q_learning.py for what it measures now). omega 0: any uncertainty penalty lost the
+# interventions came while babbling; 11 actions and no limit: 438). Since 2026-12-17 the babbling
+# is held to the same rate: benchmarks/gp_q_learning.py measures 7 interventions on average over
+# seeds 0-2 with the cooperative human (43 before), 4 of them angle/height limit hits, and the
+# ball held 89% of the time (77% before). omega 0: any uncertainty penalty lost the
 # ball more often in short seeded runs. Chosen by hand on development seed 0 with evaluation
 # seeds 500-502 and 600-602; benchmarks/gp_q_learning.py measures the rest on other seeds.
 SMC/BallBalance-v0:
