@@ -36,7 +36,7 @@ class ThrowExpert:
     """Underarm throws into the red bin of `SMC/Throw-v0` (see the module docstring).
 
     Args:
-        env: an unwrapped `ThrowEnv` (`gymnasium.make("SMC/Throw-v0").unwrapped`); its release
+        env: an unwrapped `ThrowEnv` with `obs_mode="state"` (`gymnasium.make("SMC/Throw-v0", obs_mode="state").unwrapped`); its release
             step, step length and joint speed limit shape the throws. It is reset for the
             calibration, so pass one that is not in use.
     """
@@ -46,6 +46,8 @@ class ThrowExpert:
 
         if env.release != "step":
             raise ValueError(f"ThrowExpert needs release='step' (it times the swing to the release step), got {env.release!r}")
+        if env.obs_mode != "state":
+            raise ValueError(f"ThrowExpert calibrates on the state observation: pass an env made with obs_mode='state', got {env.obs_mode!r}")
         self.release_step, self.dt, self.max_step = env.release_step, env.dt, env.max_step
         self.steps = env.episode_steps
         if self.release_step <= THROW_START_STEP:
@@ -59,7 +61,7 @@ class ThrowExpert:
                 env.reset(seed=0, options={"target": [2.0, 1.5]})
                 state = None
                 for action in actions[: self.release_step]:
-                    state = env.step(action)[0] if env.obs_mode == "state" else env.step(action)[0]["state"]
+                    state = env.step(action)[0]
                     if state[24]:
                         break
                 self.table[i, j] = landing_distance(state[14:17], state[17:20], BALL_RADIUS)
