@@ -10,6 +10,8 @@ opening (metres per finger, 0 closed to 0.05 open).
 
 from __future__ import annotations
 
+import math
+
 import mujoco
 import numpy as np
 
@@ -36,6 +38,7 @@ class SevenJointArm:
         self.hand_body = model.body("wrist_roll_link").id
         self.grip_site = model.site("grip").id
         self.max_step = float(max_step)
+        self._scratch: _Scratch | None = None
 
     def place(self, data: mujoco.MjData, angles: np.ndarray, opening: float = MAX_OPENING) -> None:
         """Put the arm at rest at `angles` (clipped to the ranges) with its servos holding there, the gripper at `opening`."""
@@ -64,6 +67,62 @@ class SevenJointArm:
     def grip_position(self, data: mujoco.MjData) -> np.ndarray:
         """The point between the fingertips (world, m)."""
         return data.site_xpos[self.grip_site].copy()
+
+    def hand_axes(self, data: mujoco.MjData) -> np.ndarray:
+        """The hand's axes in the world, as columns: x points from the wrist to the fingertips, y from finger to finger."""
+        return data.xmat[self.hand_body].reshape(3, 3).copy()
+
+    def solve_pose(
+        self,
+        model: mujoco.MjModel,
+        position: np.ndarray,
+        axes: dict[int, np.ndarray] | None = None,
+        start: np.ndarray | None = None,
+        iterations: int = 300,
+        damping: float = 0.05,
+    ) -> tuple[np.ndarray, float]:
+        """Joint angles that put the grip site at `position` (world, m), by damped least squares.
+
+        `axes` maps a hand axis (0: x, toward the fingertips; 1: y; 2: z) to the world direction
+        it should point along; axes left out are free (the hand's roll about a pointing axis,
+        say). The search starts at `start` (default: all zeros), stays within the joint ranges,
+        and runs on a scratch copy of the kinematics, so no simulation state changes. Returns
+        the angles and the remaining error: the position error (m) plus the axes' angle errors (rad).
+        """
+        axes = {} if axes is None else {int(k): np.asarray(v, dtype=np.float64) / np.linalg.norm(v) for k, v in axes.items()}
+        if self._scratch is None or self._scratch.model is not model:
+            self._scratch = _Scratch(model)
+        scratch = self._scratch.data
+        angles = np.zeros(7) if start is None else np.clip(np.asarray(start, dtype=np.float64), self.low, self.high)
+        target = np.asarray(position, dtype=np.float64)
+        jacp, jacr = np.zeros((3, model.nv)), np.zeros((3, model.nv))
+        error = np.inf
+        for _ in range(iterations):
+            scratch.qpos[self.qpos] = angles
+            mujoco.mj_kinematics(model, scratch)
+            mujoco.mj_comPos(model, scratch)
+            frame = scratch.xmat[self.hand_body].reshape(3, 3)
+            residuals = [target - scratch.site_xpos[self.grip_site]]
+            mujoco.mj_jacSite(model, scratch, jacp, jacr, self.grip_site)
+            rows = [jacp[:, self.dof]]
+            for axis, direction in axes.items():
+                residuals.append(np.cross(frame[:, axis], direction))  # the small rotation that turns the axis onto the direction
+                rows.append(jacr[:, self.dof])
+            residual, jacobian = np.concatenate(residuals), np.vstack(rows)
+            error = float(np.linalg.norm(residuals[0]) + sum(
+                math.acos(min(max(frame[:, axis] @ direction, -1.0), 1.0)) for axis, direction in axes.items()))
+            if error < 1e-5:
+                break
+            step = jacobian.T @ np.linalg.solve(jacobian @ jacobian.T + damping**2 * np.eye(len(residual)), residual)
+            angles = np.clip(angles + step, self.low, self.high)
+        return angles, error
+
+
+class _Scratch:
+    """A spare MjData of a model, for kinematics that must not touch the simulation's."""
+
+    def __init__(self, model: mujoco.MjModel) -> None:
+        self.model, self.data = model, mujoco.MjData(model)
 
 
 def weld_at_current_pose(model: mujoco.MjModel, data: mujoco.MjData, weld: int) -> None:
