@@ -135,6 +135,10 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
     # pixel): left out of the goal observation's "observation", so that a relabelled goal is not
     # contradicted by what the policy sees.
     goal_hidden_parts: ClassVar[tuple[str, ...]] = ()
+    # Labeled images for auxiliary vision losses (smc_envs.datasets.labeled_images): the object
+    # classes, and whether objects of class 0 are the red target (kept red under randomisation).
+    label_classes: ClassVar[tuple[str, ...]] = ()
+    label_target_red: ClassVar[bool] = False
 
     def __init__(
         self,
@@ -309,6 +313,10 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
     def _apply_reset_option(self, name: str, value: Any) -> None:
         """Handle one of extra_reset_options (after reset_model)."""
         raise NotImplementedError
+
+    def labeled_objects(self) -> list[tuple[int, int, np.ndarray]]:
+        """Tasks with `label_classes`: (class index, body id, centre in the world) of each object labeled in this scene."""
+        raise NotImplementedError(f"{type(self).__name__} labels no objects (its label_classes is empty)")
 
     def _finish_reset(self) -> None:
         """Last changes to the initial state, after the reset options and the perturbations due at step 0."""

@@ -68,13 +68,19 @@ def _episodes(arguments: tuple[str, int, range]) -> dict[str, np.ndarray]:
     return {key: np.array(values) for key, values in columns.items()}
 
 
-# Labeled images: per task, the objects labeled in each image (name, class) and how to find them.
-LABEL_CLASSES = {"SMC/Throw-v0": ("target_bin", "distractor_bin", "ball")}
-THROW_OBJECTS = (("bin0", 0), ("bin1", 1), ("bin2", 1), ("ball", 2))  # (body, class): the red bin, the two others, the ball
+def _label_classes(env_id: str) -> tuple[str, ...]:
+    """The object classes a task labels in its images (its env class's `label_classes`; empty: none)."""
+    import importlib
+
+    import gymnasium as gym
+
+    module, name = gym.spec(env_id).entry_point.split(":")
+
+    return tuple(getattr(getattr(importlib.import_module(module), name), "label_classes", ()))
 
 
 def _random_colour(rng: np.random.Generator) -> np.ndarray:
-    """An RGBA colour that is not red (hue 0.12-0.88): only the target may be red."""
+    """An RGBA colour that is not red (hue 0.12-0.88): only a red target may be red."""
     import colorsys
 
     return np.array([*colorsys.hsv_to_rgb(rng.uniform(0.12, 0.88), rng.uniform(0.4, 1.0), rng.uniform(0.45, 1.0)), 1.0])
@@ -83,10 +89,12 @@ def _random_colour(rng: np.random.Generator) -> np.ndarray:
 def labeled_images(env_id: str, indices: range, seed: int) -> dict[str, np.ndarray]:
     """Images of random scenes with their objects' labels, for auxiliary detection and localisation losses.
 
-    Each image `i`: the task reset with seed `seed * SEED_STRIDE + i` (a larger start-pose noise) and
-    domain randomisation from its own generator: the floor's tint, the light, the distractors' and the
-    ball's colours (never red: the target bin stays red, its shade varies). Per object (THROW_OBJECTS
-    order): its class, its box (u_min, v_min, u_max, v_max, pixels inclusive; -1 where not seen) and its
+    The task declares what is labeled: its `label_classes` and, per scene, `labeled_objects()`
+    (class index, body, centre). Each image `i`: the task reset with seed `seed * SEED_STRIDE + i`
+    (a larger start-pose noise) and domain randomisation from its own generator: the floor's tint,
+    the light, and every labeled object's colour (never red, except objects of class 0 where the
+    task's `label_target_red` says its target is the red one: their shade varies). Per object: its
+    class, its box (u_min, v_min, u_max, v_max, pixels inclusive; -1 where not seen) and its
     visible pixels from a segmentation render, and its centre's projection (u, v), seen or not.
     """
     import gymnasium as gym
@@ -94,46 +102,53 @@ def labeled_images(env_id: str, indices: range, seed: int) -> dict[str, np.ndarr
 
     from smc_envs.vision import PinholeCamera
 
-    if env_id not in LABEL_CLASSES:
-        raise ValueError(f"env_id={env_id!r} has no labeled images; accepted values: {sorted(LABEL_CLASSES)}")
+    classes = _label_classes(env_id)
+    if not classes:
+        raise ValueError(f"env_id={env_id!r} has no labeled images; accepted values: {_labeled_ids()}")
     env = gym.make(env_id, obs_mode="pixels", reset_noise_scale=0.1)
     task = env.unwrapped
     model = task.model
-    bodies = [model.body(name).id for name, _ in THROW_OBJECTS]
-    owner = np.full(model.ngeom + 1, -1)  # geom id + 1 -> object index (-1: none), so that background -1 maps to -1
-    for index, body in enumerate(bodies):
-        owner[1 + np.flatnonzero(model.geom_bodyid == body)] = index
     camera = PinholeCamera(model, task.observation_camera, task.width, task.height)
     floor, nominal_rgba = model.mat("floor").id, model.geom_rgba.copy()
     columns: dict[str, list] = {}
     for index in indices:
         rng = np.random.default_rng([seed, 1, index])
         model.geom_rgba[:] = nominal_rgba
+        env.reset(seed=seed * SEED_STRIDE + index)
+        objects = task.labeled_objects()
         model.mat_rgba[floor, :3] = rng.uniform(0.55, 1.0, 3)
         model.vis.headlight.diffuse[:] = rng.uniform(0.3, 0.7)
         model.vis.headlight.ambient[:] = rng.uniform(0.3, 0.6)
-        for body in bodies[1:]:
-            model.geom_rgba[model.geom_bodyid == body] = _random_colour(rng)
-        model.geom_rgba[model.geom_bodyid == bodies[0]] = (rng.uniform(0.7, 1.0), rng.uniform(0.0, 0.2), rng.uniform(0.0, 0.2), 1.0)
-        env.reset(seed=seed * SEED_STRIDE + index)
+        for label, body, _ in objects:
+            red = task.label_target_red and label == 0
+            colour = (rng.uniform(0.7, 1.0), rng.uniform(0.0, 0.2), rng.uniform(0.0, 0.2), 1.0) if red else _random_colour(rng)
+            model.geom_rgba[model.geom_bodyid == body] = colour
         mujoco.mj_forward(model, task.data)
+        owner = np.full(model.ngeom + 1, -1)  # geom id + 1 -> object index (-1: none), so that background -1 maps to -1
+        for k, (_, body, _) in enumerate(objects):
+            owner[1 + np.flatnonzero(model.geom_bodyid == body)] = k
         renderer = task.observation_renderer
         renderer.update(task.data)
         image, segmentation = renderer.rgb(), owner[renderer.segmentation() + 1]
-        boxes, pixels = np.full((len(bodies), 4), -1), np.zeros(len(bodies), dtype=np.int64)
-        for k in range(len(bodies)):
+        boxes, pixels = np.full((len(objects), 4), -1), np.zeros(len(objects), dtype=np.int64)
+        for k in range(len(objects)):
             v, u = np.nonzero(segmentation == k)
             pixels[k] = len(u)
             if len(u):
                 boxes[k] = (u.min(), v.min(), u.max(), v.max())
-        centres = task.data.xpos[bodies].copy()
-        centres[:3, 2] += 0.08  # a bin's centre: half its wall height up
-        uv, _ = camera.project(centres, camera.pose(task.data))
+        uv, _ = camera.project(np.array([centre for _, _, centre in objects]), camera.pose(task.data))
         for key, value in (("labeled_images", image), ("labeled_boxes", boxes), ("labeled_pixels", pixels),
-                           ("labeled_centres", np.nan_to_num(uv, nan=-1.0)), ("labeled_classes", np.array([c for _, c in THROW_OBJECTS]))):
+                           ("labeled_centres", np.nan_to_num(uv, nan=-1.0)), ("labeled_classes", np.array([c for c, _, _ in objects]))):
             columns.setdefault(key, []).append(value)
     env.close()
     return {key: np.array(values) for key, values in columns.items()}
+
+
+def _labeled_ids() -> list[str]:
+    """The registered SMC ids whose tasks label images."""
+    from smc_envs import TASKS
+
+    return [f"SMC/{name}-v0" for name in TASKS if _label_classes(f"SMC/{name}-v0")]
 
 
 def _labeled_chunk(arguments: tuple[str, int, range]) -> dict[str, np.ndarray]:
@@ -156,14 +171,14 @@ def write_trajectories(env_id: str, n: int, seed: int, path: str, jobs: int = 1,
         raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
     if not (isinstance(labeled, (int, np.integer)) and labeled >= 0):
         raise ValueError(f"labeled must be an integer >= 0, got {labeled!r}")
-    if labeled and env_id not in LABEL_CLASSES:
-        raise ValueError(f"env_id={env_id!r} has no labeled images; accepted values: {sorted(LABEL_CLASSES)}")
+    if labeled and not _label_classes(env_id):
+        raise ValueError(f"env_id={env_id!r} has no labeled images; accepted values: {_labeled_ids()}")
     arrays = _run_chunks(_episodes, env_id, seed, n, jobs, progress, "expert episodes")
     if labeled:
         arrays.update(_run_chunks(_labeled_chunk, env_id, seed, labeled, jobs, progress, "labeled images"))
     meta = {"format": FORMAT, "env_id": env_id, "n": int(n), "seed": int(seed), "expert": _experts()[env_id].__name__,
             "parameters": sorted(key[len("param_"):] for key in arrays if key.startswith("param_")),
-            "labeled": int(labeled), "classes": list(LABEL_CLASSES.get(env_id, ())), "objects": [name for name, _ in THROW_OBJECTS]}
+            "labeled": int(labeled), "classes": list(_label_classes(env_id))}
     directory = os.path.dirname(os.path.abspath(path))
     os.makedirs(directory, exist_ok=True)
     np.savez_compressed(path, meta=np.array(json.dumps(meta)), **arrays)

@@ -151,6 +151,8 @@ class ThrowEnv(SMCMujocoEnv):
     observation_camera = "observer"
     task_error_unit = "m"
     releases = ("step", "action")
+    label_classes = ("target_bin", "distractor_bin", "ball")  # labeled images (smc_envs.datasets), class 0 red
+    label_target_red = True
 
     def __init__(
         self,
@@ -400,6 +402,12 @@ class ThrowEnv(SMCMujocoEnv):
 
     def _task_state(self, state: np.ndarray) -> np.ndarray:
         return np.concatenate((state, self._bin_centres.ravel()))
+
+    def labeled_objects(self) -> list[tuple[int, int, np.ndarray]]:
+        """(class, body, centre in the world) of each labeled object: the red bin, the two others, the ball."""
+        data = self.data
+        bins = [(0 if index == 0 else 1, int(body), data.xpos[body] + (0.0, 0.0, BIN_HEIGHT / 2)) for index, body in enumerate(self._bins)]
+        return bins + [(2, int(self._ball), data.xpos[self._ball].copy())]
 
     @property
     def goal(self) -> np.ndarray:
