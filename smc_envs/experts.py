@@ -115,5 +115,59 @@ class ThrowExpert:
         return actions, {"release_angle": angle, "speed": speed, "pan": pan, "distance": distance}
 
 
+def joint_path(start: np.ndarray, waypoints: list[tuple[np.ndarray, int]], max_step: float, steps: int) -> np.ndarray:
+    """The (steps, 7) increments (action units) that move the servo targets from `start` through `waypoints`.
+
+    Each waypoint is (angles, control steps to reach it from the one before, in equal parts);
+    after the last the targets stay. Increments beyond `max_step` a step are clipped (action 1).
+    """
+    targets, current = [], np.asarray(start, dtype=np.float64)
+    for angles, count in waypoints:
+        for k in range(1, count + 1):
+            targets.append(current + (angles - current) * k / count)
+        current = np.asarray(angles, dtype=np.float64)
+    targets = np.array((targets + [current] * steps)[:steps])
+    return np.clip(np.diff(np.vstack((start, targets)), axis=0) / max_step, -1.0, 1.0)
+
+
+class ScrewExpert:
+    """Fastens the cap of `SMC/Screw-v0`: over the cap pointing down, down onto it, then turns it (inverse kinematics).
+
+    The approach goes to a point a random height above the cap in a random number of steps
+    (the joint targets in equal parts), with the wrist roll wound back as far as the turning
+    will need; then two steps down to the grasp point (the fingers close by themselves there),
+    a step's pause, and the wrist roll turns at a random speed until the needed turns and a
+    random margin are made (the fingers slip a little).
+
+    Args:
+        env: an unwrapped `ScrewEnv` (`gymnasium.make("SMC/Screw-v0").unwrapped`): its model's
+            kinematics, step length and joint speed limit shape the trajectory.
+    """
+
+    def __init__(self, env: Any) -> None:
+        self.model, self.arm, self.max_step, self.steps = env.model, env._arm, env.max_step, env.episode_steps
+
+    def trajectory(self, task_state: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, dict[str, float]]:
+        """The (steps, 7) actions that seat the cap of `task_state` (`info["task_state"]`), and the drawn parameters."""
+        from smc_envs.screw import START_POSE
+
+        start = np.asarray(task_state[0:7], dtype=np.float64)
+        grasp_point = np.asarray(task_state[14:17], dtype=np.float64)
+        turns_left = float(task_state[21])
+        height, approach = rng.uniform(0.04, 0.08), int(rng.integers(8, 12))
+        speed, margin = rng.uniform(0.75, 1.0), rng.uniform(0.15, 0.3)
+        down = {0: np.array([0.0, 0.0, -1.0])}
+        above, _ = self.arm.solve_pose(self.model, grasp_point + (0.0, 0.0, height), down, start=START_POSE)
+        grasp, _ = self.arm.solve_pose(self.model, grasp_point, down, start=above)
+        turn = 2 * math.pi * turns_left * (1.0 + margin)
+        roll = min(self.arm.high[6] - 0.05 - turn, 0.0)  # wound back only as far as the turn needs
+        above[6] = grasp[6] = max(roll, self.arm.low[6] + 0.05)
+        turn_steps = int(math.ceil(turn / (speed * self.max_step)))
+        turned = grasp.copy()
+        turned[6] = min(grasp[6] + turn, self.arm.high[6])
+        actions = joint_path(start, [(above, approach), (grasp, 2), (grasp, 1), (turned, turn_steps)], self.max_step, self.steps)
+        return actions, {"height": height, "approach_steps": float(approach), "turn_speed": speed, "turn_margin": margin}
+
+
 # The tasks that have a scripted expert: env id -> expert class (each takes an unwrapped env of that id).
-EXPERTS = {"SMC/Throw-v0": ThrowExpert}
+EXPERTS = {"SMC/Throw-v0": ThrowExpert, "SMC/Screw-v0": ScrewExpert}

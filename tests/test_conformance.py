@@ -280,7 +280,8 @@ def test_terminal_and_qualitative_rewards_come_on_the_last_step_however_long(env
                 break
             assert reward == 0.0
         assert truncated == (step == expected_length) and (terminated or truncated)
-        final = -info["task_error"] if reward_mode == "terminal" else float(info["qualitative_reward"])
+        # the task's terminal reward of its final task error (minus the error, unless the task says otherwise)
+        final = env.unwrapped._terminal_reward(info["task_error"]) if reward_mode == "terminal" else float(info["qualitative_reward"])
         assert reward == final and (reward != 0.0 or reward_mode == "qualitative")
 
 
