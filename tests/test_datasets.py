@@ -60,6 +60,25 @@ def test_bad_input_and_foreign_files_raise_clearly(tmp_path, capsys):
     assert "1 episodes" in capsys.readouterr().out
 
 
+def assert_boxes_hold_their_centres(read: dict) -> None:
+    """A seen object's box holds its projected centre (within a pixel); an unseen one has no box."""
+    for boxes, centres, pixels in zip(read["labeled_boxes"], read["labeled_centres"], read["labeled_pixels"]):
+        for box, centre, count in zip(boxes, centres, pixels):
+            if count:
+                assert box[0] - 1 <= centre[0] <= box[2] + 1 and box[1] - 1 <= centre[1] <= box[3] + 1
+            else:
+                assert (box == -1).all()
+
+
+def test_screw_labels_its_cap_and_bottle(tmp_path):
+    write_trajectories("SMC/Screw-v0", 2, seed=1, path=str(tmp_path / "s.npz"), progress=False, labeled=4)
+    meta, read = read_trajectories(str(tmp_path / "s.npz"))
+    assert meta["classes"] == ["cap", "bottle"] and meta["expert"] == "ScrewExpert" and read["success"].all()
+    np.testing.assert_array_equal(read["labeled_classes"], np.tile([0, 1], (4, 1)))
+    assert (read["labeled_pixels"] > 0).all()  # the cap and the bottle are in every view
+    assert_boxes_hold_their_centres(read)
+
+
 def test_labeled_images_have_boxes_around_their_objects_and_repeat_from_the_seed(tmp_path):
     arrays = write_trajectories(THROW, 1, seed=4, path=str(tmp_path / "l.npz"), progress=False, labeled=6)
     meta, read = read_trajectories(str(tmp_path / "l.npz"))
@@ -68,12 +87,7 @@ def test_labeled_images_have_boxes_around_their_objects_and_repeat_from_the_seed
     np.testing.assert_array_equal(read["labeled_classes"], np.tile([0, 1, 1, 2], (6, 1)))
     seen = read["labeled_pixels"] > 0
     assert seen[:, :3].mean() > 0.8  # the bins are mostly in view
-    for boxes, centres, visible in zip(read["labeled_boxes"], read["labeled_centres"], seen):
-        for box, centre, shown in zip(boxes, centres, visible):
-            if shown:  # a seen object's box holds its projected centre (within a pixel)
-                assert box[0] - 1 <= centre[0] <= box[2] + 1 and box[1] - 1 <= centre[1] <= box[3] + 1
-            else:
-                assert (box == -1).all()
+    assert_boxes_hold_their_centres(read)
     red = read["labeled_images"][..., 0].astype(int) - read["labeled_images"][..., 1:].max(axis=-1)
     for image, box, shown in zip(red, read["labeled_boxes"][:, 0], seen[:, 0]):  # the target bin is the red thing in its box
         if shown:

@@ -282,3 +282,25 @@ def test_a_released_ball_flies_as_the_projectile_formula_says():
     assert flown > 0.3
     assert np.linalg.norm(touchdown - predicted) <= 0.02 * flown, (touchdown, predicted, flown)
     assert observations[-1][25] == 1 and infos[-1]["task_error"] == pytest.approx(np.linalg.norm(touchdown - observations[-1][20:22]))
+
+
+# ---- Screw -------------------------------------------------------------------------------------
+def test_the_cap_goes_down_the_thread_pitch_per_turn_and_not_at_all_without_alignment():
+    """Turned by the fingers, the cap descends 4 mm a turn (within 5%); with the hand 0.35 rad off its axis it stays put."""
+    from test_screw import SCREW, expert_episode, run, tilted_approach
+
+    from smc_envs.screw import PITCH
+
+    env = gym.make(SCREW, obs_mode="state")
+    for seed in range(3):
+        start, observations, _, _ = expert_episode(env, seed=seed, options={"turns": 1.0})
+        turning = [obs for obs in observations if obs[23] and obs[20] > 0.05]
+        first, last = turning[0], turning[-1]
+        assert last[20] - first[20] > 0.5
+        descent = (first[16] - last[16]) / (last[20] - first[20])
+        assert descent == pytest.approx(PITCH, rel=0.05), (seed, descent)
+        _, info = env.reset(seed=seed, options={"turns": 1.0})
+        observations, _, _ = run(env, tilted_approach(env, info["task_state"], tilt=0.35))
+        assert max(obs[23] for obs in observations) == 1.0  # the fingers closed on the cap
+        assert not any(obs[22] for obs in observations)  # never aligned: the thread never engaged
+        assert abs(observations[-1][20]) < 0.01 and abs(observations[-1][16] - info["task_state"][16]) < 2e-4
