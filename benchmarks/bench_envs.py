@@ -57,8 +57,9 @@ RENDER_TARGET_RATIO = 0.9  # camera tasks' pixel mode against a bare mujoco.Rend
 CAMERA_SIZES = (64, 128)
 # Tasks measured against another Gymnasium env than Reacher-v5: name -> (reference env, target ratio in state mode).
 # The manipulation tasks use Pusher-v5, Gymnasium's env with the same 7-joint arm.
-SPEED_REFERENCES = {"Throw": ("Pusher-v5", 0.8)}
+SPEED_REFERENCES = {"Throw": ("Pusher-v5", 0.8), "Screw": ("Pusher-v5", 0.8)}
 MAX_GROWTH = 0.05
+MAX_PYTHON_SHARE = 0.25  # manipulation tasks: the Python layer may add at most this to the raw physics time
 IMPORT_GOAL_S = 0.3
 IMPORT_RUNS = 7
 
@@ -256,6 +257,9 @@ def run(duration: float, memory_steps: int, memory_resets: int) -> tuple[str, bo
         reference, target = speed_goal(name)
         ratio, growth = sps / references[reference], after / before - 1.0
         met = ratio >= target and growth <= MAX_GROWTH
+        python_share = raw / sps - 1.0  # the time the Python layer adds to the physics, as a fraction of the physics'
+        if name in SPEED_REFERENCES:  # the manipulation tasks' goal: at most MAX_PYTHON_SHARE
+            met &= python_share <= MAX_PYTHON_SHARE
         if is_camera_task(name):
             rows_of_task, camera_met = camera_rows(name, reacher, duration)
             camera += rows_of_task
@@ -264,7 +268,8 @@ def run(duration: float, memory_steps: int, memory_resets: int) -> tuple[str, bo
         print(f"{env_id}: {sps:,.0f} steps/s ({ratio:.2f}x {reference}), raw {raw:,.0f}, pixels {pixels:,.0f}, "
               f"bandit {decisions:.1f}/s, RSS {before:.1f} -> {after:.1f} MiB ({growth:+.1%})", flush=True)
         rows.append(
-            f"| {env_id} | {sps:,.0f} | {ratio:.2f}{'' if reference == 'Reacher-v5' else f' (x {reference})'} | {raw:,.0f} | {pixels:,.0f} | {decisions:,.1f} ({bandit_steps:,.0f} steps/s) "
+            f"| {env_id} | {sps:,.0f} | {ratio:.2f}{'' if reference == 'Reacher-v5' else f' (x {reference})'} | {raw:,.0f}"
+            f"{f' (Python +{python_share:.0%})' if name in SPEED_REFERENCES else ''} | {pixels:,.0f} | {decisions:,.1f} ({bandit_steps:,.0f} steps/s) "
             f"| {before:.1f} -> {after:.1f} ({growth:+.1%}) | {'yes' if met else '**no**'} |"
         )
     section = "\n".join([
@@ -279,7 +284,7 @@ def run(duration: float, memory_steps: int, memory_resets: int) -> tuple[str, bo
         f"Targets: at least {TARGET_RATIO}x Reacher-v5 steps/s ({CAMERA_TARGET_RATIO}x for the camera tasks, which also "
         "project points and cast visibility rays every step; the manipulation tasks against Pusher-v5, Gymnasium's 7-joint arm: "
         + ", ".join(f"{name} {target}x" for name, (_, target) in SPEED_REFERENCES.items())
-        + f"), memory growth at most {MAX_GROWTH:.0%}.",
+        + f", and the Python layer adding at most {MAX_PYTHON_SHARE:.0%} to their raw physics time), memory growth at most {MAX_GROWTH:.0%}.",
         "",
         f"`import smc_envs`: {import_s:.3f} s, the median of {IMPORT_RUNS} fresh processes timing the import alone "
         f"(goal: under {IMPORT_GOAL_S} s: {'met' if import_met else '**not met**'}; the whole `python -c \"import smc_envs\"` "

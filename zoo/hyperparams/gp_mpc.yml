@@ -39,3 +39,9 @@ SMC/HandEyeReach-v0:
 SMC/Throw-v0:
   n_timesteps: 1000
   env_kwargs: {obs_mode: state}
+
+# Screw (added 2026-12-18): the default settings on the state observation (the image has no
+# task_cost); its dense cost leads the grip point to the cap's top.
+SMC/Screw-v0:
+  n_timesteps: 1000
+  env_kwargs: {obs_mode: state}
