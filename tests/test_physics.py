@@ -284,6 +284,28 @@ def test_a_released_ball_flies_as_the_projectile_formula_says():
     assert observations[-1][25] == 1 and infos[-1]["task_error"] == pytest.approx(np.linalg.norm(touchdown - observations[-1][20:22]))
 
 
+
+def test_the_hand_holds_the_ball_through_the_experts_swings_until_the_release():
+    """Through the expert's throws the ball stays within 2 mm of where the hand holds it, until the release step."""
+    from test_throw import THROW
+
+    from smc_envs.experts import ThrowExpert
+
+    env = gym.make(THROW, obs_mode="state")
+    unwrapped = env.unwrapped
+    expert = ThrowExpert(gym.make(THROW, obs_mode="state").unwrapped)
+    for seed in range(5):
+        _, info = env.reset(seed=seed)
+        hand = unwrapped.data.xmat[unwrapped._arm.hand_body].reshape(3, 3)
+        held = hand.T @ (info["task_state"][14:17] - unwrapped.data.xpos[unwrapped._arm.hand_body])  # in the hand's frame
+        actions, _ = expert.trajectory(info["task_state"], np.random.default_rng(seed))
+        for action in actions[: unwrapped.release_step - 1]:
+            obs, *_ = env.step(action)
+            hand = unwrapped.data.xmat[unwrapped._arm.hand_body].reshape(3, 3)
+            offset = hand.T @ (obs[14:17] - unwrapped.data.xpos[unwrapped._arm.hand_body])
+            assert np.linalg.norm(offset - held) < 0.002, (seed, offset - held)
+            assert obs[24] == 0
+
 # ---- Screw -------------------------------------------------------------------------------------
 def test_the_cap_goes_down_the_thread_pitch_per_turn_and_not_at_all_without_alignment():
     """Turned by the fingers, the cap descends 4 mm a turn (within 5%); with the hand 0.35 rad off its axis it stays put."""
