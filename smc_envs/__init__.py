@@ -21,7 +21,7 @@ from smc_envs.wrappers import EpisodeLengthFromTimeLimit, PersistentResetOptions
 
 __all__ = [
     "ArmDynamicsEnv", "BallBalanceEnv", "BanditEnv", "EpisodeLengthFromTimeLimit", "GazeForwardModelEnv", "HandEyeReachEnv",
-    "PersistentResetOptions",
+    "PersistentResetOptions", "PourEnv",
     "SMCMujocoEnv", "TASKS", "ThrowEnv", "registered_ids",
 ]
 
@@ -32,6 +32,7 @@ TASKS = {
     "GazeForwardModel": ("smc_envs.gaze:GazeForwardModelEnv", 10),
     "HandEyeReach": ("smc_envs.hand_eye:HandEyeReachEnv", 50),
     "Throw": ("smc_envs.throw:ThrowEnv", 20),
+    "Pour": ("smc_envs.pour:PourEnv", 50),
 }
 
 # Public names loaded on first use (they import MuJoCo): name -> module.
@@ -42,9 +43,10 @@ _LAZY = {
     "GazeForwardModelEnv": "smc_envs.gaze",
     "HandEyeReachEnv": "smc_envs.hand_eye",
     "ThrowEnv": "smc_envs.throw",
+    "PourEnv": "smc_envs.pour",
     "SMCMujocoEnv": "smc_envs.base",
 }
-_SUBMODULES = ("arm7", "arm_dynamics", "ball_balance", "bandit", "base", "gaze", "hand_eye", "throw", "vision")
+_SUBMODULES = ("arm7", "arm_dynamics", "ball_balance", "bandit", "base", "gaze", "hand_eye", "throw", "vision", "pour")
 
 
 def __getattr__(name: str) -> Any:
