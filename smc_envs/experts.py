@@ -11,6 +11,13 @@ each (release angle, speed) pair is calibrated once, in simulation, from the bal
 the release and the drag-free projectile formula (tests/test_physics.py checks that the
 simulated flight obeys it); the expert interpolates the speed that lands the ball on the
 bin's centre.
+
+`PourExpert` pours with the arm's inverse kinematics (`SevenJointArm.solve_pose`): it plans the
+bottle's mouth and tilt at every step (carry the upright bottle to above the mug while turning
+it to near horizontal, lower the mouth to a pouring height above the rim, then tilt on to a
+final angle and hold, the mouth kept over the mug's centre), solves the joint angles of each
+waypoint (the hand's x axis along a heading, its z axis along the bottle's planned axis), and
+turns them into joint increments, retimed so that no joint moves more than `max_step` a step.
 """
 
 from __future__ import annotations
@@ -115,5 +122,83 @@ class ThrowExpert:
         return actions, {"release_angle": angle, "speed": speed, "pan": pan, "distance": distance}
 
 
+POUR_TILT_TURN, POUR_TILT_START = 1.45, 1.75  # rad: the tilt carried to above the mug (near horizontal: nothing flows yet), then at the pouring height
+POUR_LOWER_STEPS = 5  # steps from above the mug down to the pouring height
+
+
+def _smoothstep(x: float) -> float:
+    return x * x * (3.0 - 2.0 * x)
+
+
+class PourExpert:
+    """Pours the bottle of `SMC/Pour-v0` into the mug (see the module docstring), planned from the true task state.
+
+    Args:
+        env: an unwrapped `PourEnv` (`gymnasium.make("SMC/Pour-v0", obs_mode="state").unwrapped`); its model (kinematics only,
+            on a scratch copy), step length and episode length shape the pours. Nothing is simulated: it needs no calibration.
+
+    The random parameters of each pour: the hand's heading (about the direction of the mug), the tilt side (left or
+    right), the approach's length in steps, the height of the turn above the mug, the mouth's pouring height above the
+    rim, the final tilt and the tilt speed.
+    """
+
+    def __init__(self, env: Any) -> None:
+        from smc_envs.pour import PourEnv
+
+        if not isinstance(env, PourEnv):
+            raise ValueError(f"PourExpert needs an unwrapped PourEnv, got {type(env).__name__}")
+        self.arm, self.model = env._arm, env.model
+        self.max_step, self.steps = env.max_step, env.episode_steps
+
+    def _waypoints(self, task_state: np.ndarray, parameters: dict[str, float]) -> list[tuple[np.ndarray, float]]:
+        """The planned (mouth position, tilt) of every step."""
+        from smc_envs.pour import BOTTLE_MOUTH, START_GRIP, TABLE_TOP
+
+        mug, height = np.asarray(task_state[21:23], dtype=np.float64), float(task_state[26])
+        pour = np.array([mug[0], mug[1], TABLE_TOP + height + parameters["clearance"]])
+        above = pour + (0.0, 0.0, parameters["lift"])
+        start = START_GRIP + (0.0, 0.0, BOTTLE_MOUTH)
+        approach = int(parameters["approach_steps"])
+        points = [(start + _smoothstep(k / approach) * (above - start), _smoothstep(k / approach) * POUR_TILT_TURN)
+                  for k in range(1, approach + 1)]
+        points += [(above + _smoothstep(k / POUR_LOWER_STEPS) * (pour - above),
+                    POUR_TILT_TURN + _smoothstep(k / POUR_LOWER_STEPS) * (POUR_TILT_START - POUR_TILT_TURN)) for k in range(1, POUR_LOWER_STEPS + 1)]
+        tilt = POUR_TILT_START
+        while tilt < parameters["tilt"]:
+            tilt = min(tilt + parameters["tilt_speed"], parameters["tilt"])
+            points.append((pour, tilt))
+        return points
+
+    def trajectory(self, task_state: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, dict[str, float]]:
+        """A pour into the mug of `task_state` (`info["task_state"]`): the (steps, 7) actions and its parameters."""
+        from smc_envs.pour import BOTTLE_MOUTH
+
+        state = np.asarray(task_state, dtype=np.float64)
+        mug = state[21:23]
+        parameters = {
+            "heading": float(math.atan2(mug[1], mug[0]) + rng.uniform(-0.15, 0.15)),
+            "side": float(rng.choice([-1.0, 1.0])),
+            "approach_steps": float(rng.integers(12, 17)),
+            "lift": float(rng.uniform(0.13, 0.17)),
+            "clearance": float(rng.uniform(0.05, 0.07)),
+            "tilt": float(rng.uniform(2.5, 2.9)),
+            "tilt_speed": float(rng.uniform(0.08, 0.13)),
+        }
+        heading = parameters["heading"]
+        along = np.array([math.cos(heading), math.sin(heading), 0.0])
+        lateral = np.array([-math.sin(heading), math.cos(heading), 0.0])
+        angles = [state[0:7].copy()]
+        for mouth, tilt in self._waypoints(state, parameters):
+            axis = math.cos(tilt) * np.array([0.0, 0.0, 1.0]) - parameters["side"] * math.sin(tilt) * lateral
+            solution, _ = self.arm.solve_pose(self.model, mouth - BOTTLE_MOUTH * axis, {0: along, 2: axis}, start=angles[-1], iterations=100)
+            shift = solution - angles[-1]
+            parts = max(1, math.ceil(np.abs(shift).max() / (0.95 * self.max_step)))  # retimed: no joint faster than max_step
+            angles += [angles[-1] + shift * (k / parts) for k in range(1, parts + 1)]
+        angles = np.array(angles[: self.steps + 1])
+        actions = np.zeros((self.steps, 7))
+        actions[: len(angles) - 1] = np.diff(angles, axis=0) / self.max_step
+        return np.clip(actions, -1.0, 1.0), parameters
+
+
 # The tasks that have a scripted expert: env id -> expert class (each takes an unwrapped env of that id).
-EXPERTS = {"SMC/Throw-v0": ThrowExpert}
+EXPERTS = {"SMC/Throw-v0": ThrowExpert, "SMC/Pour-v0": PourExpert}

@@ -17,8 +17,8 @@ DEFAULT_CAMERA_CONFIG = {"distance": 1.9, "azimuth": -50.0, "elevation": -25.0, 
 TABLE_TOP = 0.7  # m: the table's top, as in pour.xml
 # Where the bottle is gripped, and its inside (the bottle's frame: origin at the centre of its base, z along its axis), m.
 BOTTLE_GRIP_HEIGHT = 0.07  # the grip point (between the fingertips) lies on the bottle's axis at this height
-BOTTLE_FLOOR, BOTTLE_INNER_RADIUS, BOTTLE_SHOULDER = 0.008, 0.04, 0.12  # the floor's top; the body's inner radius; the shoulder's underside
-BOTTLE_NECK_RADIUS, BOTTLE_TOP = 0.022, 0.155  # the neck's inner radius; the mouth
+BOTTLE_FLOOR, BOTTLE_INNER_RADIUS, BOTTLE_SHOULDER = 0.008, 0.04, 0.112  # the floor's top; the body's inner apothem; where the shoulder's cone begins
+BOTTLE_NECK, BOTTLE_NECK_RADIUS, BOTTLE_TOP = 0.128, 0.024, 0.16  # where the neck begins (the cone's top); its inner apothem; the mouth
 BOTTLE_MOUTH = BOTTLE_TOP - BOTTLE_GRIP_HEIGHT  # m: the mouth's centre from the grip point, along the bottle's axis
 PARTICLE_RADIUS = 0.008  # m
 MAX_PARTICLES = 72  # six layers of twelve fit below the bottle's shoulder
@@ -90,9 +90,10 @@ class PourEnv(SMCMujocoEnv):
 
     ![the mug shapes of each split](../images/pour_mugs.png)
 
-    The bottle (0.155 m tall) is hollow and built from primitives: a floor, 8 wall segments
-    (inner apothem 0.04 m), a flat shoulder at 0.12 m and a narrow neck (inner apothem 0.022 m),
-    so the particles flow out a few at a time once it is tilted past horizontal. It is held by a
+    The bottle (0.16 m tall) is hollow and built from primitives: a floor, 8 wall segments
+    (inner apothem 0.04 m), a shoulder sloping in at 45 degrees from 0.112 m and a narrow neck
+    (inner apothem 0.024 m), so the particles flow out a few at a time once it is tilted past
+    horizontal, and all of them beyond 135 degrees. It is held by a
     weld to the hand, set at every reset (the fingers stay open around it, touching nothing).
     The particles are frictionless against each other and the bottle, with friction on the
     table and the mugs, and a little damping on their free joints (a viscous drag), so
@@ -435,8 +436,8 @@ class PourEnv(SMCMujocoEnv):
         mujoco.mju_quat2Mat(rotation, qpos[self._bottle_qpos + 3:self._bottle_qpos + 7])
         local = (positions - qpos[self._bottle_qpos:self._bottle_qpos + 3]) @ rotation.reshape(3, 3)  # in the bottle's frame
         axial, radial = local[:, 2], np.hypot(local[:, 0], local[:, 1])
-        in_bottle = (axial >= 0.0) & (axial <= BOTTLE_TOP) & (radial <= np.where(
-            axial <= BOTTLE_SHOULDER, BOTTLE_INNER_RADIUS + IN_MARGIN, BOTTLE_NECK_RADIUS + IN_MARGIN))
+        inner = np.interp(axial, (BOTTLE_SHOULDER, BOTTLE_NECK), (BOTTLE_INNER_RADIUS, BOTTLE_NECK_RADIUS))
+        in_bottle = (axial >= 0.0) & (axial <= BOTTLE_TOP) & (radial <= inner + IN_MARGIN)
         shape = MUGS[self._mug_index]
         height = positions[:, 2] - TABLE_TOP
         apothem = (positions[:, 0:2] - self._mug_position) @ self._mug_normals[self._mug_index].T

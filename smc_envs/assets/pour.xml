@@ -1,8 +1,10 @@
 <!-- Pour: the 7-joint arm (arm7.xml) on a pedestal beside a table (top 0.7 m high), its shoulder
      0.35 m above the table top, holds a bottle (a weld to the hand, set at reset). The bottle
      is hollow, built from primitives: a floor disc, 8 wall segments (inner apothem 0.04 m, up
-     to 0.12 m), a flat shoulder ring of 8 segments and a neck of 6 segments (inner apothem
-     0.022 m, up to 0.155 m), so the particles flow out a few at a time. Few segments and the
+     to 0.112 m), a shoulder: a cone of 8 segments at 45 degrees, and a neck of 8 segments (inner
+     apothem 0.024 m, from 0.128 m up to the mouth at 0.16 m), so the particles flow out a few
+     at a time, and all of them once the bottle is tilted beyond 135 degrees (the cone then
+     slopes down to the neck everywhere). Few segments and the
      CG solver keep the step cheap (particle contacts dominate its cost).
      The task (smc_envs/pour.py) adds the rest with mujoco.MjSpec when it builds the model:
      the mug shapes (static bodies, the inactive ones parked under the floor) and the
@@ -62,11 +64,11 @@
       <replicate count="8" euler="0 0 0.7853982">
         <geom name="bottle_wall" class="bottle" pos="0.043 0 0.064" size="0.003 0.0195 0.056"/>
       </replicate>
-      <replicate count="8" euler="0 0 0.7853982">
-        <geom name="bottle_shoulder" class="bottle" pos="0.034 0 0.123" size="0.012 0.0195 0.003"/>
+      <replicate count="8" euler="0 0 0.7853982">  <!-- a cone at 45 degrees, from the walls in to the neck -->
+        <geom name="bottle_shoulder" class="bottle" pos="0.0324 0 0.1224" euler="0 -0.7853982 0" size="0.002 0.019 0.0145"/>
       </replicate>
-      <replicate count="6" euler="0 0 1.0471976">
-        <geom name="bottle_neck" class="bottle" pos="0.024 0 0.1405" size="0.002 0.0150 0.0145"/>
+      <replicate count="8" euler="0 0 0.7853982">
+        <geom name="bottle_neck" class="bottle" pos="0.026 0 0.144" size="0.002 0.012 0.016"/>
       </replicate>
     </body>
     <camera name="observer" pos="1.25 -0.85 1.4" xyaxes="0.75 0.662 0 -0.31 0.351 0.884" fovy="50"/>
