@@ -83,3 +83,21 @@ def test_labeled_images_have_boxes_around_their_objects_and_repeat_from_the_seed
     assert all(np.array_equal(arrays[key], again[key]) for key in arrays)
     with pytest.raises(ValueError, match="labeled must be"):
         write_trajectories(THROW, 1, 0, str(tmp_path / "x.npz"), labeled=-1)
+
+
+def test_pour_expert_data_and_labeled_images(tmp_path):
+    """The Pour expert's data set replays like Throw's; its labeled images box the mug and the bottle."""
+    pour = "SMC/Pour-v0"
+    arrays = write_trajectories(pour, 2, seed=3, path=str(tmp_path / "p.npz"), progress=False, labeled=4)
+    meta, read = read_trajectories(str(tmp_path / "p.npz"))
+    assert meta["expert"] == "PourExpert" and meta["classes"] == ["mug", "bottle"] and read["actions"].shape == (2, 50, 7)
+    assert {"tilt", "tilt_speed", "side", "heading"} <= set(meta["parameters"]) and read["success"].all()
+    assert read["labeled_images"].shape == (4, 64, 64, 3) and read["labeled_boxes"].shape == (4, 2, 4)
+    np.testing.assert_array_equal(read["labeled_classes"], np.tile([0, 1], (4, 1)))
+    seen = read["labeled_pixels"] > 0
+    assert seen.all()  # the mug and the bottle are always in view
+    for boxes, centres in zip(read["labeled_boxes"], read["labeled_centres"]):
+        for box, centre in zip(boxes, centres):
+            assert box[0] - 1 <= centre[0] <= box[2] + 1 and box[1] - 1 <= centre[1] <= box[3] + 1
+    again = write_trajectories(pour, 2, seed=3, path=str(tmp_path / "q.npz"), progress=False, labeled=4)
+    assert all(np.array_equal(arrays[key], again[key]) for key in arrays)

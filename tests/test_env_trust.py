@@ -108,7 +108,7 @@ def test_arm_task_cost_gradient_is_finite_at_the_goal():
 
 GOAL_OPTIONS = {"SMC/ArmDynamics-v0": {"target": [0.3, -0.2, 0.1]}, "SMC/BallBalance-v0": {"setpoint": 0.1},
                 "SMC/GazeForwardModel-v0": {"target_offset": [3.0, -2.0, 2.0]}, "SMC/HandEyeReach-v0": {"target": [0.6, 0.1, 0.6]},
-                "SMC/Throw-v0": {"target": [2.0, 0.3]}}
+                "SMC/Throw-v0": {"target": [2.0, 0.3]}, "SMC/Pour-v0": {"mug": 1, "mug_position": [0.55, 0.05]}}
 
 
 @pytest.mark.parametrize("env_id", EPISODIC_IDS)

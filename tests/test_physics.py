@@ -1,4 +1,4 @@
-"""Physics a reader can check: gravity, payloads, locked joints, the rolling ball, the safety layer, the thrown ball."""
+"""Physics a reader can check: gravity, payloads, locked joints, the rolling ball, the safety layer, the thrown ball, the poured particles."""
 
 from __future__ import annotations
 
@@ -282,3 +282,76 @@ def test_a_released_ball_flies_as_the_projectile_formula_says():
     assert flown > 0.3
     assert np.linalg.norm(touchdown - predicted) <= 0.02 * flown, (touchdown, predicted, flown)
     assert observations[-1][25] == 1 and infos[-1]["task_error"] == pytest.approx(np.linalg.norm(touchdown - observations[-1][20:22]))
+
+
+# ---- Pour --------------------------------------------------------------------------------------
+GRIP_TOLERANCE_M, GRIP_TOLERANCE_RAD = 0.005, 0.05  # the bottle's pose in the hand may drift this much (the weld is soft)
+
+
+def _particles_accounted_for(env, info) -> None:
+    """Every particle is counted once (the counts sum to n) and none has left the world (through the floor) or exploded."""
+    unwrapped = env.unwrapped
+    n = unwrapped.n_particles
+    assert info["particles_in_bottle"] + info["particles_in_mug"] + info["particles_spilled"] == n
+    np.testing.assert_allclose(info["task_state"][27:30].sum(), 1.0)
+    positions = unwrapped.particle_positions()
+    velocities = unwrapped.data.qvel[unwrapped._particle_dof:unwrapped._particle_dof + 6 * n].reshape(n, 6)[:, :3]
+    assert np.isfinite(positions).all() and (positions[:, 2] > -0.01).all() and np.linalg.norm(velocities, axis=1).max() < 20.0
+
+
+@pytest.mark.parametrize("mug", range(6))
+def test_every_particle_is_counted_at_every_step_over_random_actions_and_expert_pours(mug):
+    from test_pour import POUR
+
+    env = gym.make(POUR, obs_mode="state", mugs="all")
+    options = {"mug": mug}
+    env.action_space.seed(mug)
+    _, info = env.reset(seed=400 + mug, options=options)
+    _particles_accounted_for(env, info)
+    for _ in range(50):  # random actions: the bottle swings and tips, particles spill
+        _, _, terminated, truncated, info = env.step(env.action_space.sample())
+        _particles_accounted_for(env, info)
+        if terminated or truncated:
+            break
+    assert not info["sim_unstable"]
+    from smc_envs.experts import PourExpert
+
+    _, info = env.reset(seed=410 + mug, options=options)
+    actions, _ = PourExpert(env.unwrapped).trajectory(info["task_state"], np.random.default_rng(mug))
+    for action in actions:
+        _, _, terminated, truncated, info = env.step(action)
+        _particles_accounted_for(env, info)
+        if terminated or truncated:
+            break
+    assert not info["sim_unstable"] and info["particles_in_mug"] > 0
+
+
+def _bottle_in_hand(unwrapped) -> tuple[np.ndarray, np.ndarray]:
+    """The bottle's position (m) and orientation (rotation matrix) in the hand's frame."""
+    data, hand, bottle = unwrapped.data, unwrapped._arm.hand_body, unwrapped._bottle
+    rotation = data.xmat[hand].reshape(3, 3)
+    return rotation.T @ (data.xpos[bottle] - data.xpos[hand]), rotation.T @ data.xmat[bottle].reshape(3, 3)
+
+
+def test_the_gripper_holds_the_bottle_through_the_experts_motions():
+    """The bottle's pose in the hand stays within GRIP_TOLERANCE (5 mm, 0.05 rad) of its pose at the reset, at every step."""
+    from smc_envs.experts import PourExpert
+    from test_pour import POUR
+
+    env = gym.make(POUR, obs_mode="state", mugs="all")
+    unwrapped = env.unwrapped
+    expert = PourExpert(unwrapped)
+    rng = np.random.default_rng(7)
+    for seed in range(420, 424):
+        _, info = env.reset(seed=seed)
+        position, orientation = _bottle_in_hand(unwrapped)
+        actions, _ = expert.trajectory(info["task_state"], rng)
+        for action in actions:
+            _, _, terminated, truncated, info = env.step(action)
+            now, turned = _bottle_in_hand(unwrapped)
+            assert np.linalg.norm(now - position) <= GRIP_TOLERANCE_M
+            angle = np.arccos(np.clip((np.trace(orientation.T @ turned) - 1) / 2, -1.0, 1.0))
+            assert angle <= GRIP_TOLERANCE_RAD
+            if terminated or truncated:
+                break
+        assert info["is_success"]
