@@ -98,7 +98,9 @@ class PourEnv(SMCMujocoEnv):
     The particles are frictionless against each other and the bottle, with friction on the
     table and the mugs, and a little damping on their free joints (a viscous drag), so
     spilled particles come to rest. They collide with each other, the bottle, the table, the
-    mugs and the floor, not with the arm; the bottle collides with the table and the mug.
+    mugs and the floor, not with the arm; the bottle collides with the particles only (a
+    welded bottle pressed into the table by the stiff servos would make the simulation
+    unstable; it passes through the table and the mug instead, the arm's links do not).
     The task builds the model from `pour.xml` with `mujoco.MjSpec`, adding the mugs (all six
     are in the model, the inactive ones parked under the floor) and exactly `n_particles`
     particle bodies (1 to 72: six layers of twelve fit below the bottle's shoulder).

@@ -11,8 +11,10 @@
      n_particles "liquid" spheres (free bodies, class "particle" below).
      Collision bits: 1 the table, the ground and the mugs; 2 the arm's links (arm7_defaults.xml);
      4 the bottle; 8 the particles. The particles collide with each other, the bottle, the
-     table, the ground and the mugs (not with the arm); the bottle with the table and the
-     mugs (not with the arm that holds it).
+     table, the ground and the mugs (not with the arm); the bottle with the particles only: a
+     welded bottle pressed into the table by the stiff servos would take huge contact forces
+     and make the simulation unstable (it passes through the table and the mugs instead; the
+     arm's links still collide with both).
      Particles and the bottle are frictionless (condim 1: a liquid slides), the table and the
      mugs have friction (condim 3), and the particles' free joints carry a little damping (a
      viscous drag), so that spilled particles come to rest. Timestep 2 ms; every contact's
@@ -33,10 +35,10 @@
       <geom contype="1" conaffinity="9" condim="3" solref="0.004 1" friction="0.6 0.005 0.0001" material="wood"/>
     </default>
     <default class="mug">
-      <geom type="box" contype="1" conaffinity="13" condim="3" solref="0.004 1" friction="0.5 0.005 0.0001" rgba="0.9 0.15 0.1 1"/>
+      <geom type="box" contype="1" conaffinity="9" condim="3" solref="0.004 1" friction="0.5 0.005 0.0001" rgba="0.9 0.15 0.1 1"/>
     </default>
     <default class="bottle">
-      <geom type="box" contype="4" conaffinity="9" condim="1" solref="0.004 1" density="600" rgba="0.55 0.8 0.9 0.45"/>
+      <geom type="box" contype="4" conaffinity="8" condim="1" solref="0.004 1" density="600" rgba="0.55 0.8 0.9 0.45"/>
     </default>
     <default class="particle">
       <joint type="free" damping="0.003"/>
