@@ -57,7 +57,7 @@ RENDER_TARGET_RATIO = 0.9  # camera tasks' pixel mode against a bare mujoco.Rend
 CAMERA_SIZES = (64, 128)
 # Tasks measured against another Gymnasium env than Reacher-v5: name -> (reference env, target ratio in state mode).
 # The manipulation tasks use Pusher-v5, Gymnasium's env with the same 7-joint arm.
-SPEED_REFERENCES = {"Throw": ("Pusher-v5", 0.8)}
+SPEED_REFERENCES = {"Throw": ("Pusher-v5", 0.8), "Pour": ("Pusher-v5", 0.3)}
 MAX_GROWTH = 0.05
 IMPORT_GOAL_S = 0.3
 IMPORT_RUNS = 7

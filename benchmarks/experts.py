@@ -2,7 +2,7 @@
 
     python benchmarks/experts.py [--episodes 200] [--dataset 5000] [--jobs 2] [--no-write]
 
-For each task with an expert (so far SMC/Throw-v0: `smc_envs.experts.ThrowExpert`): the
+For each task with an expert (SMC/Throw-v0: `smc_envs.experts.ThrowExpert`; SMC/Pour-v0: `PourExpert`): the
 expert's trajectory for each of `--episodes` episodes (seeds 20000 on, never used while the
 expert was developed: that used 100-199, the tests 300-309), replayed step by step; the
 success rate with a 95% Wilson interval, the median task error, and the time a trajectory

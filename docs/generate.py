@@ -162,11 +162,12 @@ def render_observation(name: str, path: str, scale: int = 4) -> None:
     Image.fromarray(image.repeat(scale, axis=0).repeat(scale, axis=1)).save(path)
 
 
-def render_expert_gif(name: str, path: str, size: tuple[int, int] = (240, 160), steps: int = 36) -> None:
+def render_expert_gif(name: str, path: str, size: tuple[int, int] = (240, 160), steps: int | None = None) -> None:
     """Save an animated GIF of the task's scripted expert (seed 0), one frame a control step.
 
-    The episode runs `steps` steps (the expert's trajectory, then the arm at rest) so the ball's
-    flight falls on ordinary steps, not on the last step's fly-to-rest.
+    The episode runs `steps` steps (default: 36 or the task's episode length, whichever is more:
+    the expert's trajectory, then the arm at rest) so the ball's flight falls on ordinary steps,
+    not on the last step's fly-to-rest.
     """
     import numpy as np
     from PIL import Image
@@ -174,6 +175,7 @@ def render_expert_gif(name: str, path: str, size: tuple[int, int] = (240, 160), 
     from smc_envs.experts import EXPERTS
 
     env_id = f"SMC/{name}-v0"
+    steps = max(36, gym.spec(env_id).max_episode_steps) if steps is None else steps
     expert = EXPERTS[env_id](gym.make(env_id, obs_mode="state").unwrapped)
     env = gym.make(env_id, obs_mode="state", render_mode="rgb_array", width=size[0], height=size[1], max_episode_steps=steps)
     _, info = env.reset(seed=0)
@@ -189,6 +191,18 @@ def render_expert_gif(name: str, path: str, size: tuple[int, int] = (240, 160), 
     images = [Image.fromarray(np.asarray(frame)).quantize(colors=64, method=Image.Quantize.MEDIANCUT) for frame in frames]
     images += [images[-1]] * 10  # hold the end
     images[0].save(path, save_all=True, append_images=images[1:], duration=int(1000 * 0.05), loop=0, optimize=True)
+
+
+# Further pictures of a task's page: task -> ((file in docs/images, "module:function" that saves it to a path), ...).
+EXTRA_PICTURES = {"Pour": (("pour_mugs.png", "smc_envs.pour:render_mug_splits"),)}
+
+
+def render_extra_pictures(name: str) -> None:
+    import importlib
+
+    for filename, function in EXTRA_PICTURES.get(name, ()):
+        module, _, attribute = function.partition(":")
+        getattr(importlib.import_module(module), attribute)(os.path.join(DOCS_DIR, "images", filename))
 
 
 def page_path(name: str) -> str:
@@ -331,6 +345,7 @@ def main(argv: list[str] | None = None) -> int:
             render_observation(task, os.path.join(DOCS_DIR, "images", f"{snake_case(task)}_observation.png"))
             if has_expert(task):
                 render_expert_gif(task, os.path.join(DOCS_DIR, "images", f"{snake_case(task)}_expert.gif"))
+            render_extra_pictures(task)
         print(f"wrote {path}")
     if stale:
         print("stale pages (run python docs/generate.py):", *stale, sep="\n  ")

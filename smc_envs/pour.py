@@ -13,7 +13,7 @@ from smc_envs.arm7 import SevenJointArm, weld_at_current_pose
 from smc_envs.base import SMCMujocoEnv
 from smc_envs.vision import roll_camera
 
-DEFAULT_CAMERA_CONFIG = {"distance": 1.9, "azimuth": -50.0, "elevation": -25.0, "lookat": np.array([0.45, 0.0, 0.85])}
+DEFAULT_CAMERA_CONFIG = {"distance": 1.5, "azimuth": 140.0, "elevation": -28.0, "lookat": np.array([0.5, 0.0, 0.85])}
 TABLE_TOP = 0.7  # m: the table's top, as in pour.xml
 # Where the bottle is gripped, and its inside (the bottle's frame: origin at the centre of its base, z along its axis), m.
 BOTTLE_GRIP_HEIGHT = 0.07  # the grip point (between the fingertips) lies on the bottle's axis at this height
@@ -542,8 +542,12 @@ def add_mugs(spec: mujoco.MjSpec) -> None:
         body = spec.worldbody.add_body(name=f"mug{index}", pos=PARKED.tolist())
         half_angle = math.pi / shape.sides
         floor_radius = (shape.base + WALL) / math.cos(half_angle)
-        body.add_geom(default=default, name=f"mug{index}_floor", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[floor_radius, 0.004, 0],
-                      pos=[0, 0, 0.004])
+        if shape.sides == 4:  # a square floor under square walls
+            body.add_geom(default=default, name=f"mug{index}_floor", type=mujoco.mjtGeom.mjGEOM_BOX,
+                          size=[shape.base + WALL, shape.base + WALL, 0.004], pos=[0, 0, 0.004])
+        else:
+            body.add_geom(default=default, name=f"mug{index}_floor", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+                          size=[floor_radius, 0.004, 0], pos=[0, 0, 0.004])
         lean = math.atan2(shape.rim - shape.base, shape.height)  # the walls lean outward by this angle
         length = math.hypot(shape.rim - shape.base, shape.height)
         half_width = (shape.rim + WALL) * math.tan(half_angle) + 0.001
@@ -574,3 +578,29 @@ def add_particles(spec: mujoco.MjSpec, n: int) -> None:
         body = spec.worldbody.add_body(name=f"particle{index}", pos=[0.0, 0.0, 0.1 + 0.02 * index])
         body.add_joint(default=default, name=f"particle{index}", type=mujoco.mjtJoint.mjJNT_FREE)
         body.add_geom(default=default, name=f"particle{index}", type=mujoco.mjtGeom.mjGEOM_SPHERE)
+
+
+def render_mug_splits(path: str, width: int = 640, height: int = 300) -> None:
+    """Save a picture of the mug shapes of each split (docs): the training mugs in the front row, the held-out ones behind."""
+    from PIL import Image, ImageDraw
+
+    env = PourEnv(obs_mode="state", render_mode="rgb_array", width=width, height=height,
+                  default_camera_config={"distance": 0.95, "azimuth": 180.0, "elevation": -32.0, "lookat": np.array([0.62, 0.0, 0.74])})
+    env.reset(seed=0)
+    model = env.model
+    rows = {"train": 0.75, "test": 0.5}
+    for split, x in rows.items():
+        indices = MUG_SPLITS[split]
+        for k, index in enumerate(indices):
+            y = (k - (len(indices) - 1) / 2) * 0.19
+            model.body_pos[env._mugs[index]] = (x, y, TABLE_TOP)
+    arm = model.body_rootid[model.geom_bodyid] == model.body("arm_mount").id
+    hidden = arm | np.isin(model.geom_bodyid, [env._bottle, *env._particles]) | (np.arange(model.ngeom) == model.geom("pedestal").id)
+    model.geom_rgba[hidden, 3] = 0.0  # the arm, the bottle and the particles out of the picture
+    mujoco.mj_forward(model, env.data)
+    image = Image.fromarray(np.asarray(env.render()))
+    draw = ImageDraw.Draw(image)
+    draw.text((10, 10), "front: train (tall, wide, square, hexagonal, from the left)", fill=(255, 255, 255))
+    draw.text((10, 24), "back: test (tapered, bowl)", fill=(255, 255, 255))
+    image.save(path)
+    env.close()
