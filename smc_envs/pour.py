@@ -30,6 +30,7 @@ START_POSE = np.array([0.0, -0.7411, 0.0, 2.2342, 0.0, -1.4931, 0.0])
 MUG_AREA = ((0.45, 0.70), (-0.25, 0.25))  # m: the mug's centre (x, y) is drawn uniformly from this box
 WALL = 0.006  # m: the mugs' wall thickness (their floors are 0.008 m thick)
 RESET_SETTLE, SETTLE_LIMIT, SETTLED_SPEED = 0.2, 1.5, 0.05  # s, s, m/s
+SPILLED_LOW = 0.02  # m: a spilled particle lower than this above the table's top is out of the game (see PourEnv._settle)
 IN_MARGIN = 0.003  # m: a particle's centre may be this far beyond an inner face (soft contacts) and still count as inside
 # The qualitative categories: (fraction in the mug at least, fraction spilled at most) of excellent, good, fair.
 CATEGORIES = ((0.9, 0.05), (0.7, 0.15), (0.3, 1.0))
@@ -184,8 +185,9 @@ class PourEnv(SMCMujocoEnv):
     step; on the last step, the settled counts). On the episode's last step (its length:
     `max_episode_steps` of `gymnasium.make`, `episode_steps`, or the registered 50) the
     simulation goes on, the arm holding its last command, until the particles settle (every
-    particle slower than 0.05 m/s, checked every 0.05 s, at most 1.5 s); the last step's
-    counts, observation and reward are the settled ones.
+    particle slower than 0.05 m/s, checked every 0.05 s, at most 1.5 s; particles spilled on
+    the table's top or below it do not count, as they can no longer reach the mug); the last
+    step's counts, observation and reward are the settled ones.
 
     ## Starting State
     The arm starts at rest holding the bottle upright, gripped at (0.55, 0, 1.0) m, the hand
@@ -418,10 +420,15 @@ class PourEnv(SMCMujocoEnv):
         self._counts = self._count()
 
     def _settle(self) -> None:
-        """Simulate on, the arm holding its command, until every particle is slower than SETTLED_SPEED (at most SETTLE_LIMIT)."""
+        """Simulate on, the arm holding its command, until the particles settle (checked every control step, at most SETTLE_LIMIT).
+
+        Settled: every particle slower than SETTLED_SPEED, except those spilled on (or below) the table's top outside the
+        mug, which can no longer get into the mug or the bottle (the mugs' walls stand at least 0.06 m high).
+        """
         velocities = self.data.qvel[self._particle_dof:self._particle_dof + 6 * self.n_particles].reshape(-1, 6)[:, 0:3]
         for _ in range(int(round(SETTLE_LIMIT / self.dt))):
-            if (velocities * velocities).sum(axis=1).max() < SETTLED_SPEED**2:
+            final = (self.classify() == 2) & (self.particle_positions()[:, 2] < TABLE_TOP + SPILLED_LOW)
+            if ((velocities * velocities).sum(axis=1)[~final] < SETTLED_SPEED**2).all():
                 break
             mujoco.mj_step(self.model, self.data, nstep=self.frame_skip)
         self._settled = True

@@ -99,3 +99,15 @@ SMC/ThrowBandit-v0:
   <<: *a2c-bandit
   n_timesteps: !!float 2e3
   env_kwargs: {obs_mode: state}
+
+# Pour (added 2026-12-18): the defaults, not tuned. Its default observation is the image, which
+# an MlpPolicy cannot take: these entries observe the state (joints, bottle, mug, particle fractions).
+SMC/Pour-v0:
+  <<: *a2c-default
+  n_timesteps: !!float 2e4
+  env_kwargs: {obs_mode: state}
+
+SMC/PourBandit-v0:
+  <<: *a2c-bandit
+  n_timesteps: !!float 2e3
+  env_kwargs: {obs_mode: state}

@@ -39,3 +39,9 @@ SMC/HandEyeReach-v0:
 SMC/Throw-v0:
   n_timesteps: 1000
   env_kwargs: {obs_mode: state}
+
+# Pour (added 2026-12-18): the default settings on the state observation (the image has no
+# task_cost); the pour's reward comes as the particles land in the mug, late in the episode.
+SMC/Pour-v0:
+  n_timesteps: 1000
+  env_kwargs: {obs_mode: state}

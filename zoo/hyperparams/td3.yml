@@ -94,3 +94,15 @@ SMC/ThrowBandit-v0:
   <<: *td3-bandit
   n_timesteps: !!float 2e3
   env_kwargs: {obs_mode: state}
+
+# Pour (added 2026-12-18): the defaults, not tuned. Its default observation is the image, which
+# an MlpPolicy cannot take: these entries observe the state (joints, bottle, mug, particle fractions).
+SMC/Pour-v0:
+  <<: *td3-default
+  n_timesteps: !!float 2e4
+  env_kwargs: {obs_mode: state}
+
+SMC/PourBandit-v0:
+  <<: *td3-bandit
+  n_timesteps: !!float 2e3
+  env_kwargs: {obs_mode: state}
