@@ -21,7 +21,7 @@ from smc_envs.wrappers import EpisodeLengthFromTimeLimit, PersistentResetOptions
 
 __all__ = [
     "ArmDynamicsEnv", "BallBalanceEnv", "BanditEnv", "EpisodeLengthFromTimeLimit", "GazeForwardModelEnv", "HandEyeReachEnv",
-    "PersistentResetOptions",
+    "PersistentResetOptions", "PourEnv",
     "SMCMujocoEnv", "ScrewEnv", "TASKS", "ThrowEnv", "registered_ids",
 ]
 
@@ -33,6 +33,7 @@ TASKS = {
     "HandEyeReach": ("smc_envs.hand_eye:HandEyeReachEnv", 50),
     "Throw": ("smc_envs.throw:ThrowEnv", 20),
     "Screw": ("smc_envs.screw:ScrewEnv", 40),
+    "Pour": ("smc_envs.pour:PourEnv", 50),
 }
 
 # Public names loaded on first use (they import MuJoCo): name -> module.
@@ -44,9 +45,10 @@ _LAZY = {
     "HandEyeReachEnv": "smc_envs.hand_eye",
     "ThrowEnv": "smc_envs.throw",
     "ScrewEnv": "smc_envs.screw",
+    "PourEnv": "smc_envs.pour",
     "SMCMujocoEnv": "smc_envs.base",
 }
-_SUBMODULES = ("arm7", "arm_dynamics", "ball_balance", "bandit", "base", "gaze", "hand_eye", "screw", "throw", "vision")
+_SUBMODULES = ("arm7", "arm_dynamics", "ball_balance", "bandit", "base", "gaze", "hand_eye", "pour", "screw", "throw", "vision")
 
 
 def __getattr__(name: str) -> Any:
