@@ -2,7 +2,8 @@
 
     python benchmarks/experts.py [--episodes 200] [--dataset 5000] [--jobs 2] [--no-write]
 
-For each task with an expert (SMC/Throw-v0: `smc_envs.experts.ThrowExpert`; SMC/Pour-v0: `PourExpert`): the
+For each task with an expert (SMC/Throw-v0: `smc_envs.experts.ThrowExpert`; SMC/Screw-v0: `ScrewExpert`;
+SMC/Pour-v0: `PourExpert`, on the training mugs and on the held-out ones): the
 expert's trajectory for each of `--episodes` episodes (seeds 20000 on, never used while the
 expert was developed: that used 100-199, the tests 300-309), replayed step by step; the
 success rate with a 95% Wilson interval, the median task error, and the time a trajectory
@@ -33,6 +34,8 @@ from bench_envs import REPORT, write_section  # noqa: E402
 
 START, END = "<!-- bench-experts:start -->", "<!-- bench-experts:end -->"
 FIRST_SEED = 20_000
+# The settings each expert is measured in: env id -> the env_kwargs of each row ({}: the defaults).
+VARIANTS = {"SMC/Pour-v0": ({}, {"mugs": "test"})}
 
 
 def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -43,11 +46,12 @@ def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
     return centre - half, centre + half
 
 
-def measure(env_id: str, episodes: int) -> dict:
+def measure(env_id: str, episodes: int, env_kwargs: dict | None = None) -> dict:
+    env_kwargs = env_kwargs or {}
     began = time.perf_counter()
-    expert = EXPERTS[env_id](gym.make(env_id, obs_mode="state").unwrapped)
+    expert = EXPERTS[env_id](gym.make(env_id, obs_mode="state", **env_kwargs).unwrapped)
     calibration_s = time.perf_counter() - began
-    env = gym.make(env_id, obs_mode="state")
+    env = gym.make(env_id, obs_mode="state", **env_kwargs)
     rng = np.random.default_rng(FIRST_SEED)
     successes, errors, began = 0, [], time.perf_counter()
     for seed in range(FIRST_SEED, FIRST_SEED + episodes):
@@ -84,15 +88,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-write", action="store_true")
     args = parser.parse_args(argv)
     rows, timings = [], []
-    for env_id in EXPERTS:
-        result = measure(env_id, args.episodes)
+    for env_id, env_kwargs in ((env_id, kwargs) for env_id in EXPERTS for kwargs in VARIANTS.get(env_id, ({},))):
+        result = measure(env_id, args.episodes, env_kwargs)
         low, high = wilson(result["successes"], result["episodes"])
         rate = result["successes"] / result["episodes"]
-        rows.append(f"| {env_id} | {EXPERTS[env_id].__name__} | {result['successes']}/{result['episodes']} = {rate:.1%} "
-                    f"[{low:.1%}, {high:.1%}] | {result['median_error']:.3f} {result['unit']} | {1e3 * result['episode_s']:.0f} | "
+        label = env_id + "".join(f" ({key}={value})" for key, value in env_kwargs.items())
+        rows.append(f"| {label} | {EXPERTS[env_id].__name__} | {result['successes']}/{result['episodes']} = {rate:.1%} "
+                    f"[{low:.1%}, {high:.1%}] | {result['median_error']:.3f}{' ' + result['unit'] if result['unit'] else ''} | {1e3 * result['episode_s']:.0f} | "
                     f"{result['calibration_s']:.1f} | {'yes' if rate >= 0.9 else '**no**'} |")
         print(rows[-1], flush=True)
-        if args.dataset:
+        if args.dataset and not env_kwargs:
             minutes = dataset_minutes(env_id, args.dataset, args.jobs)
             timings.append(f"`smc-envs dataset --env {env_id} -n {args.dataset} --jobs {args.jobs}`: {minutes:.1f} min "
                            f"(goal for Throw: 5,000 in under 10 min on 2 cores).")
