@@ -1,6 +1,8 @@
-"""Learning agents for the smc-gym tasks: the GP core (`smc_agents.gp`), the planners, GP-MPC, GP-Q and the visual forward model.
+"""Learning agents for the smc-gym tasks: the GP core (`smc_agents.gp`), the planners, GP-MPC, GP-Q and the visual forward model,
+and the torch pieces of the deep agents (`smc_agents.nets`, `smc_agents.policy_search`).
 
     from smc_agents import GPMPC, GPQ, ExactGP, GPForwardModel, VisualForwardModel
+    from smc_agents import ConvEncoder, TrajectoryVAE, GaussianHead, BanditPolicySearch
 
 The names are imported on first use (a module `__getattr__`), so `import smc_agents` stays
 light: GP-MPC and GP-Q bring in torch and Stable-Baselines3, the GP core scipy.
@@ -27,9 +29,18 @@ _EXPORTS = {  # public name -> the module that defines it
     "ModelRRTStar": "smc_agents.planning",
     "optimise_actions": "smc_agents.planning",
     "VisualForwardModel": "smc_agents.visual_forward_model",
+    "BanditPolicySearch": "smc_agents.policy_search",
+    "ConvEncoder": "smc_agents.nets.perception",
+    "SpatialDecoder": "smc_agents.nets.perception",
+    "SpatialSoftArgmax": "smc_agents.nets.spatial",
+    "TrajectoryVAE": "smc_agents.nets.vae",
+    "fit_trajectory_vae": "smc_agents.nets.vae",
+    "GaussianHead": "smc_agents.nets.heads",
+    "UnconditionalGaussian": "smc_agents.nets.heads",
+    "count_parameters": "smc_agents.nets.heads",
 }
 
-__all__ = ["__version__", "gp", *_EXPORTS]
+__all__ = ["__version__", "gp", "nets", *_EXPORTS]
 
 
 def __getattr__(name: str) -> Any:
@@ -37,8 +48,8 @@ def __getattr__(name: str) -> Any:
         value = getattr(importlib.import_module(_EXPORTS[name]), name)
         globals()[name] = value
         return value
-    if name == "gp":
-        return importlib.import_module("smc_agents.gp")
+    if name in ("gp", "nets"):
+        return importlib.import_module(f"smc_agents.{name}")
     raise AttributeError(f"module 'smc_agents' has no attribute {name!r}")
 
 

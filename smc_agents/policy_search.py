@@ -1,0 +1,221 @@
+"""Bandit policy search over a latent action: one decision per episode, one scalar reward (thesis 4.4).
+
+With the perception and motor-trajectory super-layers pretrained and frozen, a trial is: features of
+the first observation -> a latent alpha ~ pi(alpha | features) -> the decoded trajectory runs open-loop
+-> a terminal (qualitative, 0-3) reward. There is no credit assignment left, so the policy gradient is
+a contextual-bandit one. `BanditPolicySearch` uses PPO's clipped surrogate on it:
+
+- a batch of `batch_trials` trials (sampled from the policy as it was, their log-probabilities kept);
+- advantages r - b with the baseline b the batch's mean reward (`baseline="batch"`) or a running mean
+  of past rewards (`baseline="running"`, exponential with `baseline_decay`), divided by the batch's
+  reward spread (`normalise_advantages`); a batch whose rewards are all equal teaches nothing but the
+  entropy term;
+- `epochs` full-batch Adam steps on -mean(min(rho A, clip(rho, 1 - clip, 1 + clip) A)) - entropy_coef H,
+  rho = pi(alpha | f) / pi_old(alpha | f), stopping early once the mean approximate KL(old || new)
+  exceeds `target_kl` (if given). Reusing each batch for several epochs inside the trust region is what
+  makes a few hundred trials enough.
+
+The policy is any module whose `forward(features)` returns a distribution with batch shape (N,) and
+event shape (latent_dim,) (the heads of `smc_agents.nets`); a `Normal` with batch shape (N, D) is
+treated as independent over D. Sampling draws from the search's own generator (seeded by `seed`), and
+updates are full-batch, so a run is deterministic on CPU given the seed and the policy's initial weights.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from torch import nn
+from torch.distributions import Distribution, Independent, Normal
+
+BASELINES = ("batch", "running")
+
+# What each key of `update`'s stats means.
+STATS = {
+    "reward_mean": "mean reward of the batch",
+    "reward_std": "reward standard deviation of the batch",
+    "baseline": "the baseline subtracted from the rewards",
+    "loss": "clipped surrogate loss (with the entropy term) at the last epoch run",
+    "approx_kl": "mean approximate KL(old || new) of the batch after the update",
+    "clip_fraction": "fraction of trials whose ratio left [1 - clip, 1 + clip] at the last epoch run",
+    "entropy": "mean policy entropy over the batch after the update",
+    "std_mean": "mean policy standard deviation over the batch after the update (Gaussian policies)",
+    "epochs_run": "epochs run (fewer than `epochs` when target_kl stopped the update)",
+    "updates": "updates so far",
+    "trials": "trials learnt from so far",
+}
+
+
+def _independent(distribution: Distribution) -> Distribution:
+    """The distribution with one event dimension: a (N, D)-batched Normal becomes Independent(Normal, 1)."""
+    if isinstance(distribution, Normal) and len(distribution.batch_shape) == 2:
+        return Independent(distribution, 1)
+    return distribution
+
+
+def _gaussian(distribution: Distribution) -> Normal | None:
+    """The Normal underneath an Independent(Normal) or a Normal, else None."""
+    if isinstance(distribution, Independent) and isinstance(distribution.base_dist, Normal):
+        return distribution.base_dist
+    return distribution if isinstance(distribution, Normal) else None
+
+
+class BanditPolicySearch:
+    """PPO-style clipped-surrogate policy search for a (contextual) bandit over latent actions.
+
+    Use: `latents, log_probs = search.sample(features)`, run the trials, then
+    `search.update(features, latents, log_probs, rewards)` (or hand trials one at a time to `observe`,
+    which updates whenever `batch_trials` have arrived). Defaults suit 5-D latents, rewards 0-3 and
+    a few hundred trials.
+    """
+
+    def __init__(self, policy: nn.Module, lr: float = 0.03, clip: float = 0.2, epochs: int = 10, batch_trials: int = 10,
+                 entropy_coef: float = 0.0, seed: int = 0, baseline: str = "batch", baseline_decay: float = 0.9,
+                 normalise_advantages: bool = True, target_kl: float | None = None, max_grad_norm: float | None = 1.0) -> None:
+        if baseline not in BASELINES:
+            raise ValueError(f"baseline must be one of {BASELINES}, got {baseline!r}")
+        if not (lr > 0 and clip > 0 and epochs >= 1 and batch_trials >= 1 and 0.0 <= baseline_decay < 1.0):
+            raise ValueError(f"need lr > 0, clip > 0, epochs >= 1, batch_trials >= 1, 0 <= baseline_decay < 1; got {lr!r}, {clip!r}, "
+                             f"{epochs!r}, {batch_trials!r}, {baseline_decay!r}")
+        self.policy = policy
+        self.lr, self.clip, self.epochs, self.batch_trials = float(lr), float(clip), int(epochs), int(batch_trials)
+        self.entropy_coef, self.baseline, self.baseline_decay = float(entropy_coef), baseline, float(baseline_decay)
+        self.normalise_advantages, self.target_kl, self.max_grad_norm = bool(normalise_advantages), target_kl, max_grad_norm
+        self.seed = int(seed)
+        self.generator = torch.Generator().manual_seed(self.seed)
+        self.optimiser = torch.optim.Adam(policy.parameters(), lr=self.lr)
+        self.running_baseline: float | None = None
+        self.updates = 0
+        self.trials = 0
+        self._pending: list[tuple[torch.Tensor, ...]] = []
+
+    def distribution(self, features: torch.Tensor) -> Distribution:
+        """The policy's distribution at `features` (N, F), with one event dimension."""
+        return _independent(self.policy(features))
+
+    @torch.no_grad()
+    def sample(self, features: torch.Tensor, generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """Latents (N, latent_dim) drawn from the policy at `features` (N, F), and their log-probabilities (N,).
+
+        Draws from `generator`, or the search's own (seeded by `seed`). Gaussian policies use
+        mean + std * noise; other distributions sample under a torch seed drawn from the generator.
+        """
+        generator = self.generator if generator is None else generator
+        distribution = self.distribution(features)
+        gaussian = _gaussian(distribution)
+        if gaussian is not None:
+            noise = torch.randn(gaussian.loc.shape, generator=generator, dtype=gaussian.loc.dtype)
+            latents = gaussian.loc + gaussian.scale * noise.to(gaussian.loc.device)
+        else:
+            seed = int(torch.randint(0, 2 ** 62, (), generator=generator))
+            with torch.random.fork_rng(devices=[]):
+                torch.manual_seed(seed)
+                latents = distribution.sample()
+        return latents, distribution.log_prob(latents)
+
+    @torch.no_grad()
+    def act(self, features: torch.Tensor) -> torch.Tensor:
+        """The deterministic choice: the policy's mean latent (N, latent_dim) at `features`."""
+        return self.distribution(features).mean
+
+    def advantages(self, rewards: torch.Tensor) -> tuple[torch.Tensor, float]:
+        """Advantages (N,) of a batch's rewards and the baseline used (the running baseline is updated after)."""
+        rewards = rewards.to(torch.float32)
+        batch_mean = float(rewards.mean())
+        base = batch_mean if self.baseline == "batch" or self.running_baseline is None else self.running_baseline
+        advantages = rewards - base
+        if self.normalise_advantages:
+            spread = float(rewards.std(unbiased=False)) if rewards.numel() > 1 else 0.0
+            advantages = advantages / spread if spread > 1e-8 else torch.zeros_like(advantages)
+        if self.baseline == "running":
+            self.running_baseline = batch_mean if self.running_baseline is None else (
+                self.baseline_decay * self.running_baseline + (1.0 - self.baseline_decay) * batch_mean)
+        return advantages, base
+
+    def update(self, features: torch.Tensor, latents: torch.Tensor, old_log_probs: torch.Tensor,
+               rewards: torch.Tensor | Any) -> dict[str, float]:
+        """One policy update on a batch of trials: features (N, F), latents (N, D), their log-probabilities (N,) when sampled, rewards (N,).
+
+        Returns the logged stats (keys and meanings: `STATS`).
+        """
+        features, latents = torch.as_tensor(features), torch.as_tensor(latents)
+        old_log_probs = torch.as_tensor(old_log_probs).detach()
+        rewards = torch.as_tensor(rewards, dtype=torch.float32).reshape(-1)
+        if not (features.shape[0] == latents.shape[0] == old_log_probs.shape[0] == rewards.shape[0]):
+            raise ValueError(f"features, latents, old_log_probs and rewards need one row per trial; got {features.shape[0]}, "
+                             f"{latents.shape[0]}, {old_log_probs.shape[0]}, {rewards.shape[0]}")
+        advantages, base = self.advantages(rewards)
+        loss_value, clip_fraction, epochs_run = 0.0, 0.0, 0
+        for _ in range(self.epochs):
+            distribution = self.distribution(features)
+            log_ratio = distribution.log_prob(latents) - old_log_probs
+            ratio = log_ratio.exp()
+            surrogate = torch.min(ratio * advantages, ratio.clamp(1.0 - self.clip, 1.0 + self.clip) * advantages)
+            loss = -surrogate.mean() - self.entropy_coef * distribution.entropy().mean()
+            self.optimiser.zero_grad()
+            loss.backward()
+            if self.max_grad_norm is not None:
+                nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
+            self.optimiser.step()
+            epochs_run += 1
+            loss_value = float(loss)
+            clip_fraction = float(((ratio - 1.0).abs() > self.clip).float().mean())
+            if self.target_kl is not None and float(self._approx_kl(features, latents, old_log_probs)) > self.target_kl:
+                break
+        self.updates += 1
+        self.trials += int(rewards.shape[0])
+        with torch.no_grad():
+            distribution = self.distribution(features)
+            gaussian = _gaussian(distribution)
+            stats = {
+                "reward_mean": float(rewards.mean()),
+                "reward_std": float(rewards.std(unbiased=False)),
+                "baseline": base,
+                "loss": loss_value,
+                "approx_kl": float(self._approx_kl(features, latents, old_log_probs)),
+                "clip_fraction": clip_fraction,
+                "entropy": float(distribution.entropy().mean()),
+                "std_mean": float(gaussian.scale.mean()) if gaussian is not None else float("nan"),
+                "epochs_run": float(epochs_run),
+                "updates": float(self.updates),
+                "trials": float(self.trials),
+            }
+        return stats
+
+    @torch.no_grad()
+    def _approx_kl(self, features: torch.Tensor, latents: torch.Tensor, old_log_probs: torch.Tensor) -> torch.Tensor:
+        """Mean of (ratio - 1) - log ratio over the batch: an unbiased, non-negative estimate of KL(old || new)."""
+        log_ratio = self.distribution(features).log_prob(latents) - old_log_probs
+        return (log_ratio.exp() - 1.0 - log_ratio).mean()
+
+    def observe(self, features: torch.Tensor, latents: torch.Tensor, log_probs: torch.Tensor,
+                rewards: torch.Tensor | Any) -> dict[str, float] | None:
+        """Keep trials (batched as `update` takes them, any number of rows); update once `batch_trials` are kept.
+
+        Returns the update's stats, or None while the batch is not full. Trials beyond a full batch wait for the next.
+        """
+        rewards = torch.as_tensor(rewards, dtype=torch.float32).reshape(-1)
+        for row in range(rewards.shape[0]):
+            self._pending.append((features[row], latents[row], log_probs[row].detach(), rewards[row]))
+        stats = None
+        while len(self._pending) >= self.batch_trials:
+            batch, self._pending = self._pending[:self.batch_trials], self._pending[self.batch_trials:]
+            stats = self.update(*(torch.stack(column) for column in zip(*batch)))
+        return stats
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything to resume exactly: the policy's and the optimiser's state, the generator, the baseline, counters, kept trials."""
+        pending = [torch.stack(column) for column in zip(*self._pending)] if self._pending else []
+        return {"policy": self.policy.state_dict(), "optimiser": self.optimiser.state_dict(), "generator": self.generator.get_state(),
+                "running_baseline": self.running_baseline, "updates": self.updates, "trials": self.trials, "pending": pending}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore what `state_dict` returned (loadable with `torch.load(weights_only=True)`)."""
+        self.policy.load_state_dict(state["policy"])
+        self.optimiser.load_state_dict(state["optimiser"])
+        self.generator.set_state(state["generator"])
+        self.running_baseline = state["running_baseline"]
+        self.updates, self.trials = int(state["updates"]), int(state["trials"])
+        pending = state.get("pending") or []
+        self._pending = list(zip(*(list(column) for column in pending))) if pending else []
