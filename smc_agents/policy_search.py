@@ -70,9 +70,9 @@ class BanditPolicySearch:
     a few hundred trials.
     """
 
-    def __init__(self, policy: nn.Module, lr: float = 0.03, clip: float = 0.2, epochs: int = 10, batch_trials: int = 10,
+    def __init__(self, policy: nn.Module, lr: float = 0.01, clip: float = 0.2, epochs: int = 10, batch_trials: int = 10,
                  entropy_coef: float = 0.0, seed: int = 0, baseline: str = "batch", baseline_decay: float = 0.9,
-                 normalise_advantages: bool = True, target_kl: float | None = None, max_grad_norm: float | None = 1.0) -> None:
+                 normalise_advantages: bool = True, target_kl: float | None = 0.1, max_grad_norm: float | None = 1.0) -> None:
         if baseline not in BASELINES:
             raise ValueError(f"baseline must be one of {BASELINES}, got {baseline!r}")
         if not (lr > 0 and clip > 0 and epochs >= 1 and batch_trials >= 1 and 0.0 <= baseline_decay < 1.0):
@@ -159,7 +159,7 @@ class BanditPolicySearch:
                 nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
             self.optimiser.step()
             epochs_run += 1
-            loss_value = float(loss)
+            loss_value = float(loss.detach())
             clip_fraction = float(((ratio - 1.0).abs() > self.clip).float().mean())
             if self.target_kl is not None and float(self._approx_kl(features, latents, old_log_probs)) > self.target_kl:
                 break

@@ -174,7 +174,7 @@ def fit_trajectory_vae(vae: TrajectoryVAE, trajectories: np.ndarray | torch.Tens
             losses["total"].backward()
             optimiser.step()
             for key in sums:
-                sums[key] += float(losses[key])
+                sums[key] += float(losses[key].detach())
         for key, value in sums.items():
             history[key].append(value / batches)
         history["beta"].append(b)
