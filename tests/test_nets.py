@@ -65,10 +65,11 @@ def test_temperature_is_learnable_positive_and_gets_gradients():
 def test_keypoint_noise_only_in_training_mode():
     layer = SpatialSoftArgmax(noise_std=0.1)
     features = torch.randn(4, 2, 8, 8, generator=torch.Generator().manual_seed(1))
-    clean = layer.eval()(features)
-    assert torch.equal(clean, layer(features))
-    torch.manual_seed(0)
-    noisy = layer.train()(features)
+    with torch.no_grad():
+        clean = layer.eval()(features)
+        assert torch.equal(clean, layer(features))
+        torch.manual_seed(0)
+        noisy = layer.train()(features)
     assert 0.02 < float((noisy - clean).std()) < 0.3
 
 
@@ -168,7 +169,7 @@ def test_spatial_autoencoder_on_real_labeled_images():
     assert images_to_tensor(data["labeled_images"]).shape == (3, 3, 64, 64)
     points = encoder.keypoints(data["labeled_images"])
     target = reconstruction_target(data["labeled_images"])
-    assert decoder(points).shape == (3, 1, 32, 32) and 0 < float(decoder.loss(points, target)) < 1
+    assert decoder(points).shape == (3, 1, 32, 32) and 0 < decoder.loss(points, target).item() < 1
     centres, valid = labeled_keypoint_targets(data["labeled_centres"], data["labeled_pixels"], 64, 64)
     assert valid.any()
     loss = keypoint_loss(points, centres, valid) + decoder.loss(points, box_masks(data["labeled_boxes"], data["labeled_classes"], 3, 64, 64)[:, :1])

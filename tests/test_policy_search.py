@@ -1,0 +1,130 @@
+"""BanditPolicySearch: bandits with known optima (one context, two contexts), determinism, batching, resuming."""
+
+from __future__ import annotations
+
+import io
+
+import pytest
+import torch
+
+from smc_agents.nets import GaussianHead, UnconditionalGaussian
+from smc_agents.policy_search import STATS, BanditPolicySearch
+
+OPTIMA = torch.tensor([[0.8, -0.5, 0.3, 0.6, -0.4], [-0.6, 0.4, -0.7, -0.2, 0.5]])  # latent dim 5, inside the VAE prior
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def qualitative_reward(latents: torch.Tensor, optima: torch.Tensor, scale: float = 2.0) -> torch.Tensor:
+    """3 exp(-|a - a*|^2 / scale) quantised into the categories 0..3 (3 within 0.76 of a*, 0 beyond 1.67)."""
+    return (4.0 * torch.exp(-((latents - optima) ** 2).sum(-1) / scale)).floor().clamp(max=3.0)
+
+
+def mean_reward(mean: torch.Tensor, std: torch.Tensor, optimum: torch.Tensor, n: int = 2000) -> float:
+    """Expected reward of the Gaussian policy (mean, std), by Monte Carlo on a fixed generator."""
+    noise = torch.randn(n, mean.shape[-1], generator=torch.Generator().manual_seed(123))
+    return float(qualitative_reward(mean + std * noise, optimum).mean())
+
+
+def run_unconditional(trials: int, seed: int) -> tuple[UnconditionalGaussian, BanditPolicySearch, list[dict]]:
+    torch.manual_seed(seed)
+    policy = UnconditionalGaussian(5)
+    search = BanditPolicySearch(policy, seed=seed)
+    features, stats = torch.zeros(search.batch_trials, 0), []
+    for _ in range(trials // search.batch_trials):
+        latents, log_probs = search.sample(features)
+        stats.append(search.update(features, latents, log_probs, qualitative_reward(latents, OPTIMA[0])))
+    return policy, search, stats
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_finds_the_optimum_of_a_qualitative_bandit_in_300_trials(seed):
+    policy, search, stats = run_unconditional(300, seed)
+    mean, std = policy.mean.detach(), policy.log_std.exp().detach()
+    initial = mean_reward(torch.zeros(5), torch.ones(5), OPTIMA[0])  # the prior N(0, I): about 0.18
+    assert float((mean - OPTIMA[0]).norm()) < 0.5  # the top category is 0.76 wide
+    assert mean_reward(mean, std, OPTIMA[0]) > initial + 2.0
+    assert set(stats[-1]) == set(STATS) and stats[-1]["trials"] == 300 and stats[-1]["updates"] == 30
+    assert stats[-1]["std_mean"] < 0.6  # it narrowed its search
+
+
+@pytest.mark.parametrize("hidden, trials", [((), 300), ((32,), 400)])
+def test_contextual_bandit_learns_both_optima(hidden, trials):
+    torch.manual_seed(0)
+    policy = GaussianHead(2, 5, hidden=hidden)
+    search = BanditPolicySearch(policy, seed=0)
+    contexts = torch.Generator().manual_seed(1)
+    for _ in range(trials // search.batch_trials):
+        context = torch.randint(0, 2, (search.batch_trials,), generator=contexts)
+        features = 2.0 * torch.nn.functional.one_hot(context, 2).float() - 1.0
+        latents, log_probs = search.sample(features)
+        search.update(features, latents, log_probs, qualitative_reward(latents, OPTIMA[context]))
+    means = search.act(torch.tensor([[1.0, -1.0], [-1.0, 1.0]]))
+    assert (means - OPTIMA).norm(dim=-1).max() < 0.6, means
+    assert qualitative_reward(means, OPTIMA).tolist() == [3.0, 3.0]
+
+
+def test_deterministic_given_the_seed():
+    a, _, stats_a = run_unconditional(60, 3)
+    b, _, stats_b = run_unconditional(60, 3)
+    assert torch.equal(a.mean, b.mean) and torch.equal(a.log_std, b.log_std) and stats_a == stats_b
+    torch.manual_seed(3)
+    c = BanditPolicySearch(UnconditionalGaussian(5), seed=4)
+    assert not torch.equal(c.sample(torch.zeros(3, 0))[0], BanditPolicySearch(UnconditionalGaussian(5), seed=3).sample(torch.zeros(3, 0))[0])
+
+
+def test_equal_rewards_teach_nothing_without_entropy():
+    torch.manual_seed(0)
+    policy = UnconditionalGaussian(5)
+    search = BanditPolicySearch(policy, seed=0)
+    latents, log_probs = search.sample(torch.zeros(10, 0))
+    stats = search.update(torch.zeros(10, 0), latents, log_probs, torch.full((10,), 2.0))
+    assert torch.equal(policy.mean.detach(), torch.zeros(5)) and torch.equal(policy.log_std.detach(), torch.zeros(5))
+    assert stats["approx_kl"] == 0.0 and stats["baseline"] == 2.0
+
+
+def test_running_baseline():
+    search = BanditPolicySearch(UnconditionalGaussian(2), baseline="running", baseline_decay=0.5, normalise_advantages=False)
+    advantages, base = search.advantages(torch.tensor([1.0, 3.0]))
+    assert base == 2.0 and advantages.tolist() == [-1.0, 1.0]  # the first batch is its own baseline
+    advantages, base = search.advantages(torch.tensor([0.0, 0.0]))
+    assert base == 2.0 and advantages.tolist() == [-2.0, -2.0] and search.running_baseline == 1.0
+    with pytest.raises(ValueError, match="baseline must be one of"):
+        BanditPolicySearch(UnconditionalGaussian(2), baseline="learned")
+
+
+def test_observe_batches_trials_and_a_saved_search_resumes_exactly():
+    def make() -> BanditPolicySearch:
+        torch.manual_seed(0)
+        return BanditPolicySearch(GaussianHead(2, 5, hidden=()), batch_trials=4, seed=5)
+
+    def trial(search: BanditPolicySearch, step: int):
+        features = torch.tensor([[1.0, float(step % 3)]])
+        latents, log_probs = search.sample(features)
+        return search.observe(features, latents, log_probs, qualitative_reward(latents, OPTIMA[0], scale=8.0))
+
+    straight = make()
+    results = [trial(straight, step) for step in range(10)]
+    assert [r is not None for r in results] == [False, False, False, True] * 2 + [False, False]
+    assert straight.updates == 2 and straight.trials == 8
+
+    first = make()
+    for step in range(6):
+        trial(first, step)
+    buffer = io.BytesIO()
+    torch.save(first.state_dict(), buffer)
+    buffer.seek(0)
+    resumed = make()
+    resumed.load_state_dict(torch.load(buffer, weights_only=True))
+    for step in range(6, 10):
+        trial(resumed, step)
+    assert resumed.updates == 2 and len(resumed._pending) == 2
+    for p, q in zip(straight.policy.parameters(), resumed.policy.parameters()):
+        assert torch.equal(p, q)
+    assert torch.equal(straight.generator.get_state(), resumed.generator.get_state())
