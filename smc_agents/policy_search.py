@@ -137,9 +137,10 @@ class BanditPolicySearch:
                rewards: torch.Tensor | Any) -> dict[str, float]:
         """One policy update on a batch of trials: features (N, F), latents (N, D), their log-probabilities (N,) when sampled, rewards (N,).
 
+        Features are constants here (detached: the perception is frozen while the policy is searched).
         Returns the logged stats (keys and meanings: `STATS`).
         """
-        features, latents = torch.as_tensor(features), torch.as_tensor(latents)
+        features, latents = torch.as_tensor(features).detach(), torch.as_tensor(latents).detach()
         old_log_probs = torch.as_tensor(old_log_probs).detach()
         rewards = torch.as_tensor(rewards, dtype=torch.float32).reshape(-1)
         if not (features.shape[0] == latents.shape[0] == old_log_probs.shape[0] == rewards.shape[0]):
@@ -197,7 +198,7 @@ class BanditPolicySearch:
         """
         rewards = torch.as_tensor(rewards, dtype=torch.float32).reshape(-1)
         for row in range(rewards.shape[0]):
-            self._pending.append((features[row], latents[row], log_probs[row].detach(), rewards[row]))
+            self._pending.append((features[row].detach(), latents[row].detach(), log_probs[row].detach(), rewards[row]))
         stats = None
         while len(self._pending) >= self.batch_trials:
             batch, self._pending = self._pending[:self.batch_trials], self._pending[self.batch_trials:]

@@ -261,7 +261,8 @@ def test_decode_is_clipped_to_the_action_bounds():
     vae = TrajectoryVAE(hidden=(8,))
     with torch.no_grad():
         vae.data_std.fill_(100.0)
-    decoded = vae.decode(torch.randn(16, 5))
+    with torch.no_grad():
+        decoded = vae.decode(torch.randn(16, 5))
     assert float(decoded.abs().max()) == 1.0
     with pytest.raises(ValueError, match=r"trajectories must be \(N, 20, 7\)"):
         vae.encode(torch.zeros(2, 7, 20))

@@ -128,3 +128,32 @@ def test_observe_batches_trials_and_a_saved_search_resumes_exactly():
     for p, q in zip(straight.policy.parameters(), resumed.policy.parameters()):
         assert torch.equal(p, q)
     assert torch.equal(straight.generator.get_state(), resumed.generator.get_state())
+
+
+class PlainNormal(torch.nn.Module):
+    """A policy returning a (N, D)-batched Normal (not Independent), or a MultivariateNormal: other policy modules work too."""
+
+    def __init__(self, multivariate: bool = False) -> None:
+        super().__init__()
+        self.mean, self.multivariate = torch.nn.Parameter(torch.zeros(3)), multivariate
+
+    def forward(self, features: torch.Tensor) -> torch.distributions.Distribution:
+        mean = self.mean.expand(features.shape[0], -1)
+        if self.multivariate:
+            return torch.distributions.MultivariateNormal(mean, scale_tril=torch.eye(3).expand(features.shape[0], 3, 3))
+        return torch.distributions.Normal(mean, torch.ones_like(mean))
+
+
+@pytest.mark.parametrize("multivariate", [False, True])
+def test_any_policy_module_returning_a_distribution(multivariate):
+    def run() -> tuple[torch.Tensor, torch.Tensor]:
+        search = BanditPolicySearch(PlainNormal(multivariate), seed=0)
+        for _ in range(10):
+            latents, log_probs = search.sample(torch.zeros(10, 0))
+            assert latents.shape == (10, 3) and log_probs.shape == (10,)
+            search.update(torch.zeros(10, 0), latents, log_probs, latents[:, 0])  # reward: the first coordinate
+        return latents, search.policy.mean.detach()
+
+    (latents, mean), (again, mean_again) = run(), run()
+    assert torch.equal(latents, again) and torch.equal(mean, mean_again)
+    assert mean[0] > 0.5 and mean[1:].abs().max() < 0.5 * mean[0]

@@ -46,7 +46,7 @@ class SpatialSoftArgmax(nn.Module):
     is the expectation of the pixel-centre coordinates (see the module docstring) under that softmax.
     The temperature is positive, stored as its log, and learnable unless `learnable_temperature=False`.
     With `noise_std > 0`, training mode adds Gaussian noise of that standard deviation (keypoint units)
-    to every keypoint (robomimic's regulariser); evaluation mode never does.
+    to every keypoint (robomimic's regulariser; drawn from torch's global generator); evaluation mode never does.
     """
 
     def __init__(self, temperature: float = 1.0, learnable_temperature: bool = True, noise_std: float = 0.0) -> None:
