@@ -1,0 +1,530 @@
+"""The deep predictive policy (DPPT, thesis chapter 4, paper E): perception, policy and behaviour super-layers.
+
+One decision per episode, on a bandit env (`SMC/<Task>Bandit-v0`): the image goes through the
+**perception** super-layer (a conv encoder ending in a spatial soft-argmax: feature points), the
+**policy** super-layer maps the feature points to a Gaussian over a low-dimensional latent
+action, and the **behaviour** super-layer (the decoder of a trajectory VAE) turns the latent into
+the whole open-loop `T x action_dim` trajectory. Perception and behaviour are pretrained on
+simulated data (the task's scripted expert, `smc_envs.experts`, and its labeled images,
+`smc_envs.datasets`) and then frozen; the trials train only the small policy, by bandit policy
+search (`smc_agents.policy_search.BanditPolicySearch`, PPO-style clipped updates) on the task's
+terminal reward (the qualitative category with `reward_mode="qualitative"`). The latent
+turns a search over 140 numbers into a search over 5, which is what makes a few hundred trials
+enough.
+
+Ablations (the same class): `behaviour="raw"` searches the raw trajectory space directly (no
+VAE), and `perception="state"` replaces the image by the state observation (make the bandit with
+`obs_mode="state"`): the upper bound of what a perfect perception could give.
+
+Pretraining is a step of its own (`pretrain`), with its own artefact (`save_pretrained`,
+`load_pretrained`, or the `pretrained=` argument), so policy-search runs can share it and its time
+is reported apart (`pretraining_seconds`).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from collections import deque
+from typing import Any, Sequence
+
+import gymnasium as gym
+import numpy as np
+import torch
+from gymnasium import spaces
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.type_aliases import MaybeCallback
+
+from smc_agents.nets.heads import GaussianHead, count_parameters
+from smc_agents.nets.perception import ConvEncoder, SpatialDecoder, box_masks, keypoint_loss, labeled_keypoint_targets
+from smc_agents.nets.vae import TrajectoryVAE, beta_staircase, fit_trajectory_vae
+from smc_agents.policy_search import BanditPolicySearch
+
+SAVE_FORMAT = "smc_agents.DeepPredictivePolicy/1"
+PRETRAINED_FORMAT = "smc_agents.DeepPredictivePolicy.pretrained/1"
+PERCEPTIONS = ("image", "state")
+BEHAVIOURS = ("vae", "raw")
+DEVICES = ("auto", "cpu", "cuda")
+DEFAULT_DATA_DIR = os.path.join(os.path.expanduser("~"), ".cache", "smc_gym", "datasets")
+
+# What each logger record means (the docs page is generated from this).
+LOG_KEYS = {
+    "rollout/ep_rew_mean": "mean trial reward over the last 100 trials (the qualitative category with reward_mode='qualitative')",
+    "rollout/success_rate": "fraction of the last 100 trials that ended with info['is_success']",
+    "time/trials": "bandit trials (episodes) so far",
+    "time/total_timesteps": "environment steps so far (one per trial)",
+    "time/time_elapsed": "seconds since this learn() call started",
+    "search/reward_mean": "mean reward of the last policy-search batch",
+    "search/approx_kl": "approximate KL between the policy before and after the last update",
+    "search/std_mean": "mean standard deviation of the latent-action Gaussian after the last update",
+    "search/updates": "policy updates so far",
+}
+HYPERPARAMETERS = (
+    "perception", "behaviour", "task_id", "n_trajectories", "n_labeled", "data_seed", "data_dir", "data_jobs",
+    "latent_dim", "vae_hidden", "vae_epochs", "vae_batch_size", "vae_lr", "vae_beta",
+    "num_points", "perception_channels", "perception_epochs", "perception_batch_size", "perception_lr",
+    "policy_hidden", "log_std_init", "learning_rate", "clip", "n_epochs", "batch_trials", "target_kl", "entropy_coef",
+)
+
+
+def resolve_device(device: str | torch.device) -> torch.device:
+    """SB3's meaning: "auto" is CUDA when present, else the CPU."""
+    name = str(device)
+    if name not in DEVICES and not name.startswith("cuda:"):
+        raise ValueError(f"device={device!r} is not accepted; accepted values: {DEVICES} or 'cuda:N'")
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
+def task_id_of(env: Any) -> str:
+    """The episodic task id of a bandit env (`SMC/ThrowBandit-v0` -> `SMC/Throw-v0`), from its spec."""
+    spec = getattr(env, "spec", None)
+    if spec is None and hasattr(env, "envs"):  # a VecEnv of one
+        spec = getattr(env.envs[0], "spec", None)
+    if spec is None or not spec.id.endswith("Bandit-v0"):
+        raise ValueError("task_id is needed: the env is not a registered SMC/<Task>Bandit-v0 (its spec says "
+                         f"{getattr(spec, 'id', None)!r})")
+    return spec.id[: -len("Bandit-v0")] + "-v0"
+
+
+class DeepPredictivePolicy(BaseAlgorithm):
+    """DPPT with the Stable-Baselines3 surface (learn / predict / save / load, logger, callbacks).
+
+    Args:
+        env: a bandit env (`SMC/<Task>Bandit-v0`, one (T, action_dim) trajectory per episode) with a
+            pixel observation (perception="image") or a 1-D state (perception="state").
+        perception: "image" (the conv encoder with spatial soft-argmax) or "state" (the state observation, standardised).
+        behaviour: "vae" (search over the trajectory VAE's latent) or "raw" (search over the whole trajectory).
+        task_id: the episodic id whose expert makes the pretraining data (default: from the env's spec).
+        n_trajectories: expert trajectories for the VAE.
+        n_labeled: labeled images for the perception.
+        data_seed: seed of the pretraining data set (`smc-envs dataset --seed`).
+        data_dir: where data sets are cached (default ~/.cache/smc_gym/datasets; reused when present).
+        data_jobs: processes that write the data set.
+        latent_dim: the latent action's size (the thesis's code: 5).
+        vae_hidden: the VAE's hidden layers (the decoder mirrors them).
+        vae_epochs, vae_batch_size, vae_lr: VAE training.
+        vae_beta: the KL weight the staircase schedule ends at.
+        num_points: feature points of the perception.
+        perception_channels: the encoder's conv channels.
+        perception_epochs, perception_batch_size, perception_lr: perception training.
+        policy_hidden: the policy head's hidden layers.
+        log_std_init: the latent Gaussian's initial log standard deviation (0: the VAE prior's spread).
+        learning_rate, clip, n_epochs, batch_trials, target_kl, entropy_coef: the policy search
+            (`BanditPolicySearch`: Adam step size, PPO clip range, epochs per batch, trials per batch,
+            early stop of a batch's epochs, entropy bonus).
+        pretrained: a `save_pretrained` file to start from instead of pretraining.
+        seed: seed of the networks' initialisation, the data shuffles and the trials' sampling.
+        verbose: 0 silent, 1 logs every `log_interval` trials and pretraining progress.
+        device: "auto" (CUDA when present), "cpu" or "cuda"; CPU is the tested default.
+    """
+
+    save_format = SAVE_FORMAT
+    policy_aliases: dict[str, Any] = {}
+
+    def __init__(
+        self,
+        env: gym.Env | Any,
+        perception: str = "image",
+        behaviour: str = "vae",
+        task_id: str | None = None,
+        n_trajectories: int = 5000,
+        n_labeled: int = 2000,
+        data_seed: int = 0,
+        data_dir: str | None = None,
+        data_jobs: int = 1,
+        latent_dim: int = 5,
+        vae_hidden: Sequence[int] = (512, 256, 128),
+        vae_epochs: int = 300,
+        vae_batch_size: int = 128,
+        vae_lr: float = 1e-3,
+        vae_beta: float = 0.001,
+        num_points: int = 16,
+        perception_channels: Sequence[int] = (32, 32, 16),
+        perception_epochs: int = 20,
+        perception_batch_size: int = 64,
+        perception_lr: float = 1e-3,
+        policy_hidden: Sequence[int] = (),
+        log_std_init: float = 0.0,
+        learning_rate: float = 0.05,
+        clip: float = 0.2,
+        n_epochs: int = 10,
+        batch_trials: int = 10,
+        target_kl: float | None = 0.1,
+        entropy_coef: float = 0.0,
+        pretrained: str | None = None,
+        seed: int | None = None,
+        verbose: int = 0,
+        device: str = "auto",
+        _init_setup_model: bool = True,
+    ) -> None:
+        if perception not in PERCEPTIONS:
+            raise ValueError(f"perception={perception!r} is not accepted; accepted values: {PERCEPTIONS}")
+        if behaviour not in BEHAVIOURS:
+            raise ValueError(f"behaviour={behaviour!r} is not accepted; accepted values: {BEHAVIOURS}")
+        torch_device = resolve_device(device)
+        super().__init__(policy=None, env=env, learning_rate=learning_rate, verbose=verbose, device=torch_device,  # type: ignore[arg-type]
+                         seed=seed, support_multi_env=False, supported_action_spaces=(spaces.Box,))
+        if len(self.action_space.shape) != 2:
+            raise ValueError(f"{type(self).__name__} needs a bandit env's (T, action_dim) Box action (SMC/<Task>Bandit-v0), "
+                             f"got {self.action_space}")
+        shape = self.observation_space.shape
+        if perception == "image" and not (self.observation_space.dtype == np.uint8 and len(shape) == 3 and 3 in (shape[0], shape[2])):
+            raise ValueError(f"perception='image' needs a (H, W, 3) uint8 image observation (obs_mode='pixels'), got {self.observation_space}")
+        if perception == "state" and len(shape) != 1:
+            raise ValueError(f"perception='state' needs a 1-D state observation (obs_mode='state'), got {self.observation_space}")
+        values = dict(
+            perception=perception, behaviour=behaviour, task_id=task_id or task_id_of(env), n_trajectories=int(n_trajectories),
+            n_labeled=int(n_labeled), data_seed=int(data_seed), data_dir=data_dir, data_jobs=int(data_jobs), latent_dim=int(latent_dim),
+            vae_hidden=tuple(vae_hidden), vae_epochs=int(vae_epochs), vae_batch_size=int(vae_batch_size), vae_lr=float(vae_lr),
+            vae_beta=float(vae_beta), num_points=int(num_points), perception_channels=tuple(perception_channels),
+            perception_epochs=int(perception_epochs), perception_batch_size=int(perception_batch_size),
+            perception_lr=float(perception_lr), policy_hidden=tuple(policy_hidden), log_std_init=float(log_std_init),
+            learning_rate=float(learning_rate), clip=float(clip), n_epochs=int(n_epochs), batch_trials=int(batch_trials),
+            target_kl=target_kl, entropy_coef=float(entropy_coef),
+        )
+        for name, value in values.items():
+            setattr(self, name, value)
+        self.pretrained_path = pretrained
+        if _init_setup_model:
+            self._setup_model()
+
+    @property
+    def hyperparameters(self) -> dict[str, Any]:
+        """The hyperparameters' values (what `save` records and `load` rebuilds from)."""
+        return {name: getattr(self, name) for name in HYPERPARAMETERS}
+
+    # ---- set-up ----------------------------------------------------------------------------------
+    def _setup_model(self) -> None:
+        self.set_random_seed(self.seed)
+        torch.manual_seed(0 if self.seed is None else self.seed)
+        self.horizon, self.action_dim = (int(n) for n in self.action_space.shape)
+        if self.behaviour == "vae":
+            self.vae: TrajectoryVAE | None = TrajectoryVAE(self.horizon, self.action_dim, self.latent_dim, self.vae_hidden).to(self.device)
+            search_dim = self.latent_dim
+        else:
+            self.vae, search_dim = None, self.horizon * self.action_dim
+        if self.perception == "image":
+            self.encoder: ConvEncoder | None = ConvEncoder(self.perception_channels, self.num_points).to(self.device)
+            feature_dim = self.encoder.output_dim
+        else:
+            self.encoder, feature_dim = None, int(self.observation_space.shape[0])
+        self.register_state_scaling(np.zeros(feature_dim), np.ones(feature_dim))
+        self.policy_head = GaussianHead(feature_dim, search_dim, hidden=self.policy_hidden, log_std_init=self.log_std_init).to(self.device)
+        self.search = BanditPolicySearch(self.policy_head, lr=self.learning_rate, clip=self.clip, epochs=self.n_epochs,
+                                         batch_trials=self.batch_trials, entropy_coef=self.entropy_coef,
+                                         seed=0 if self.seed is None else self.seed, target_kl=self.target_kl)
+        self._predict_generator = torch.Generator().manual_seed((0 if self.seed is None else self.seed) + 1)
+        self.is_pretrained = False
+        self.pretraining_seconds: dict[str, float] = {}
+        self.pretraining_report: dict[str, float] = {}
+        self._last_search_stats: dict[str, float] = {}
+        if self.pretrained_path is not None:
+            self.load_pretrained(self.pretrained_path)
+
+    def register_state_scaling(self, mean: np.ndarray, std: np.ndarray) -> None:
+        """perception='state': the standardisation of the state observation (from the pretraining data)."""
+        self.state_mean = torch.as_tensor(mean, dtype=torch.float32, device=self.device)
+        self.state_std = torch.as_tensor(np.maximum(std, 1e-6), dtype=torch.float32, device=self.device)
+
+    @property
+    def parameter_counts(self) -> dict[str, int]:
+        """Parameters of each super-layer (the policy is well under 1% of the whole with perception='image')."""
+        counts = {"policy": count_parameters(self.policy_head)}
+        if self.encoder is not None:
+            counts["perception"] = count_parameters(self.encoder, trainable_only=False)
+        if self.vae is not None:
+            counts["behaviour"] = count_parameters(self.vae, trainable_only=False)
+        return counts
+
+    # ---- pretraining -------------------------------------------------------------------------------
+    def dataset_path(self) -> str:
+        """Where the pretraining data set is cached."""
+        labeled = self.n_labeled if self.perception == "image" else 0
+        name = f"{self.task_id.replace('/', '_')}-n{self.n_trajectories}-l{labeled}-s{self.data_seed}.npz"
+        return os.path.join(self.data_dir or DEFAULT_DATA_DIR, name)
+
+    def load_dataset(self, progress: bool = False) -> dict[str, np.ndarray]:
+        """The pretraining data set: read from the cache, or written there first (`smc_envs.datasets`)."""
+        from smc_envs.datasets import read_trajectories, write_trajectories
+
+        path = self.dataset_path()
+        if not os.path.isfile(path):
+            labeled = self.n_labeled if self.perception == "image" else 0
+            write_trajectories(self.task_id, self.n_trajectories, self.data_seed, path, jobs=self.data_jobs, progress=progress,
+                               labeled=labeled)
+        return read_trajectories(path)[1]
+
+    def pretrain(self, progress_bar: bool = False) -> "DeepPredictivePolicy":
+        """Fit the behaviour (VAE) and perception super-layers on simulated data, then freeze them. Not counted as trials."""
+        started = time.perf_counter()
+        data = self.load_dataset(progress=progress_bar)
+        self.pretraining_seconds["data"] = time.perf_counter() - started
+        seed = 0 if self.seed is None else self.seed
+        if self.vae is not None:
+            started = time.perf_counter()
+            history = fit_trajectory_vae(self.vae, data["actions"].astype(np.float32), epochs=self.vae_epochs,
+                                         batch_size=self.vae_batch_size, lr=self.vae_lr, seed=seed, progress=progress_bar,
+                                         beta=beta_staircase(self.vae_beta, 20, max(self.vae_epochs // 40, 1)))
+            self.pretraining_seconds["behaviour"] = time.perf_counter() - started
+            self.pretraining_report["vae_rmse"] = history["rmse"][-1]
+            self.pretraining_report["vae_kl"] = history["kl"][-1]
+        if self.encoder is not None:
+            started = time.perf_counter()
+            self.pretraining_report["keypoint_rmse"] = self._fit_perception(data, seed, progress_bar)
+            self.pretraining_seconds["perception"] = time.perf_counter() - started
+        else:
+            states = data["task_states"][:, : self.observation_space.shape[0]]
+            self.register_state_scaling(states.mean(axis=0), states.std(axis=0))
+        self._freeze()
+        return self
+
+    def _fit_perception(self, data: dict[str, np.ndarray], seed: int, progress: bool) -> float:
+        """Train the encoder as a spatial autoencoder that restores the labeled objects' masks, with keypoint regression.
+
+        Feature point m regresses the centre of labeled object m (its class and place from the
+        segmentation renders); the decoder restores, from all feature points, the masks of the
+        objects' classes. Returns the keypoint error (keypoint units, RMS over valid objects) at the end.
+        """
+        images, classes = data["labeled_images"], data["labeled_classes"]
+        height, width = images.shape[1:3]
+        num_classes = int(classes.max()) + 1
+        targets, valid = labeled_keypoint_targets(data["labeled_centres"], data["labeled_pixels"], width, height)
+        masks = box_masks(data["labeled_boxes"], classes, num_classes, width, height)
+        if targets.shape[1] > self.num_points:
+            raise ValueError(f"num_points={self.num_points} is fewer than the {targets.shape[1]} labeled objects of {self.task_id}")
+        decoder = SpatialDecoder(self.num_points, out_shape=tuple(masks.shape[1:])).to(self.device)
+        parameters = list(self.encoder.parameters()) + list(decoder.parameters())
+        optimiser = torch.optim.Adam(parameters, lr=self.perception_lr)
+        generator = torch.Generator().manual_seed(seed)
+        n = images.shape[0]
+        bar = None
+        if progress:
+            from tqdm.auto import tqdm
+
+            bar = tqdm(total=self.perception_epochs, desc="perception")
+        self.encoder.train()
+        for _ in range(self.perception_epochs):
+            order = torch.randperm(n, generator=generator)
+            for start in range(0, n, self.perception_batch_size):
+                index = order[start:start + self.perception_batch_size]
+                points = self.encoder(torch.as_tensor(images[index.numpy()], device=self.device))
+                loss = keypoint_loss(points, targets[index].to(self.device), valid[index].to(self.device)) + decoder.loss(
+                    points, masks[index].to(self.device))
+                optimiser.zero_grad()
+                loss.backward()
+                optimiser.step()
+            if bar is not None:
+                bar.update()
+        if bar is not None:
+            bar.close()
+        self.encoder.eval()
+        with torch.no_grad():
+            points = torch.cat([self.encoder(torch.as_tensor(images[start:start + 256], device=self.device))
+                                for start in range(0, n, 256)]).reshape(n, -1, 2)[:, : targets.shape[1]].cpu()
+        squared = ((points - targets) ** 2).sum(-1)
+        return float((squared[valid].mean()).sqrt())
+
+    def _freeze(self) -> None:
+        for module in (self.vae, self.encoder):
+            if module is not None:
+                module.eval()
+                module.requires_grad_(False)
+        self.is_pretrained = True
+
+    def save_pretrained(self, path: str) -> None:
+        """Save the pretrained super-layers (torch.save of tensors and plain values; loads with weights_only=True)."""
+        if not self.is_pretrained:
+            raise RuntimeError("nothing to save: call pretrain() first")
+        artefact = {"format": PRETRAINED_FORMAT, "config": json.dumps(self._pretraining_config()),
+                    "state_mean": self.state_mean.cpu(), "state_std": self.state_std.cpu(),
+                    "seconds": json.dumps(self.pretraining_seconds), "report": json.dumps(self.pretraining_report)}
+        if self.vae is not None:
+            artefact["vae"] = self.vae.state_dict()
+        if self.encoder is not None:
+            artefact["encoder"] = self.encoder.state_dict()
+        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+        torch.save(artefact, path)
+
+    def load_pretrained(self, path: str) -> None:
+        """Load `save_pretrained`'s file; it must have been made with the same pretraining settings."""
+        artefact = torch.load(path, map_location=self.device, weights_only=True)
+        if artefact.get("format") != PRETRAINED_FORMAT:
+            raise ValueError(f"{path} is not a pretrained {type(self).__name__} (format {artefact.get('format')!r})")
+        saved = json.loads(artefact["config"])
+        if saved != json.loads(json.dumps(self._pretraining_config())):
+            raise ValueError(f"{path} was pretrained with {saved}, this agent has {self._pretraining_config()}")
+        if self.vae is not None:
+            self.vae.load_state_dict(artefact["vae"])
+        if self.encoder is not None:
+            self.encoder.load_state_dict(artefact["encoder"])
+        self.register_state_scaling(artefact["state_mean"].numpy(), artefact["state_std"].numpy())
+        self.pretraining_seconds = json.loads(artefact["seconds"])
+        self.pretraining_report = json.loads(artefact["report"])
+        self._freeze()
+
+    def _pretraining_config(self) -> dict[str, Any]:
+        names = ("perception", "behaviour", "task_id", "n_trajectories", "n_labeled", "data_seed", "latent_dim", "vae_hidden",
+                 "vae_epochs", "vae_batch_size", "vae_lr", "vae_beta", "num_points", "perception_channels", "perception_epochs",
+                 "perception_batch_size", "perception_lr")
+        return {name: getattr(self, name) for name in names} | {"horizon": self.horizon, "action_dim": self.action_dim, "seed": self.seed}
+
+    # ---- acting ----------------------------------------------------------------------------------------
+    @torch.no_grad()
+    def features(self, observation: np.ndarray) -> torch.Tensor:
+        """The perception state (N, F) of a batch of observations: feature points, or the standardised state."""
+        if self.encoder is not None:
+            images = np.asarray(observation)
+            if images.shape[-1] != 3:  # channels first, as SB3's VecTransposeImage gives them: back to (N, H, W, 3)
+                images = np.moveaxis(images, -3, -1)
+            return self.encoder(torch.as_tensor(np.ascontiguousarray(images), device=self.device))
+        state = torch.as_tensor(np.asarray(observation), dtype=torch.float32, device=self.device)
+        return (state - self.state_mean) / self.state_std
+
+    @torch.no_grad()
+    def trajectories(self, latents: torch.Tensor) -> np.ndarray:
+        """The behaviour super-layer: latents (N, latent_dim) -> trajectories (N, T, action_dim) in the action bounds."""
+        if self.vae is not None:
+            decoded = self.vae.decode(latents)
+        else:
+            decoded = latents.reshape(-1, self.horizon, self.action_dim)
+        low = torch.as_tensor(self.action_space.low, device=decoded.device)
+        high = torch.as_tensor(self.action_space.high, device=decoded.device)
+        return torch.minimum(torch.maximum(decoded, low), high).cpu().numpy().astype(self.action_space.dtype)
+
+    def predict(
+        self,
+        observation: np.ndarray | dict[str, np.ndarray],
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """Whole trajectories for one observation or a batch: the mean latent if `deterministic`, else a sample.
+
+        Samples come from predict()'s own generator, never the search's, so evaluating never changes training.
+        """
+        obs = np.asarray(observation)
+        batched = obs.ndim == len(self.observation_space.shape) + 1
+        obs = obs if batched else obs[None]
+        features = self.features(obs)
+        if deterministic:
+            latents = self.search.act(features)
+        else:
+            latents, _ = self.search.sample(features, generator=self._predict_generator)
+        result = self.trajectories(latents)
+        return (result if batched else result[0]), state
+
+    # ---- learning --------------------------------------------------------------------------------------
+    def learn(
+        self,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 10,
+        tb_log_name: str = "DPPT",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> "DeepPredictivePolicy":
+        """Pretrain if needed (not counted), then run `total_timesteps` bandit trials of policy search."""
+        if not self.is_pretrained:
+            self.pretrain(progress_bar=progress_bar)
+        total_timesteps, callback = self._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
+        callback.on_training_start(locals(), globals())
+        obs = self._last_obs
+        while self.num_timesteps < total_timesteps:
+            features = self.features(obs)
+            latents, log_probs = self.search.sample(features)
+            new_obs, rewards, dones, infos = self.env.step(self.trajectories(latents))
+            stats = self.search.observe(features, latents, log_probs, torch.as_tensor(rewards, dtype=torch.float32))
+            if stats is not None:
+                self._last_search_stats = stats
+            self.num_timesteps += 1
+            self._episode_num += 1
+            self._update_info_buffer(infos, dones)
+            callback.update_locals(locals())
+            keep_going = callback.on_step()
+            if log_interval and self._episode_num % log_interval == 0:
+                self._dump_logs()
+            obs = new_obs
+            self._last_obs = obs
+            self._update_current_progress_remaining(self.num_timesteps, total_timesteps)
+            if not keep_going:
+                break
+        callback.on_training_end()
+        return self
+
+    def _dump_logs(self) -> None:
+        """SB3 logger records: see LOG_KEYS."""
+        elapsed = max((time.time_ns() - self.start_time) / 1e9, sys.float_info.epsilon)
+        if self.ep_info_buffer:
+            self.logger.record("rollout/ep_rew_mean", float(np.mean([info["r"] for info in self.ep_info_buffer])))
+        if self.ep_success_buffer:
+            self.logger.record("rollout/success_rate", float(np.mean(self.ep_success_buffer)))
+        self.logger.record("time/trials", self._episode_num)
+        self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
+        self.logger.record("time/time_elapsed", int(elapsed), exclude="tensorboard")
+        for key in ("reward_mean", "approx_kl", "std_mean", "updates"):
+            if key in self._last_search_stats:
+                self.logger.record(f"search/{key}", self._last_search_stats[key])
+        self.logger.dump(step=self.num_timesteps)
+
+    # ---- persistence ---------------------------------------------------------------------------------------
+    def save(self, path: str, exclude: Any = None, include: Any = None) -> None:  # type: ignore[override]
+        """Save the whole agent to `path` (.pt added if missing): tensors and JSON, loadable with `torch.load(weights_only=True)`.
+
+        Saved: the hyperparameters, the pretrained super-layers, the policy search (policy, optimiser,
+        generator, kept trials), predict()'s generator, counters and episode statistics. Not saved: the env.
+        """
+        path = path if str(path).endswith(".pt") else f"{path}.pt"
+        meta = {"hyperparameters": self.hyperparameters, "seed": self.seed, "verbose": self.verbose, "num_timesteps": self.num_timesteps,
+                "episodes": self._episode_num, "is_pretrained": self.is_pretrained, "pretraining_seconds": self.pretraining_seconds,
+                "pretraining_report": self.pretraining_report,
+                "ep_info_buffer": None if self.ep_info_buffer is None else list(self.ep_info_buffer),
+                "ep_success_buffer": None if self.ep_success_buffer is None else [bool(x) for x in self.ep_success_buffer]}
+        archive = {"format": SAVE_FORMAT, "meta": json.dumps(meta), "search": self.search.state_dict(),
+                   "predict_generator": self._predict_generator.get_state(),
+                   "state_mean": self.state_mean.cpu(), "state_std": self.state_std.cpu()}
+        if self.vae is not None:
+            archive["vae"] = self.vae.state_dict()
+        if self.encoder is not None:
+            archive["encoder"] = self.encoder.state_dict()
+        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+        torch.save(archive, path)
+
+    @classmethod
+    def load(cls, path: str, env: gym.Env | Any = None, device: str = "auto", **kwargs: Any) -> "DeepPredictivePolicy":  # type: ignore[override]
+        """Load a saved agent without unpickling code; `env` is needed to act and learn on."""
+        path = path if str(path).endswith(".pt") else f"{path}.pt"
+        try:
+            archive = torch.load(path, map_location="cpu", weights_only=True)
+        except Exception as error:  # noqa: BLE001 - torch raises many kinds for a bad file
+            raise ValueError(f"{path} is not a saved {cls.__name__} (or it is corrupt): {error}") from error
+        if not isinstance(archive, dict) or archive.get("format") != SAVE_FORMAT:
+            raise ValueError(f"{path} is not a saved {cls.__name__} (format {archive.get('format') if isinstance(archive, dict) else None!r})")
+        if env is None:
+            raise ValueError(f"{cls.__name__}.load needs env= (the bandit env the agent acts on)")
+        meta = json.loads(archive["meta"])
+        overrides = dict(kwargs)
+        seed = overrides.pop("seed", meta["seed"])
+        verbose = overrides.pop("verbose", meta["verbose"])
+        agent = cls(env, seed=seed, verbose=verbose, device=device, **{**meta["hyperparameters"], **overrides})
+        if agent.vae is not None:
+            agent.vae.load_state_dict(archive["vae"])
+        if agent.encoder is not None:
+            agent.encoder.load_state_dict(archive["encoder"])
+        agent.register_state_scaling(archive["state_mean"].numpy(), archive["state_std"].numpy())
+        if meta["is_pretrained"]:
+            agent._freeze()
+        agent.search.load_state_dict(archive["search"])
+        agent._predict_generator.set_state(archive["predict_generator"])
+        agent.num_timesteps, agent._episode_num = meta["num_timesteps"], meta["episodes"]
+        agent.pretraining_seconds, agent.pretraining_report = meta["pretraining_seconds"], meta["pretraining_report"]
+        if meta["ep_info_buffer"] is not None:
+            agent.ep_info_buffer = deque(meta["ep_info_buffer"], maxlen=agent._stats_window_size)
+            agent.ep_success_buffer = deque(meta["ep_success_buffer"] or [], maxlen=agent._stats_window_size)
+        return agent
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        return [], []
