@@ -96,6 +96,20 @@ def test_gp_mpc_trains_saves_and_evaluates_through_the_zoo(tmp_path, capsys):
     assert f"{ENV_DIR}.npz" in out
 
 
+def test_dppt_trains_on_a_bandit_saves_and_evaluates_through_the_zoo(tmp_path, capsys):
+    """DPPT's registry entry (single bandit env, .pt save; tiny pretraining): train records run.json, evaluate loads it."""
+    status, out, err = run_cli(capsys, "train", "--algo", "dppt", "--env", "SMC/ThrowBandit-v0", "-n", "20", "--eval-freq", "10",
+                               "--eval-episodes", "2", "-f", str(tmp_path), "--hyperparams", "n_trajectories:60", "n_labeled:40",
+                               "vae_epochs:3", "perception_epochs:1", "vae_hidden:[32, 16]", "perception_channels:[8, 8, 4]", "num_points:4",
+                               f"data_dir:{tmp_path / 'data'}")
+    assert status == 0, err
+    run_dir = tmp_path / "dppt" / "SMC-ThrowBandit-v0_1"
+    run = json.loads((run_dir / "run.json").read_text())
+    assert (run_dir / "SMC-ThrowBandit-v0.pt").exists() and run["final"]["timesteps"] == 20 and run["final"]["success_rate"] is not None
+    status, out, err = run_cli(capsys, "evaluate", "--algo", "dppt", "--env", "SMC/ThrowBandit-v0", "-f", str(tmp_path), "--episodes", "2")
+    assert status == 0, err
+
+
 # ---- compare, report, resume ------------------------------------------------------------------
 
 COMPARE = ["compare", "--algos", "a2c", "ppo", "--envs", ENV, "--seeds", "2"] + TINY + ["--no-progress"]

@@ -172,6 +172,15 @@ BUILTIN: tuple[AlgoSpec, ...] = (
         load_with_suffix=False,
         description="GP-Q: GP Q-function trained on GP-model imagination, uncertainty-penalised actions (thesis 3.3; in progress: see docs/agents/gp_q.md)",
     ),
+    AlgoSpec(
+        name="dppt",
+        target="smc_agents.dppt:DeepPredictivePolicy",
+        takes_policy=False,
+        single_env=True,
+        model_suffixes=(".pt",),
+        load_with_suffix=False,
+        description="DPPT: deep predictive policy, image -> latent action -> whole trajectory, policy search on bandits (thesis ch. 4, paper E)",
+    ),
 )
 
 _REGISTRY: dict[str, AlgoSpec] = {}
