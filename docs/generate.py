@@ -210,9 +210,38 @@ def page_path(name: str) -> str:
 
 
 # Agent pages: module docstring (the method), constructor table, logger keys, measured figures.
+GP_USAGE = """\
+import gymnasium as gym
+import smc_envs
+from smc_agents import {name}
+
+env = gym.make("SMC/ArmDynamics-v0")
+agent = {name}(env, seed=0, verbose=1)
+agent.learn(total_timesteps=300)         # 3 episodes; docs/benchmarks.md says how many it needs
+agent.save("gp_mpc_arm")                 # gp_mpc_arm.npz: arrays + JSON, no pickle
+agent = {name}.load("gp_mpc_arm", env=env)
+action, _ = agent.predict(env.reset(seed=1)[0])
+"""
+DPPT_USAGE = """\
+import gymnasium as gym
+import smc_envs
+from smc_agents import DeepPredictivePolicy
+
+env = gym.make("SMC/ThrowBandit-v0", reward_mode="qualitative")  # a 64x64 image in, one 20x7 trajectory out
+# Small pretraining for this example (the defaults: 5,000 expert throws, 2,000 labeled images, 300 VAE epochs)
+agent = DeepPredictivePolicy(env, seed=0, n_trajectories=100, n_labeled=50, vae_epochs=20, perception_epochs=2, data_dir="data")
+agent.pretrain()                         # the expert data set (cached in data_dir), the trajectory VAE, the perception
+agent.learn(total_timesteps=30)          # 30 trials of policy search over the 5-D latent action
+agent.save("dppt_throw")                 # dppt_throw.pt: tensors + JSON, loads with torch.load(weights_only=True)
+agent = DeepPredictivePolicy.load("dppt_throw", env=env)
+trajectory, _ = agent.predict(env.reset(seed=1)[0], deterministic=True)  # (20, 7): the whole throw
+"""
+# key -> (module, class, benchmark markers, usage code, what log_interval counts)
 AGENTS = {
-    "gp_mpc": ("smc_agents.gp_mpc", "GPMPC", ("bench-headline", "bench-gp-mpc-learning", "bench-gp-mpc-ball", "bench-gp-mpc-rrt", "bench-gp")),
-    "gp_q": ("smc_agents.gp_q", "GPQ", ("bench-gp-q-learning",)),
+    "gp_mpc": ("smc_agents.gp_mpc", "GPMPC", ("bench-headline", "bench-gp-mpc-learning", "bench-gp-mpc-ball", "bench-gp-mpc-rrt", "bench-gp"),
+               GP_USAGE.format(name="GPMPC"), "episodes"),
+    "gp_q": ("smc_agents.gp_q", "GPQ", ("bench-gp-q-learning",), GP_USAGE.format(name="GPQ"), "episodes"),
+    "dppt": ("smc_agents.dppt", "DeepPredictivePolicy", ("bench-dppt", "bench-experts"), DPPT_USAGE, "trials"),
 }
 AGENT_DIR = os.path.join(DOCS_DIR, "agents")
 # Learned models that are not SB3-style agents: key -> (module, class, benchmark markers, usage code).
@@ -256,7 +285,7 @@ def benchmark_link(marker: str) -> str:
 def agent_page(key: str) -> str:
     import importlib
 
-    module_name, class_name, markers = AGENTS[key]
+    module_name, class_name, markers, usage, unit = AGENTS[key]
     module = importlib.import_module(module_name)
     cls = getattr(module, class_name)
     log_rows = "\n".join(f"| `{name}` | {meaning} |" for name, meaning in module.LOG_KEYS.items())
@@ -270,23 +299,14 @@ def agent_page(key: str) -> str:
         "",
         "## Usage",
         "```python",
-        "import gymnasium as gym",
-        "import smc_envs",
-        f"from {module_name.rsplit('.', 1)[0]} import {class_name}",
-        "",
-        'env = gym.make("SMC/ArmDynamics-v0")',
-        f"agent = {class_name}(env, seed=0, verbose=1)",
-        "agent.learn(total_timesteps=300)         # 3 episodes; docs/benchmarks.md says how many it needs",
-        'agent.save("gp_mpc_arm")                 # gp_mpc_arm.npz: arrays + JSON, no pickle',
-        f'agent = {class_name}.load("gp_mpc_arm", env=env)',
-        "action, _ = agent.predict(env.reset(seed=1)[0])",
+        usage.rstrip("\n"),
         "```",
         "",
         "## Parameters",
         arguments_table(cls),
         "",
         "## Log lines",
-        "Recorded with the SB3 logger (`verbose=1` prints them) at the end of every `log_interval` episodes.",
+        f"Recorded with the SB3 logger (`verbose=1` prints them) at the end of every `log_interval` {unit}.",
         "",
         "| Key | Meaning |",
         "|---|---|",

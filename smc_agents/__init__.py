@@ -29,6 +29,7 @@ _EXPORTS = {  # public name -> the module that defines it
     "ModelRRTStar": "smc_agents.planning",
     "optimise_actions": "smc_agents.planning",
     "VisualForwardModel": "smc_agents.visual_forward_model",
+    "DeepPredictivePolicy": "smc_agents.dppt",
     "BanditPolicySearch": "smc_agents.policy_search",
     "ConvEncoder": "smc_agents.nets.perception",
     "SpatialDecoder": "smc_agents.nets.perception",

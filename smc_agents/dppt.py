@@ -9,8 +9,8 @@ simulated data (the task's scripted expert, `smc_envs.experts`, and its labeled 
 `smc_envs.datasets`) and then frozen; the trials train only the small policy, by bandit policy
 search (`smc_agents.policy_search.BanditPolicySearch`, PPO-style clipped updates) on the task's
 terminal reward (the qualitative category with `reward_mode="qualitative"`). The latent
-turns a search over 140 numbers into a search over 5, which is what makes a few hundred trials
-enough.
+turns a search over 140 numbers into a search over 5: paper E's 180 trials rest on that
+(docs/benchmarks.md says what this implementation reaches).
 
 Ablations (the same class): `behaviour="raw"` searches the raw trajectory space directly (no
 VAE), and `perception="state"` replaces the image by the state observation (make the bandit with
