@@ -1,0 +1,323 @@
+"""The deep predictive policy on SMC/ThrowBandit-v0 from pixels (thesis paper E), over seeds, with its ablations.
+
+    python benchmarks/dppt_throw.py [--seeds 0 1 2] [--trials 180] [--jobs 2] [--no-write] [--from-results]
+
+In one run, on one machine, written into docs/benchmarks.md with plots (docs/images/bench_dppt_*.png):
+1. The pretraining data, made once: 5,000 expert throws and 2,000 labeled images
+   (`smc-envs dataset --env SMC/Throw-v0 -n 5000 --labeled 2000 --seed 0`), and 200 more
+   throws (seed 1) held out for the VAE's reconstruction error.
+2. Per seed, one single-threaded process per variant: DPPT with its defaults (`dppt`: image,
+   VAE latent); `state`: the state observation in place of the perception (the upper bound);
+   `raw`: policy search over the whole 20x7 trajectory, no VAE. Each pretrains (timed, not
+   counted as trials), then runs `--trials` bandit trials with the qualitative reward; every 30
+   trials, 50 evaluation throws (seeds 700000-700049: target placements never used in
+   training or while developing), the mean latent, no learning: the fraction "excellent" (in
+   the red bin) and the mean category.
+3. The behaviour super-layer of seed 0: its reconstruction error in radians (action units x
+   `max_step` 0.4 rad) on the held-out throws; the fraction of 200 latents drawn from the prior
+   whose decoded trajectories are valid (every commanded joint angle within its range, and the
+   throw lands in a bin placed where it first touches down); a plot of trajectories decoded
+   along each latent axis. And the feature points of seed 0's perception drawn on images.
+Goal (issue 13): at least 80% excellent after at most 180 trials on every seed. The numbers are
+kept in benchmarks/results/dppt_throw.json; `--from-results` rewrites the section from them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import multiprocessing
+import os
+import sys
+import time
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import gymnasium as gym  # noqa: E402
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+import smc_envs  # noqa: E402, F401
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+from bench_envs import REPORT, write_section  # noqa: E402
+
+START, END = "<!-- bench-dppt:start -->", "<!-- bench-dppt:end -->"
+BANDIT = "SMC/ThrowBandit-v0"
+EVAL_SEEDS = range(700_000, 700_050)
+EVAL_EVERY = 30
+DATA_DIR = os.path.join(ROOT, "benchmarks", "data")  # cached data sets (not committed)
+RESULTS = os.path.join(ROOT, "benchmarks", "results", "dppt_throw.json")
+CURVES_PLOT = os.path.join(ROOT, "docs", "images", "bench_dppt_curves.png")
+LATENT_PLOT = os.path.join(ROOT, "docs", "images", "bench_dppt_latents.png")
+POINTS_PLOT = os.path.join(ROOT, "docs", "images", "bench_dppt_feature_points.png")
+VARIANTS = {  # name -> (DeepPredictivePolicy arguments, bandit obs_mode)
+    "dppt": ({}, "pixels"),
+    "state": ({"perception": "state"}, "state"),
+    "raw": ({"behaviour": "raw"}, "pixels"),
+}
+GOAL = 0.8
+
+
+def make_agent(variant: str, seed: int):
+    from smc_agents import DeepPredictivePolicy
+
+    arguments, obs_mode = VARIANTS[variant]
+    env = gym.make(BANDIT, obs_mode=obs_mode, reward_mode="qualitative")
+    return DeepPredictivePolicy(env, seed=seed, data_dir=DATA_DIR, **arguments), obs_mode
+
+
+def evaluate(agent, obs_mode: str) -> tuple[float, float]:
+    """(fraction excellent, mean category) of the mean latent's throws on EVAL_SEEDS."""
+    env = gym.make(BANDIT, obs_mode=obs_mode, reward_mode="qualitative")
+    rewards = []
+    for seed in EVAL_SEEDS:
+        observation, _ = env.reset(seed=seed)
+        rewards.append(env.step(agent.predict(observation, deterministic=True)[0])[1])
+    env.close()
+    rewards = np.array(rewards)
+    return float(np.mean(rewards == 3)), float(np.mean(rewards))
+
+
+def run_variant(arguments: tuple[str, int, int]) -> dict:
+    """One variant on one seed: pretrain, then trials with evaluations; single-threaded."""
+    variant, seed, trials = arguments
+    torch.set_num_threads(1)
+    agent, obs_mode = make_agent(variant, seed)
+    began = time.perf_counter()
+    agent.pretrain()
+    pretraining_s = time.perf_counter() - began
+    checkpoints, excellent, categories = [0], *([value] for value in evaluate(agent, obs_mode))
+    began = time.perf_counter()
+    while agent.num_timesteps < trials:
+        agent.learn(min(EVAL_EVERY, trials - agent.num_timesteps), reset_num_timesteps=agent.num_timesteps == 0)
+        checkpoints.append(agent.num_timesteps)
+        rate, category = evaluate(agent, obs_mode)
+        excellent.append(rate), categories.append(category)
+    search_s = time.perf_counter() - began  # the evaluations included
+    if variant == "dppt" and seed == 0:
+        agent.save_pretrained(os.path.join(DATA_DIR, "dppt_seed0_pretrained.pt"))
+    return {"variant": variant, "seed": seed, "checkpoints": checkpoints, "excellent": excellent, "category": categories,
+            "pretraining_s": pretraining_s, "pretraining_parts_s": agent.pretraining_seconds, "report": agent.pretraining_report,
+            "search_s": search_s, "parameters": agent.parameter_counts}
+
+
+def behaviour_report(seed: int = 0) -> dict:
+    """Reconstruction error (rad), prior validity and the latent-axis plot of `seed`'s VAE (from the saved pretraining)."""
+    from smc_envs.datasets import write_trajectories
+    from smc_envs.throw import START_POSE
+
+    torch.set_num_threads(1)
+    agent, _ = make_agent("dppt", seed)
+    agent.load_pretrained(os.path.join(DATA_DIR, "dppt_seed0_pretrained.pt"))
+    held_out = os.path.join(DATA_DIR, "throw_held_out_200_seed1.npz")
+    if not os.path.isfile(held_out):
+        write_trajectories("SMC/Throw-v0", 200, 1, held_out, progress=False)
+    actions = np.load(held_out)["actions"].astype(np.float32)
+    task = gym.make("SMC/Throw-v0", obs_mode="state", reward_mode="qualitative")
+    max_step = task.unwrapped.max_step
+    rmse_rad = agent.vae.reconstruction_rmse(actions) * max_step
+    generator = torch.Generator().manual_seed(seed)
+    latents = torch.randn(200, agent.latent_dim, generator=generator)
+    decoded = agent.trajectories(latents)
+    low, high = task.unwrapped._arm.low, task.unwrapped._arm.high
+    valid = []
+    for index, trajectory in enumerate(decoded):
+        targets = START_POSE + max_step * np.cumsum(trajectory, axis=0)
+        within = bool(((targets >= low - 1e-9) & (targets <= high + 1e-9)).all())
+        task.reset(seed=800_000 + index)
+        for action in trajectory:
+            state, _, terminated, truncated, info = task.step(action)
+            if terminated or truncated:
+                break
+        touchdown = state[22:24]
+        landed_ok = False
+        if within and np.hypot(*touchdown) >= 0.5:
+            task.reset(seed=800_000 + index, options={"target": touchdown.tolist()})
+            for action in trajectory:
+                _, _, terminated, truncated, info = task.step(action)
+                if terminated or truncated:
+                    break
+            landed_ok = bool(info["is_success"])
+        valid.append(within and landed_ok)
+    plot_latent_axes(agent)
+    plot_feature_points(agent)
+    return {"rmse_rad": float(rmse_rad), "prior_valid": float(np.mean(valid)), "prior_samples": len(valid)}
+
+
+def plot_latent_axes(agent) -> None:
+    """Trajectories decoded along each latent axis (the others 0): the pan and shoulder-lift increments over time."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    values = np.linspace(-2.0, 2.0, 5)
+    figure, axes = plt.subplots(2, agent.latent_dim, figsize=(3 * agent.latent_dim, 5), sharex=True, sharey="row")
+    for axis in range(agent.latent_dim):
+        latents = torch.zeros(len(values), agent.latent_dim)
+        latents[:, axis] = torch.as_tensor(values, dtype=torch.float32)
+        trajectories = agent.trajectories(latents)
+        for value, trajectory in zip(values, trajectories):
+            colour = plt.cm.viridis((value + 2.0) / 4.0)
+            axes[0, axis].plot(trajectory[:, 0], color=colour, label=f"{value:+.0f}")
+            axes[1, axis].plot(trajectory[:, 1], color=colour)
+        axes[0, axis].set_title(f"latent {axis}")
+        axes[1, axis].set_xlabel("step")
+    axes[0, 0].set_ylabel("pan increment")
+    axes[1, 0].set_ylabel("shoulder-lift increment")
+    axes[0, -1].legend(title="value", fontsize=7)
+    figure.suptitle("DPPT behaviour super-layer: trajectories decoded along each latent axis (seed 0)")
+    figure.tight_layout()
+    figure.savefig(LATENT_PLOT, dpi=80)
+    plt.close(figure)
+
+
+def plot_feature_points(agent) -> None:
+    """The perception's feature points on four evaluation images (the first three regress the bins, the fourth the ball)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from smc_agents.nets.spatial import keypoints_to_pixels
+
+    env = gym.make(BANDIT, reward_mode="qualitative")
+    figure, axes = plt.subplots(1, 4, figsize=(12, 3.2))
+    for axis, seed in zip(axes, list(EVAL_SEEDS)[:4]):
+        image, _ = env.reset(seed=seed)
+        points = keypoints_to_pixels(agent.features(image[None]).reshape(-1, 2), image.shape[1], image.shape[0]).numpy()
+        axis.imshow(image)
+        axis.scatter(points[4:, 0], points[4:, 1], s=12, c="white", edgecolors="black", linewidths=0.5)
+        axis.scatter(points[:4, 0], points[:4, 1], s=30, c=["red", "lime", "cyan", "yellow"], edgecolors="black", linewidths=0.5)
+        axis.set_axis_off()
+    figure.suptitle("DPPT perception: feature points (coloured: regressed to the red, green and blue bins and the ball; white: free)")
+    figure.tight_layout()
+    figure.savefig(POINTS_PLOT, dpi=80)
+    plt.close(figure)
+
+
+def plot_curves(results: list[dict]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, axis = plt.subplots(figsize=(7, 4))
+    colours = {"dppt": "tab:blue", "state": "tab:green", "raw": "tab:red"}
+    for variant in VARIANTS:
+        runs = [r for r in results if r["variant"] == variant]
+        if not runs:
+            continue
+        checkpoints = runs[0]["checkpoints"]
+        rates = np.array([r["excellent"] for r in runs])
+        axis.plot(checkpoints, rates.mean(axis=0), color=colours[variant], label=f"{variant} (mean of {len(runs)} seeds)")
+        axis.fill_between(checkpoints, rates.min(axis=0), rates.max(axis=0), color=colours[variant], alpha=0.15)
+    axis.axhline(GOAL, color="grey", linestyle="--", linewidth=1, label="goal 80%")
+    axis.set_xlabel("bandit trials")
+    axis.set_ylabel("throws in the red bin (50 held-out targets)")
+    axis.set_ylim(0, 1)
+    axis.legend(fontsize=8)
+    figure.tight_layout()
+    figure.savefig(CURVES_PLOT, dpi=80)
+    plt.close(figure)
+
+
+def section(results: list[dict], behaviour: dict, seeds: list[int], trials: int) -> str:
+    rows = []
+    for variant in VARIANTS:
+        runs = sorted((r for r in results if r["variant"] == variant), key=lambda r: r["seed"])
+        if not runs:
+            continue
+        finals = [r["excellent"][-1] for r in runs]
+        categories = [r["category"][-1] for r in runs]
+        pretraining = np.mean([r["pretraining_s"] for r in runs]) / 60
+        search = np.mean([r["search_s"] for r in runs]) / 60
+        met = "yes" if min(finals) >= GOAL else "**no**"
+        rows.append(f"| {variant} | {', '.join(f'{100 * f:.0f}%' for f in finals)} | {100 * np.mean(finals):.0f}% | "
+                    f"{np.mean(categories):.2f} | {100 * runs[0]['excellent'][0]:.0f}% | {pretraining:.1f} | {search:.1f} | "
+                    f"{met if variant == 'dppt' else '-'} |")
+    dppt = [r for r in results if r["variant"] == "dppt"]
+    parts = dppt[0]["pretraining_parts_s"] if dppt else {}
+    counts = dppt[0]["parameters"] if dppt else {}
+    share = counts.get("policy", 0) / max(sum(counts.values()), 1)
+    return "\n".join([
+        START,
+        "## Deep predictive policy on ThrowBandit (paper E)",
+        "",
+        f"Measured {datetime.date.today().isoformat()} by `python benchmarks/dppt_throw.py --seeds {' '.join(map(str, seeds))} "
+        f"--trials {trials}`: each seed and variant a single-threaded process, 2 at a time on 2 cores. Pretraining: 5,000 expert "
+        "throws and 2,000 labeled images (made once, not counted as trials); then bandit trials with the qualitative terminal "
+        f"reward; every {EVAL_EVERY} trials, 50 throws at held-out target placements (seeds 700000-700049) with the mean latent. "
+        "`dppt`: the image through the perception super-layer, policy search over the 5-D VAE latent; `state`: the state "
+        "observation instead of the perception (upper bound); `raw`: policy search over the whole 20x7 trajectory, no VAE. "
+        f"Goal: at least {GOAL:.0%} excellent (in the red bin) after at most 180 trials on every seed.",
+        "",
+        f"| variant | excellent after {trials} trials, per seed | mean | mean category (0-3) | before the trials | pretraining (min) | "
+        "trials + evaluations (min) | goal met |",
+        "|---|---|---:|---:|---:|---:|---:|:---:|",
+        *rows,
+        "",
+        f"Behaviour super-layer (seed 0): reconstruction error {behaviour.get('rmse_rad', float('nan')):.4f} rad (RMS over 200 "
+        f"held-out expert throws); {100 * behaviour.get('prior_valid', float('nan')):.0f}% of {behaviour.get('prior_samples', 0)} "
+        "latents drawn from the prior decode to valid throws (every commanded angle within its joint's range, and the ball lands "
+        "in a bin placed where it first touched down). Pretraining of `dppt` seed 0: "
+        + ", ".join(f"{name} {seconds / 60:.1f} min" for name, seconds in parts.items())
+        + " (goal: the VAE on 5,000 trajectories in under 5 min). Parameters: "
+        + ", ".join(f"{name} {count:,}" for name, count in counts.items())
+        + f" (the policy is {100 * share:.2f}% of them).",
+        "",
+        f"![DPPT learning curves](images/{os.path.basename(CURVES_PLOT)})",
+        "",
+        f"![trajectories along each latent axis](images/{os.path.basename(LATENT_PLOT)})",
+        "",
+        f"![feature points](images/{os.path.basename(POINTS_PLOT)})",
+        END,
+    ])
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--trials", type=int, default=180)
+    parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--no-write", action="store_true")
+    parser.add_argument("--from-results", action="store_true", help="rewrite the section and plots from the results file")
+    args = parser.parse_args(argv)
+    if args.from_results:
+        with open(RESULTS) as handle:
+            stored = json.load(handle)
+        results, behaviour, seeds, trials = stored["runs"], stored["behaviour"], stored["seeds"], stored["trials"]
+    else:
+        from smc_agents import DeepPredictivePolicy
+        from tqdm import tqdm
+
+        os.makedirs(DATA_DIR, exist_ok=True)
+        probe = DeepPredictivePolicy(gym.make(BANDIT), data_dir=DATA_DIR, _init_setup_model=True)
+        probe.load_dataset(progress=True)  # made once, before the workers read it
+        work = [(variant, seed, args.trials) for seed in args.seeds for variant in args.variants]
+        results = []
+        with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
+            for result in tqdm(pool.imap_unordered(run_variant, work), total=len(work), desc="DPPT runs"):
+                results.append(result)
+                print(f"{result['variant']} seed {result['seed']}: excellent {result['excellent']}", flush=True)
+        behaviour = behaviour_report() if "dppt" in args.variants and 0 in args.seeds else {}
+        seeds, trials = args.seeds, args.trials
+        os.makedirs(os.path.dirname(RESULTS), exist_ok=True)
+        with open(RESULTS, "w") as handle:
+            json.dump({"runs": results, "behaviour": behaviour, "seeds": seeds, "trials": trials}, handle, indent=1)
+    plot_curves(results)
+    text = section(results, behaviour, seeds, trials)
+    print(text)
+    if not args.no_write:
+        write_section(text, START, END)
+        print(f"wrote {REPORT}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
