@@ -9,7 +9,7 @@ import numpy as np
 
 from gymnasium.utils import EzPickle
 
-from smc_envs.base import SMCMujocoEnv, safe_norm
+from smc_envs.base import POSITIVE, Limits, SMCMujocoEnv, safe_norm
 
 DEFAULT_CAMERA_CONFIG = {"distance": 2.2, "azimuth": 90.0, "elevation": -5.0, "lookat": np.array([0.0, 0.0, 0.7])}
 JOINTS = ("shoulder", "elbow", "wrist")
@@ -159,6 +159,7 @@ class ArmDynamicsEnv(SMCMujocoEnv):
         "motor_gain": "factor on every motor's maximum torque",
         "locked_joint": "index (0, 1, 2) of a joint halted where it is",
     }
+    perturbation_limits = {"payload_mass": Limits(0.0, unit="kg"), "damping_scale": POSITIVE, "motor_gain": POSITIVE}
     extra_reset_options = {"target": "target joint angles (3,), instead of a random target"}
     qualitative_thresholds = (0.05, 0.15, 0.4)
     success_hold_steps = 5
@@ -327,10 +328,6 @@ class ArmDynamicsEnv(SMCMujocoEnv):
         super()._check_perturbation_value(name, value)
         if name == "locked_joint" and value not in (0, 1, 2):
             raise ValueError(f"perturbation 'locked_joint' must be a joint index in (0, 1, 2), got {value!r}")
-        if name == "payload_mass" and value < 0:
-            raise ValueError(f"perturbation 'payload_mass' must be >= 0 kg, got {value!r}")
-        if name in ("damping_scale", "motor_gain") and value <= 0:
-            raise ValueError(f"perturbation {name!r} must be > 0, got {value!r}")
 
     def _apply_perturbation(self, name: str, value: float) -> None:
         model = self.model

@@ -10,7 +10,7 @@ import mujoco
 import numpy as np
 from gymnasium.utils import EzPickle
 
-from smc_envs.base import SMCMujocoEnv
+from smc_envs.base import Limits, SMCMujocoEnv
 
 DEFAULT_CAMERA_CONFIG = {"distance": 2.4, "azimuth": 90.0, "elevation": -12.0, "lookat": np.array([0.5, 0.0, 0.95])}
 HUMAN_MODELS = ("passive", "cooperative", "noisy")
@@ -170,6 +170,8 @@ class BallBalanceEnv(SMCMujocoEnv):
         "rolling_damping": "ball rolling damping (N s/m)",
         "human_offset": "human end height offset it jumps to and holds (m)",
     }
+    perturbation_limits = {"ball_mass": Limits(0.0, low_open=True, unit="kg"), "rolling_damping": Limits(0.0),
+                           "human_offset": Limits(-HUMAN_RANGE, HUMAN_RANGE, unit="m")}
     extra_reset_options = {"setpoint": "first set-point (m)", "ball_position": "initial ball position (m)"}
     qualitative_thresholds = (0.05, 0.1, 0.2)
     success_hold_steps = 10
@@ -411,15 +413,6 @@ class BallBalanceEnv(SMCMujocoEnv):
             qpos[coordinate] -= step
         (a, c), (b, d) = columns
         return (a, b), (c, d)
-
-    def _check_perturbation_value(self, name: str, value: Any) -> None:
-        super()._check_perturbation_value(name, value)
-        if name in ("ball_mass",) and value <= 0:
-            raise ValueError(f"perturbation 'ball_mass' must be > 0 kg, got {value!r}")
-        if name == "rolling_damping" and value < 0:
-            raise ValueError(f"perturbation 'rolling_damping' must be >= 0, got {value!r}")
-        if name == "human_offset" and abs(value) > HUMAN_RANGE:
-            raise ValueError(f"perturbation 'human_offset' must be within +-{HUMAN_RANGE} m, got {value!r}")
 
     def _apply_perturbation(self, name: str, value: float) -> None:
         if name == "ball_mass":

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import inspect
 import math
+from dataclasses import dataclass
 import os
 import sys
 import warnings
@@ -109,6 +110,32 @@ def qualitative_category(task_error: float, thresholds: tuple[float, float, floa
     return 3 if task_error <= excellent else 2 if task_error <= good else 1 if task_error <= fair else 0
 
 
+@dataclass(frozen=True)
+class Limits:
+    """The accepted values of a perturbation (or other number): `low` and `high` bounds (None: none), `low` excluded if `low_open`."""
+
+    low: float | None = None
+    high: float | None = None
+    low_open: bool = False
+    unit: str = ""
+
+    def check(self, what: str, value: float) -> None:
+        """Raise a ValueError naming `what` and the accepted values when `value` is outside."""
+        low_ok = self.low is None or (value > self.low if self.low_open else value >= self.low)
+        if low_ok and (self.high is None or value <= self.high):
+            return
+        unit = f" {self.unit}" if self.unit else ""
+        if self.high is None:
+            accepted = f"{'>' if self.low_open else '>='} {self.low:g}{unit}"
+        else:
+            accepted = f"in {'(' if self.low_open else '['}{self.low:g}, {self.high:g}]{unit}"
+        raise ValueError(f"{what} must be {accepted}, got {value!r}")
+
+
+POSITIVE = Limits(0.0, low_open=True)  # a factor (motor gain, mass scale, ...)
+CAMERA_ROLL = Limits(-30.0, 30.0, unit="degrees")  # the camera_offset perturbation
+
+
 class SMCMujocoEnv(MujocoEnv, EzPickle):
     """Base class of every SMC task (one subclass per task module)."""
 
@@ -119,6 +146,7 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
     # ---- what a task declares -------------------------------------------------------
     obs_modes: ClassVar[tuple[str, ...]] = ("state", "pixels", "dict")
     perturbations: ClassVar[dict[str, str]] = {}  # name -> what it does (documented)
+    perturbation_limits: ClassVar[dict[str, Limits]] = {}  # name -> its accepted values (checked at reset)
     extra_reset_options: ClassVar[dict[str, str]] = {}  # other accepted reset options
     qualitative_thresholds: ClassVar[tuple[float, float, float]] = (0.0, 0.0, 0.0)
     success_hold_steps: ClassVar[int] = 1
@@ -570,8 +598,11 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
         return sorted(schedule, key=lambda item: item[0]), extra
 
     def _check_perturbation_value(self, name: str, value: Any) -> None:
+        """A finite number within the task's `perturbation_limits` (tasks add checks that limits cannot say)."""
         if not (isinstance(value, (int, float, np.integer, np.floating)) and np.isfinite(value)):
             raise ValueError(f"perturbation {name!r} needs a finite number, got {value!r}")
+        if name in self.perturbation_limits:
+            self.perturbation_limits[name].check(f"perturbation {name!r}", value)
 
     def _apply_due_perturbations(self) -> None:
         while self._schedule and self._schedule[0][0] <= self._step_count:

@@ -9,7 +9,7 @@ import mujoco
 import numpy as np
 from gymnasium.utils import EzPickle
 
-from smc_envs.base import SMCMujocoEnv, safe_norm
+from smc_envs.base import CAMERA_ROLL, POSITIVE, Limits, SMCMujocoEnv, safe_norm
 from smc_envs.vision import CameraHead, LogPolarRetina, PinholeCamera, camera_flow, observe_point, roll_camera, transport_mask
 
 DEFAULT_CAMERA_CONFIG = {"distance": 2.8, "azimuth": 20.0, "elevation": -20.0, "lookat": np.array([1.0, 0.0, 1.0])}
@@ -195,6 +195,7 @@ class GazeForwardModelEnv(SMCMujocoEnv):
         "camera_offset": "roll (degrees) of the eye camera about its optical axis",
         "camera_fovy": "vertical field of view (degrees) of the eye camera",
     }
+    perturbation_limits = {"motor_gain": POSITIVE, "camera_offset": CAMERA_ROLL, "camera_fovy": Limits(5.0, 120.0, unit="degrees")}
     extra_reset_options = {"target_offset": "the gaze shift (pan, tilt) in degrees that brings the target to the fovea, and optionally its distance (m)"}
     qualitative_thresholds = (2.0, 5.0, 10.0)
     success_hold_steps = 1
@@ -474,15 +475,6 @@ class GazeForwardModelEnv(SMCMujocoEnv):
     def retina(self) -> LogPolarRetina | None:
         """The retinal mapping of the observations (None without `retina=True`)."""
         return self._retina
-
-    def _check_perturbation_value(self, name: str, value: Any) -> None:
-        super()._check_perturbation_value(name, value)
-        if name == "motor_gain" and value <= 0:
-            raise ValueError(f"perturbation 'motor_gain' must be > 0, got {value!r}")
-        if name == "camera_offset" and abs(value) > 30:
-            raise ValueError(f"perturbation 'camera_offset' must be in [-30, 30] degrees, got {value!r}")
-        if name == "camera_fovy" and not 5 <= value <= 120:
-            raise ValueError(f"perturbation 'camera_fovy' must be in [5, 120] degrees, got {value!r}")
 
     def _apply_perturbation(self, name: str, value: float) -> None:
         eye = self._eye.id

@@ -9,7 +9,7 @@ import mujoco
 import numpy as np
 from gymnasium.utils import EzPickle
 
-from smc_envs.base import SMCMujocoEnv, safe_norm
+from smc_envs.base import CAMERA_ROLL, POSITIVE, Limits, SMCMujocoEnv, safe_norm
 from smc_envs.vision import CameraHead, PinholeCamera, observe_point, occluded, roll_camera
 
 DEFAULT_CAMERA_CONFIG = {"distance": 2.5, "azimuth": 150.0, "elevation": -20.0, "lookat": np.array([0.35, 0.1, 0.9])}
@@ -149,6 +149,7 @@ class HandEyeReachEnv(SMCMujocoEnv):
         "forearm_scale": "factor on the forearm's length",
         "camera_offset": "roll (degrees) of the head camera about its optical axis",
     }
+    perturbation_limits = {"motor_gain": POSITIVE, "forearm_scale": Limits(0.5, 1.5), "camera_offset": CAMERA_ROLL}
     extra_reset_options = {"target": "the target's position (x, y, z) in m, instead of a random one"}
     perturbed_model_fields = ("cam_quat", "geom_pos", "geom_size", "geom_rbound")
     observation_camera = "eye"
@@ -380,15 +381,6 @@ class HandEyeReachEnv(SMCMujocoEnv):
     def eye_camera(self) -> PinholeCamera:
         """The head camera's intrinsics at the observation size."""
         return self._eye
-
-    def _check_perturbation_value(self, name: str, value: Any) -> None:
-        super()._check_perturbation_value(name, value)
-        if name == "motor_gain" and value <= 0:
-            raise ValueError(f"perturbation 'motor_gain' must be > 0, got {value!r}")
-        if name == "forearm_scale" and not 0.5 <= value <= 1.5:
-            raise ValueError(f"perturbation 'forearm_scale' must be in [0.5, 1.5], got {value!r}")
-        if name == "camera_offset" and abs(value) > 30:
-            raise ValueError(f"perturbation 'camera_offset' must be in [-30, 30] degrees, got {value!r}")
 
     def _apply_perturbation(self, name: str, value: float) -> None:
         model, nominal = self.model, self._nominal_model

@@ -10,7 +10,7 @@ import numpy as np
 from gymnasium.utils import EzPickle
 
 from smc_envs.arm7 import SevenJointArm, weld_at_current_pose
-from smc_envs.base import SMCMujocoEnv
+from smc_envs.base import CAMERA_ROLL, POSITIVE, SMCMujocoEnv
 from smc_envs.vision import roll_camera
 
 DEFAULT_CAMERA_CONFIG = {"distance": 1.5, "azimuth": 140.0, "elevation": -28.0, "lookat": np.array([0.5, 0.0, 0.85])}
@@ -232,6 +232,7 @@ class PourEnv(SMCMujocoEnv):
         "particle_friction": "factor on the sliding friction of the particles and of the surfaces they land on",
         "camera_offset": "roll (degrees) of the observer camera about its optical axis",
     }
+    perturbation_limits = {"motor_gain": POSITIVE, "particle_mass": POSITIVE, "particle_friction": POSITIVE, "camera_offset": CAMERA_ROLL}
     extra_reset_options = {"mug": "the mug's index (0-5), instead of a random one from the split",
                            "mug_position": "the mug's centre (x, y) in m, instead of a random place"}
     perturbed_model_fields = ("body_mass", "body_inertia", "geom_friction", "cam_quat")
@@ -510,13 +511,6 @@ class PourEnv(SMCMujocoEnv):
     def mug_index(self) -> int:
         """The active mug's index in MUGS."""
         return self._mug_index
-
-    def _check_perturbation_value(self, name: str, value: Any) -> None:
-        super()._check_perturbation_value(name, value)
-        if name in ("motor_gain", "particle_mass", "particle_friction") and value <= 0:
-            raise ValueError(f"perturbation {name!r} must be > 0, got {value!r}")
-        if name == "camera_offset" and abs(value) > 30:
-            raise ValueError(f"perturbation 'camera_offset' must be in [-30, 30] degrees, got {value!r}")
 
     def _apply_perturbation(self, name: str, value: float) -> None:
         model, nominal = self.model, self._nominal_model

@@ -10,7 +10,7 @@ import numpy as np
 from gymnasium.utils import EzPickle
 
 from smc_envs.arm7 import SevenJointArm
-from smc_envs.base import SMCMujocoEnv, safe_norm
+from smc_envs.base import CAMERA_ROLL, POSITIVE, SMCMujocoEnv, safe_norm
 from smc_envs.vision import roll_camera
 
 DEFAULT_CAMERA_CONFIG = {"distance": 1.6, "azimuth": 135.0, "elevation": -25.0, "lookat": np.array([0.5, 0.0, 0.85])}
@@ -127,6 +127,7 @@ class ScrewEnv(SMCMujocoEnv):
         "cap_friction": "factor on the thread's friction and damping",
         "camera_offset": "roll (degrees) of the observer camera about its optical axis",
     }
+    perturbation_limits = {"motor_gain": POSITIVE, "cap_friction": POSITIVE, "camera_offset": CAMERA_ROLL}
     extra_reset_options = {"bottle": "the bottle's place (x, y) in m, instead of a random one",
                            "turns": "the turns from the start to the seat (0.05 to 1.5), instead of a random number"}
     perturbed_model_fields = ("dof_frictionloss", "dof_damping", "cam_quat")
@@ -326,13 +327,6 @@ class ScrewEnv(SMCMujocoEnv):
     def goal(self) -> np.ndarray:
         """The cap's grasp point (world, m): the dense reward's distance term is measured to it."""
         return self._grasp_point()
-
-    def _check_perturbation_value(self, name: str, value: Any) -> None:
-        super()._check_perturbation_value(name, value)
-        if name in ("motor_gain", "cap_friction") and value <= 0:
-            raise ValueError(f"perturbation {name!r} must be > 0, got {value!r}")
-        if name == "camera_offset" and abs(value) > 30:
-            raise ValueError(f"perturbation 'camera_offset' must be in [-30, 30] degrees, got {value!r}")
 
     def _apply_perturbation(self, name: str, value: float) -> None:
         model, nominal = self.model, self._nominal_model

@@ -10,7 +10,7 @@ import numpy as np
 from gymnasium.utils import EzPickle
 
 from smc_envs.arm7 import SevenJointArm, weld_at_current_pose
-from smc_envs.base import SMCMujocoEnv, safe_norm
+from smc_envs.base import CAMERA_ROLL, POSITIVE, SMCMujocoEnv, safe_norm
 from smc_envs.vision import roll_camera
 
 DEFAULT_CAMERA_CONFIG = {"distance": 3.6, "azimuth": -60.0, "elevation": -18.0, "lookat": np.array([1.3, 0.0, 0.5])}
@@ -146,6 +146,7 @@ class ThrowEnv(SMCMujocoEnv):
         "ball_mass": "factor on the ball's mass and inertia",
         "camera_offset": "roll (degrees) of the observer camera about its optical axis",
     }
+    perturbation_limits = {"motor_gain": POSITIVE, "ball_mass": POSITIVE, "camera_offset": CAMERA_ROLL}
     extra_reset_options = {"target": "the red bin's centre (x, y) in m, instead of a random place"}
     perturbed_model_fields = ("body_mass", "body_inertia", "cam_quat")
     observation_camera = "observer"
@@ -413,13 +414,6 @@ class ThrowEnv(SMCMujocoEnv):
     def goal(self) -> np.ndarray:
         """The target (red) bin's centre (x, y) in m: the task error is measured against it."""
         return self._bin_centres[0].copy()
-
-    def _check_perturbation_value(self, name: str, value: Any) -> None:
-        super()._check_perturbation_value(name, value)
-        if name in ("motor_gain", "ball_mass") and value <= 0:
-            raise ValueError(f"perturbation {name!r} must be > 0, got {value!r}")
-        if name == "camera_offset" and abs(value) > 30:
-            raise ValueError(f"perturbation 'camera_offset' must be in [-30, 30] degrees, got {value!r}")
 
     def _apply_perturbation(self, name: str, value: float) -> None:
         model, nominal = self.model, self._nominal_model
