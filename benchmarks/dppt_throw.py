@@ -305,11 +305,14 @@ def main(argv: list[str] | None = None) -> int:
             for result in tqdm(pool.imap_unordered(run_variant, work), total=len(work), desc="DPPT runs"):
                 results.append(result)
                 print(f"{result['variant']} seed {result['seed']}: excellent {result['excellent']}", flush=True)
-        behaviour = behaviour_report() if "dppt" in args.variants and 0 in args.seeds else {}
         seeds, trials = args.seeds, args.trials
         os.makedirs(os.path.dirname(RESULTS), exist_ok=True)
+        stored = {"runs": results, "behaviour": {}, "seeds": seeds, "trials": trials}
+        with open(RESULTS, "w") as handle:  # kept before the behaviour report, which may fail on its own
+            json.dump(stored, handle, indent=1)
+        behaviour = stored["behaviour"] = behaviour_report() if "dppt" in args.variants and 0 in args.seeds else {}
         with open(RESULTS, "w") as handle:
-            json.dump({"runs": results, "behaviour": behaviour, "seeds": seeds, "trials": trials}, handle, indent=1)
+            json.dump(stored, handle, indent=1)
     plot_curves(results)
     text = section(results, behaviour, seeds, trials)
     print(text)

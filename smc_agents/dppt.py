@@ -199,8 +199,9 @@ class DeepPredictivePolicy(BaseAlgorithm):
 
     # ---- set-up ----------------------------------------------------------------------------------
     def _setup_model(self) -> None:
-        self.set_random_seed(self.seed)
-        torch.manual_seed(0 if self.seed is None else self.seed)
+        self.set_random_seed(self.seed)  # torch, numpy, the action space and the env's next reset (SB3)
+        # The seed of the search's and predict()'s generators and the data shuffles (no seed: fresh entropy).
+        self._base_seed = self.seed if self.seed is not None else int(np.random.SeedSequence().entropy % 2**31)
         self.horizon, self.action_dim = (int(n) for n in self.action_space.shape)
         if self.behaviour == "vae":
             self.vae: TrajectoryVAE | None = TrajectoryVAE(self.horizon, self.action_dim, self.latent_dim, self.vae_hidden).to(self.device)
@@ -216,8 +217,8 @@ class DeepPredictivePolicy(BaseAlgorithm):
         self.policy_head = GaussianHead(feature_dim, search_dim, hidden=self.policy_hidden, log_std_init=self.log_std_init).to(self.device)
         self.search = BanditPolicySearch(self.policy_head, lr=self.learning_rate, clip=self.clip, epochs=self.n_epochs,
                                          batch_trials=self.batch_trials, entropy_coef=self.entropy_coef,
-                                         seed=0 if self.seed is None else self.seed, target_kl=self.target_kl)
-        self._predict_generator = torch.Generator().manual_seed((0 if self.seed is None else self.seed) + 1)
+                                         seed=self._base_seed, target_kl=self.target_kl)
+        self._predict_generator = torch.Generator().manual_seed(self._base_seed + 1)
         self.is_pretrained = False
         self.pretraining_seconds: dict[str, float] = {}
         self.pretraining_report: dict[str, float] = {}
@@ -263,7 +264,7 @@ class DeepPredictivePolicy(BaseAlgorithm):
         started = time.perf_counter()
         data = self.load_dataset(progress=progress_bar)
         self.pretraining_seconds["data"] = time.perf_counter() - started
-        seed = 0 if self.seed is None else self.seed
+        seed = self._base_seed
         if self.vae is not None:
             started = time.perf_counter()
             history = fit_trajectory_vae(self.vae, data["actions"].astype(np.float32), epochs=self.vae_epochs,
@@ -350,7 +351,8 @@ class DeepPredictivePolicy(BaseAlgorithm):
         torch.save(artefact, path)
 
     def load_pretrained(self, path: str) -> None:
-        """Load `save_pretrained`'s file; it must have been made with the same pretraining settings."""
+        """Load `save_pretrained`'s file; it must have been made with the same pretraining settings (any seed: a
+        pretraining can serve policy searches of other seeds)."""
         artefact = torch.load(path, map_location=self.device, weights_only=True)
         if artefact.get("format") != PRETRAINED_FORMAT:
             raise ValueError(f"{path} is not a pretrained {type(self).__name__} (format {artefact.get('format')!r})")
@@ -370,7 +372,7 @@ class DeepPredictivePolicy(BaseAlgorithm):
         names = ("perception", "behaviour", "task_id", "n_trajectories", "n_labeled", "data_seed", "latent_dim", "vae_hidden",
                  "vae_epochs", "vae_batch_size", "vae_lr", "vae_beta", "num_points", "perception_channels", "perception_epochs",
                  "perception_batch_size", "perception_lr")
-        return {name: getattr(self, name) for name in names} | {"horizon": self.horizon, "action_dim": self.action_dim, "seed": self.seed}
+        return {name: getattr(self, name) for name in names} | {"horizon": self.horizon, "action_dim": self.action_dim}
 
     # ---- acting ----------------------------------------------------------------------------------------
     @torch.no_grad()
