@@ -189,12 +189,15 @@ def plot_feature_points(agent) -> None:
     figure, axes = plt.subplots(1, 4, figsize=(12, 3.2))
     for axis, seed in zip(axes, list(EVAL_SEEDS)[:4]):
         image, _ = env.reset(seed=seed)
-        points = keypoints_to_pixels(agent.features(image[None]).reshape(-1, 2), image.shape[1], image.shape[0]).numpy()
+        with torch.no_grad():
+            points = agent.encoder(torch.as_tensor(image[None])).reshape(-1, 2)
+        points = keypoints_to_pixels(points, image.shape[1], image.shape[0]).numpy()
         axis.imshow(image)
         axis.scatter(points[4:, 0], points[4:, 1], s=12, c="white", edgecolors="black", linewidths=0.5)
         axis.scatter(points[:4, 0], points[:4, 1], s=30, c=["red", "lime", "cyan", "yellow"], edgecolors="black", linewidths=0.5)
         axis.set_axis_off()
-    figure.suptitle("DPPT perception: feature points (coloured: regressed to the red, green and blue bins and the ball; white: free)")
+    figure.suptitle("DPPT perception: feature points (coloured: trained to the red, green and blue bins and the ball; white: free; "
+                    "the policy sees the red one)")
     figure.tight_layout()
     figure.savefig(POINTS_PLOT, dpi=80)
     plt.close(figure)
@@ -252,7 +255,8 @@ def section(results: list[dict], behaviour: dict, seeds: list[int], trials: int)
         f"--trials {trials}`: each seed and variant a single-threaded process, 2 at a time on 2 cores. Pretraining: 5,000 expert "
         "throws and 2,000 labeled images (made once, not counted as trials); then bandit trials with the qualitative terminal "
         f"reward; every {EVAL_EVERY} trials, 50 throws at held-out target placements (seeds 700000-700049) with the mean latent. "
-        "`dppt`: the image through the perception super-layer, policy search over the 5-D VAE latent; `state`: the state "
+        "`dppt`: the image through the perception super-layer (the policy sees the target's feature point), policy search over "
+        "the 5-D VAE latent; `state`: the state "
         "observation instead of the perception (upper bound); `raw`: policy search over the whole 20x7 trajectory, no VAE. "
         f"Goal: at least {GOAL:.0%} excellent (in the red bin) after at most 180 trials on every seed.",
         "",

@@ -47,6 +47,7 @@ PRETRAINED_FORMAT = "smc_agents.DeepPredictivePolicy.pretrained/1"
 PERCEPTIONS = ("image", "state")
 BEHAVIOURS = ("vae", "raw")
 DEVICES = ("auto", "cpu", "cuda")
+STATE_SCALE_FLOOR = 0.05  # perception="state": the smallest spread a state part is divided by (its units: rad, m, ...)
 DEFAULT_DATA_DIR = os.path.join(os.path.expanduser("~"), ".cache", "smc_gym", "datasets")
 
 # What each logger record means (the docs page is generated from this).
@@ -64,7 +65,7 @@ LOG_KEYS = {
 HYPERPARAMETERS = (
     "perception", "behaviour", "task_id", "n_trajectories", "n_labeled", "data_seed", "data_dir", "data_jobs",
     "latent_dim", "vae_hidden", "vae_epochs", "vae_batch_size", "vae_lr", "vae_beta",
-    "num_points", "perception_channels", "perception_epochs", "perception_batch_size", "perception_lr",
+    "num_points", "policy_points", "perception_channels", "perception_epochs", "perception_batch_size", "perception_lr",
     "policy_hidden", "log_std_init", "learning_rate", "clip", "n_epochs", "batch_trials", "target_kl", "entropy_coef",
 )
 
@@ -109,6 +110,11 @@ class DeepPredictivePolicy(BaseAlgorithm):
         vae_epochs, vae_batch_size, vae_lr: VAE training.
         vae_beta: the KL weight the staircase schedule ends at.
         num_points: feature points of the perception.
+        policy_points: the feature points the policy sees: the first `policy_points` (None: all). Point m is
+            trained to the centre of labeled object m, and object 0 is the task's target (Throw: the red bin;
+            Screw: the cap; Pour: the mug), so the default 1 gives the policy the target's image position.
+            The free points carry the scene's other variation, which the few trials cannot tell from noise
+            (a development run on Throw: 0% excellent after 180 trials with all 16 points, 32-42% with the first).
         perception_channels: the encoder's conv channels.
         perception_epochs, perception_batch_size, perception_lr: perception training.
         policy_hidden: the policy head's hidden layers.
@@ -143,6 +149,7 @@ class DeepPredictivePolicy(BaseAlgorithm):
         vae_lr: float = 1e-3,
         vae_beta: float = 0.001,
         num_points: int = 16,
+        policy_points: int | None = 1,
         perception_channels: Sequence[int] = (32, 32, 16),
         perception_epochs: int = 20,
         perception_batch_size: int = 64,
@@ -180,7 +187,8 @@ class DeepPredictivePolicy(BaseAlgorithm):
             perception=perception, behaviour=behaviour, task_id=task_id or task_id_of(env), n_trajectories=int(n_trajectories),
             n_labeled=int(n_labeled), data_seed=int(data_seed), data_dir=data_dir, data_jobs=int(data_jobs), latent_dim=int(latent_dim),
             vae_hidden=tuple(vae_hidden), vae_epochs=int(vae_epochs), vae_batch_size=int(vae_batch_size), vae_lr=float(vae_lr),
-            vae_beta=float(vae_beta), num_points=int(num_points), perception_channels=tuple(perception_channels),
+            vae_beta=float(vae_beta), num_points=int(num_points), policy_points=None if policy_points is None else int(policy_points),
+            perception_channels=tuple(perception_channels),
             perception_epochs=int(perception_epochs), perception_batch_size=int(perception_batch_size),
             perception_lr=float(perception_lr), policy_hidden=tuple(policy_hidden), log_std_init=float(log_std_init),
             learning_rate=float(learning_rate), clip=float(clip), n_epochs=int(n_epochs), batch_trials=int(batch_trials),
@@ -209,8 +217,10 @@ class DeepPredictivePolicy(BaseAlgorithm):
         else:
             self.vae, search_dim = None, self.horizon * self.action_dim
         if self.perception == "image":
+            if self.policy_points is not None and not 1 <= self.policy_points <= self.num_points:
+                raise ValueError(f"policy_points must be None or from 1 to num_points ({self.num_points}), got {self.policy_points!r}")
             self.encoder: ConvEncoder | None = ConvEncoder(self.perception_channels, self.num_points).to(self.device)
-            feature_dim = self.encoder.output_dim
+            feature_dim = 2 * (self.num_points if self.policy_points is None else self.policy_points)
         else:
             self.encoder, feature_dim = None, int(self.observation_space.shape[0])
         self.register_state_scaling(np.zeros(feature_dim), np.ones(feature_dim))
@@ -279,7 +289,8 @@ class DeepPredictivePolicy(BaseAlgorithm):
             self.pretraining_seconds["perception"] = time.perf_counter() - started
         else:
             states = data["task_states"][:, : self.observation_space.shape[0]]
-            self.register_state_scaling(states.mean(axis=0), states.std(axis=0))
+            # A floor on the spread, so that parts which hardly vary (the start pose's noise) are not blown up to unit noise.
+            self.register_state_scaling(states.mean(axis=0), np.maximum(states.std(axis=0), STATE_SCALE_FLOOR))
         self._freeze()
         return self
 
@@ -382,7 +393,8 @@ class DeepPredictivePolicy(BaseAlgorithm):
             images = np.asarray(observation)
             if images.shape[-1] != 3:  # channels first, as SB3's VecTransposeImage gives them: back to (N, H, W, 3)
                 images = np.moveaxis(images, -3, -1)
-            return self.encoder(torch.as_tensor(np.ascontiguousarray(images), device=self.device))
+            points = self.encoder(torch.as_tensor(np.ascontiguousarray(images), device=self.device))
+            return points if self.policy_points is None else points[:, : 2 * self.policy_points]
         state = torch.as_tensor(np.asarray(observation), dtype=torch.float32, device=self.device)
         return (state - self.state_mean) / self.state_std
 

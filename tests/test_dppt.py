@@ -35,7 +35,10 @@ def test_pretraining_freezes_the_super_layers_and_the_policy_is_tiny(data_dir):
     assert agent.is_pretrained and set(agent.pretraining_seconds) == {"data", "behaviour", "perception"}
     assert not any(p.requires_grad for p in agent.vae.parameters()) and not any(p.requires_grad for p in agent.encoder.parameters())
     counts = agent.parameter_counts
-    assert counts["policy"] == 2 * 4 * 5 + 5 + 5  # a linear map from 4 feature points to the 5-D latent, and the log-std
+    assert counts["policy"] == 2 * 5 + 5 + 5  # a linear map from the target's feature point (x, y) to the 5-D latent, and the log-std
+    observation, _ = gym.make("SMC/ThrowBandit-v0").reset(seed=0)
+    assert agent.features(observation[None]).shape == (1, 2)
+    assert make_agent(data_dir, policy_points=None).features(observation[None]).shape == (1, 8)  # all 4 points
     full = DeepPredictivePolicy(gym.make("SMC/ThrowBandit-v0"), data_dir=data_dir, _init_setup_model=True)  # the default sizes
     assert full.parameter_counts["policy"] < 0.01 * sum(full.parameter_counts.values())
 
@@ -89,6 +92,8 @@ def test_bad_arguments_are_refused():
         DeepPredictivePolicy(env, perception="state")
     with pytest.raises(ValueError, match="device"):
         DeepPredictivePolicy(env, device="tpu")
+    with pytest.raises(ValueError, match="policy_points must be None or from 1 to num_points"):
+        DeepPredictivePolicy(env, policy_points=17)
 
 
 def test_policy_search_over_the_latent_improves_the_throws(data_dir):
