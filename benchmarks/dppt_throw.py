@@ -15,7 +15,7 @@ In one run, on one machine, written into docs/benchmarks.md with plots (docs/ima
    the red bin) and the mean category.
 3. The behaviour super-layer of seed 0: its reconstruction error in radians (action units x
    `max_step` 0.4 rad) on the held-out throws; the fraction of 200 latents drawn from the prior
-   whose decoded trajectories are valid (every commanded joint angle within its range, and the
+   whose decoded trajectories are valid (every commanded joint angle within its range to 0.05 rad, and the
    throw lands in a bin placed where it first touches down); a plot of trajectories decoded
    along each latent axis. And the feature points of seed 0's perception drawn on images.
 Goal (issue 13): at least 80% excellent after at most 180 trials on every seed. The numbers are
@@ -60,6 +60,7 @@ VARIANTS = {  # name -> (DeepPredictivePolicy arguments, bandit obs_mode)
     "raw": ({"behaviour": "raw"}, "pixels"),
 }
 GOAL = 0.8
+LIMIT_TOLERANCE = 0.05  # rad: a decoded trajectory's commanded angles may pass a joint's range by this much (the servo clips them)
 
 
 def make_agent(variant: str, seed: int):
@@ -127,7 +128,7 @@ def behaviour_report(seed: int = 0) -> dict:
     valid = []
     for index, trajectory in enumerate(decoded):
         targets = START_POSE + max_step * np.cumsum(trajectory, axis=0)
-        within = bool(((targets >= low - 1e-9) & (targets <= high + 1e-9)).all())
+        within = bool(((targets >= low - LIMIT_TOLERANCE) & (targets <= high + LIMIT_TOLERANCE)).all())
         task.reset(seed=800_000 + index)
         for action in trajectory:
             state, _, terminated, truncated, info = task.step(action)
@@ -177,7 +178,7 @@ def plot_latent_axes(agent) -> None:
 
 
 def plot_feature_points(agent) -> None:
-    """The perception's feature points on four evaluation images (the first three regress the bins, the fourth the ball)."""
+    """The perception's feature points on four evaluation images (the first three are trained to the bins, the fourth to the ball)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -196,8 +197,9 @@ def plot_feature_points(agent) -> None:
         axis.scatter(points[4:, 0], points[4:, 1], s=12, c="white", edgecolors="black", linewidths=0.5)
         axis.scatter(points[:4, 0], points[:4, 1], s=30, c=["red", "lime", "cyan", "yellow"], edgecolors="black", linewidths=0.5)
         axis.set_axis_off()
-    figure.suptitle("DPPT perception: feature points (coloured: trained to the red, green and blue bins and the ball; white: free; "
-                    "the policy sees the red one)")
+    figure.suptitle("DPPT perception's feature points. Red: trained to the red bin (the policy sees this one); lime, cyan: to the other\n"
+                    "two bins (random colours in the labeled images, so the two points average them); yellow: the ball; white: free",
+                    fontsize=9)
     figure.tight_layout()
     figure.savefig(POINTS_PLOT, dpi=80)
     plt.close(figure)
@@ -267,12 +269,12 @@ def section(results: list[dict], behaviour: dict, seeds: list[int], trials: int)
         "",
         f"Behaviour super-layer (seed 0): reconstruction error {behaviour.get('rmse_rad', float('nan')):.4f} rad (RMS over 200 "
         f"held-out expert throws); {100 * behaviour.get('prior_valid', float('nan')):.0f}% of {behaviour.get('prior_samples', 0)} "
-        "latents drawn from the prior decode to valid throws (every commanded angle within its joint's range, and the ball lands "
+        "latents drawn from the prior decode to valid throws (every commanded angle within its joint's range to 0.05 rad, and the ball lands "
         "in a bin placed where it first touched down). Pretraining of `dppt` seed 0: "
         + ", ".join(f"{name} {seconds / 60:.1f} min" for name, seconds in parts.items())
         + " (goal: the VAE on 5,000 trajectories in under 5 min). Parameters: "
         + ", ".join(f"{name} {count:,}" for name, count in counts.items())
-        + f" (the policy is {100 * share:.2f}% of them).",
+        + f" (the policy is {100 * share:.3f}% of them).",
         "",
         f"![DPPT learning curves](images/{os.path.basename(CURVES_PLOT)})",
         "",
@@ -291,10 +293,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--no-write", action="store_true")
     parser.add_argument("--from-results", action="store_true", help="rewrite the section and plots from the results file")
+    parser.add_argument("--behaviour-only", action="store_true",
+                        help="with --from-results: measure the behaviour report again from the saved seed-0 pretraining")
     args = parser.parse_args(argv)
     if args.from_results:
         with open(RESULTS) as handle:
             stored = json.load(handle)
+        if args.behaviour_only:
+            stored["behaviour"] = behaviour_report()
+            with open(RESULTS, "w") as handle:
+                json.dump(stored, handle, indent=1)
         results, behaviour, seeds, trials = stored["runs"], stored["behaviour"], stored["seeds"], stored["trials"]
     else:
         from smc_agents import DeepPredictivePolicy
