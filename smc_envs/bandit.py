@@ -118,17 +118,24 @@ class BanditEnv(gym.Env, EzPickle):
         totals: dict[str, float] = {}
         states, rewards = [], []
         obs, info, terminated, steps = None, {}, False, 0
-        for row in trajectory:
-            obs, reward, terminated, _, info = self.task.step(row)
-            steps += 1
-            for key, value in info.items():
-                if key.startswith("reward_"):
-                    totals[key] = totals.get(key, 0.0) + value
-            if self.record_rollout:
-                states.append(self.task._last_state.copy())
-                rewards.append(reward)
-            if terminated:
-                break
+        # Only the final observation is returned: images and features are made once, after the last step.
+        self.task._defer_observation = self.task.obs_mode not in ("state", "goal")
+        try:
+            for row in trajectory:
+                obs, reward, terminated, _, info = self.task.step(row)
+                steps += 1
+                for key, value in info.items():
+                    if key.startswith("reward_"):
+                        totals[key] = totals.get(key, 0.0) + value
+                if self.record_rollout:
+                    states.append(self.task._last_state.copy())
+                    rewards.append(reward)
+                if terminated:
+                    break
+        finally:
+            self.task._defer_observation = False
+        if obs is None:
+            obs = self.task.observe()
         summary = {key: value for key, value in info.items() if not key.startswith("reward_")}
         summary.update(totals)
         summary["rollout_steps"] = steps

@@ -261,6 +261,9 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
         self._perturbation_active = False
         self._last_state = np.zeros(self.state_dim)
         self._last_obs: Any = None
+        # Set by BanditEnv during a rollout: step returns None for the observation (images
+        # are rendered only once, after the rollout's last step); see `observe`.
+        self._defer_observation = False
 
     # ---- task hooks (override in a task) -----------------------------------------------
     action_dim: int = 0
@@ -431,6 +434,11 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
             obs["features"] = self._features_obs()
         return obs
 
+    def observe(self) -> Any:
+        """The observation of the current state, as `step` returns it, made now (it becomes the last observation)."""
+        self._last_obs = self._get_obs(self._last_state)
+        return self._last_obs
+
     # ---- the Gymnasium API ---------------------------------------------------------------
     def _check_action(self, action: Any) -> np.ndarray:
         """Reject wrong shapes and non-finite values; clip to the action space."""
@@ -462,7 +470,7 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
         else:
             self._after_simulation()
             state = self._state_obs()
-            obs = self._get_obs(state)
+            obs = None if self._defer_observation else self._get_obs(state)
 
         error = float(self._task_error(state))
         terminated = unstable or self._terminated(state)
@@ -481,7 +489,9 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
         solved = not unstable and self._success_condition(state, error)
         self._success_streak = self._success_streak + 1 if solved else 0
         info.update(self._common_info(state, error, unstable))
-        self._last_state, self._last_obs = state, obs
+        self._last_state = state
+        if obs is not None:
+            self._last_obs = obs
         if self.render_mode == "human":
             self.render()
         return obs, reward, bool(terminated), False, info
