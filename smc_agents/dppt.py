@@ -37,15 +37,16 @@ from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.type_aliases import MaybeCallback
 
-from smc_agents.nets.heads import GaussianHead, count_parameters
+from smc_agents.nets.heads import GaussianHead, PolynomialGaussianHead, count_parameters
 from smc_agents.nets.perception import ConvEncoder, SpatialDecoder, box_masks, keypoint_loss, labeled_keypoint_targets
 from smc_agents.nets.vae import TrajectoryVAE, beta_staircase, fit_trajectory_vae
-from smc_agents.policy_search import BanditPolicySearch
+from smc_agents.policy_search import BanditPolicySearch, RewardWeightedRegression
 
 SAVE_FORMAT = "smc_agents.DeepPredictivePolicy/1"
 PRETRAINED_FORMAT = "smc_agents.DeepPredictivePolicy.pretrained/1"
 PERCEPTIONS = ("image", "state")
 BEHAVIOURS = ("vae", "raw")
+SEARCHES = ("rwr", "ppo")
 DEVICES = ("auto", "cpu", "cuda")
 STATE_SCALE_FLOOR = 0.05  # perception="state": the smallest spread a state part is divided by (its units: rad, m, ...)
 DEFAULT_DATA_DIR = os.path.join(os.path.expanduser("~"), ".cache", "smc_gym", "datasets")
@@ -58,14 +59,17 @@ LOG_KEYS = {
     "time/total_timesteps": "environment steps so far (one per trial)",
     "time/time_elapsed": "seconds since this learn() call started",
     "search/reward_mean": "mean reward of the last policy-search batch",
-    "search/approx_kl": "approximate KL between the policy before and after the last update",
+    "search/approx_kl": "approximate KL between the policy before and after the last update (search='ppo')",
+    "search/best_reward": "the best trial reward so far (search='rwr')",
+    "search/effective_trials": "effective number of trials the last reward-weighted fit rested on (search='rwr')",
     "search/std_mean": "mean standard deviation of the latent-action Gaussian after the last update",
     "search/updates": "policy updates so far",
 }
 HYPERPARAMETERS = (
     "perception", "behaviour", "task_id", "n_trajectories", "n_labeled", "data_seed", "data_dir", "data_jobs",
     "latent_dim", "vae_hidden", "vae_epochs", "vae_batch_size", "vae_lr", "vae_beta",
-    "num_points", "policy_points", "perception_channels", "perception_epochs", "perception_batch_size", "perception_lr",
+    "num_points", "policy_points", "state_parts", "perception_channels", "perception_epochs", "perception_batch_size", "perception_lr",
+    "search", "policy_degree", "rwr_beta", "rwr_ridge", "std_end", "std_decay_trials",
     "policy_hidden", "log_std_init", "learning_rate", "clip", "n_epochs", "batch_trials", "target_kl", "entropy_coef",
 )
 
@@ -115,13 +119,22 @@ class DeepPredictivePolicy(BaseAlgorithm):
             Screw: the cap; Pour: the mug), so the default 1 gives the policy the target's image position.
             The free points carry the scene's other variation, which the few trials cannot tell from noise
             (a development run on Throw: 0% excellent after 180 trials with all 16 points, 32-42% with the first).
+        state_parts: perception="state": the parts of the env's `observation_structure` the policy sees
+            (for instance `("target",)`; None: the whole state observation).
         perception_channels: the encoder's conv channels.
         perception_epochs, perception_batch_size, perception_lr: perception training.
-        policy_hidden: the policy head's hidden layers.
+        search: "rwr" (`RewardWeightedRegression`: every trial so far refits a `PolynomialGaussianHead`,
+            the exploration spread on a schedule) or "ppo" (`BanditPolicySearch`, PPO's clipped update of a
+            `GaussianHead`). A development run on ThrowBandit from pixels: about 60% excellent after 180
+            trials with "rwr", 15-40% with "ppo".
+        policy_degree, rwr_beta, rwr_ridge, std_end, std_decay_trials: search="rwr": the head's polynomial
+            degree (1 or 2), the reward weights' exp(beta (r - r_max)), the ridge towards the previous
+            weights, and the spread's schedule from exp(log_std_init) to `std_end` over `std_decay_trials` trials.
+        policy_hidden: search="ppo": the policy head's hidden layers.
         log_std_init: the latent Gaussian's initial log standard deviation (0: the VAE prior's spread).
-        learning_rate, clip, n_epochs, batch_trials, target_kl, entropy_coef: the policy search
-            (`BanditPolicySearch`: Adam step size, PPO clip range, epochs per batch, trials per batch,
-            early stop of a batch's epochs, entropy bonus).
+        batch_trials: trials per policy update (both searches).
+        learning_rate, clip, n_epochs, target_kl, entropy_coef: search="ppo" (`BanditPolicySearch`: Adam
+            step size, PPO clip range, epochs per batch, early stop of a batch's epochs, entropy bonus).
         pretrained: a `save_pretrained` file to start from instead of pretraining.
         seed: seed of the networks' initialisation, the data shuffles and the trials' sampling.
         verbose: 0 silent, 1 logs every `log_interval` trials and pretraining progress.
@@ -150,10 +163,17 @@ class DeepPredictivePolicy(BaseAlgorithm):
         vae_beta: float = 0.001,
         num_points: int = 16,
         policy_points: int | None = 1,
+        state_parts: Sequence[str] | None = None,
         perception_channels: Sequence[int] = (32, 32, 16),
         perception_epochs: int = 20,
         perception_batch_size: int = 64,
         perception_lr: float = 1e-3,
+        search: str = "rwr",
+        policy_degree: int = 2,
+        rwr_beta: float = 4.0,
+        rwr_ridge: float = 0.1,
+        std_end: float = 0.1,
+        std_decay_trials: int = 180,
         policy_hidden: Sequence[int] = (),
         log_std_init: float = 0.0,
         learning_rate: float = 0.05,
@@ -172,6 +192,8 @@ class DeepPredictivePolicy(BaseAlgorithm):
             raise ValueError(f"perception={perception!r} is not accepted; accepted values: {PERCEPTIONS}")
         if behaviour not in BEHAVIOURS:
             raise ValueError(f"behaviour={behaviour!r} is not accepted; accepted values: {BEHAVIOURS}")
+        if search not in SEARCHES:
+            raise ValueError(f"search={search!r} is not accepted; accepted values: {SEARCHES}")
         torch_device = resolve_device(device)
         super().__init__(policy=None, env=env, learning_rate=learning_rate, verbose=verbose, device=torch_device,  # type: ignore[arg-type]
                          seed=seed, support_multi_env=False, supported_action_spaces=(spaces.Box,))
@@ -188,6 +210,8 @@ class DeepPredictivePolicy(BaseAlgorithm):
             n_labeled=int(n_labeled), data_seed=int(data_seed), data_dir=data_dir, data_jobs=int(data_jobs), latent_dim=int(latent_dim),
             vae_hidden=tuple(vae_hidden), vae_epochs=int(vae_epochs), vae_batch_size=int(vae_batch_size), vae_lr=float(vae_lr),
             vae_beta=float(vae_beta), num_points=int(num_points), policy_points=None if policy_points is None else int(policy_points),
+            state_parts=None if state_parts is None else tuple(state_parts), search=search, policy_degree=int(policy_degree),
+            rwr_beta=float(rwr_beta), rwr_ridge=float(rwr_ridge), std_end=float(std_end), std_decay_trials=int(std_decay_trials),
             perception_channels=tuple(perception_channels),
             perception_epochs=int(perception_epochs), perception_batch_size=int(perception_batch_size),
             perception_lr=float(perception_lr), policy_hidden=tuple(policy_hidden), log_std_init=float(log_std_init),
@@ -222,12 +246,21 @@ class DeepPredictivePolicy(BaseAlgorithm):
             self.encoder: ConvEncoder | None = ConvEncoder(self.perception_channels, self.num_points).to(self.device)
             feature_dim = 2 * (self.num_points if self.policy_points is None else self.policy_points)
         else:
-            self.encoder, feature_dim = None, int(self.observation_space.shape[0])
+            self.encoder = None
+            self.state_index = self._state_index()
+            feature_dim = len(self.state_index)
         self.register_state_scaling(np.zeros(feature_dim), np.ones(feature_dim))
-        self.policy_head = GaussianHead(feature_dim, search_dim, hidden=self.policy_hidden, log_std_init=self.log_std_init).to(self.device)
-        self.search = BanditPolicySearch(self.policy_head, lr=self.learning_rate, clip=self.clip, epochs=self.n_epochs,
-                                         batch_trials=self.batch_trials, entropy_coef=self.entropy_coef,
-                                         seed=self._base_seed, target_kl=self.target_kl)
+        if self.search == "rwr":
+            self.policy_head: torch.nn.Module = PolynomialGaussianHead(feature_dim, search_dim, degree=self.policy_degree,
+                                                                       log_std_init=self.log_std_init).to(self.device)
+            self.searcher: BanditPolicySearch | RewardWeightedRegression = RewardWeightedRegression(
+                self.policy_head, batch_trials=self.batch_trials, beta=self.rwr_beta, ridge=self.rwr_ridge,
+                std_start=float(np.exp(self.log_std_init)), std_end=self.std_end, decay_trials=self.std_decay_trials, seed=self._base_seed)
+        else:
+            self.policy_head = GaussianHead(feature_dim, search_dim, hidden=self.policy_hidden, log_std_init=self.log_std_init).to(self.device)
+            self.searcher = BanditPolicySearch(self.policy_head, lr=self.learning_rate, clip=self.clip, epochs=self.n_epochs,
+                                               batch_trials=self.batch_trials, entropy_coef=self.entropy_coef,
+                                               seed=self._base_seed, target_kl=self.target_kl)
         self._predict_generator = torch.Generator().manual_seed(self._base_seed + 1)
         self.is_pretrained = False
         self.pretraining_seconds: dict[str, float] = {}
@@ -235,6 +268,19 @@ class DeepPredictivePolicy(BaseAlgorithm):
         self._last_search_stats: dict[str, float] = {}
         if self.pretrained_path is not None:
             self.load_pretrained(self.pretrained_path)
+
+    def _state_index(self) -> np.ndarray:
+        """perception="state": the state observation's entries the policy sees (`state_parts` of `observation_structure`)."""
+        size = int(self.observation_space.shape[0])
+        if self.state_parts is None:
+            return np.arange(size)
+        env = self.env.envs[0] if hasattr(self.env, "envs") else self.env
+        task = getattr(env.unwrapped, "task", env.unwrapped)
+        slices = task.observation_slices
+        unknown = [part for part in self.state_parts if part not in slices]
+        if unknown:
+            raise ValueError(f"state_parts {unknown} are not parts of the observation; accepted values: {tuple(slices)}")
+        return np.concatenate([np.arange(size)[slices[part]] for part in self.state_parts])
 
     def register_state_scaling(self, mean: np.ndarray, std: np.ndarray) -> None:
         """perception='state': the standardisation of the state observation (from the pretraining data)."""
@@ -244,7 +290,7 @@ class DeepPredictivePolicy(BaseAlgorithm):
     @property
     def parameter_counts(self) -> dict[str, int]:
         """Parameters of each super-layer (the policy is well under 1% of the whole with perception='image')."""
-        counts = {"policy": count_parameters(self.policy_head)}
+        counts = {"policy": count_parameters(self.policy_head, trainable_only=False)}
         if self.encoder is not None:
             counts["perception"] = count_parameters(self.encoder, trainable_only=False)
         if self.vae is not None:
@@ -288,7 +334,7 @@ class DeepPredictivePolicy(BaseAlgorithm):
             self.pretraining_report["keypoint_rmse"] = self._fit_perception(data, seed, progress_bar)
             self.pretraining_seconds["perception"] = time.perf_counter() - started
         else:
-            states = data["task_states"][:, : self.observation_space.shape[0]]
+            states = data["task_states"][:, : self.observation_space.shape[0]][:, self.state_index]
             # A floor on the spread, so that parts which hardly vary (the start pose's noise) are not blown up to unit noise.
             self.register_state_scaling(states.mean(axis=0), np.maximum(states.std(axis=0), STATE_SCALE_FLOOR))
         self._freeze()
@@ -395,7 +441,7 @@ class DeepPredictivePolicy(BaseAlgorithm):
                 images = np.moveaxis(images, -3, -1)
             points = self.encoder(torch.as_tensor(np.ascontiguousarray(images), device=self.device))
             return points if self.policy_points is None else points[:, : 2 * self.policy_points]
-        state = torch.as_tensor(np.asarray(observation), dtype=torch.float32, device=self.device)
+        state = torch.as_tensor(np.asarray(observation)[..., self.state_index], dtype=torch.float32, device=self.device)
         return (state - self.state_mean) / self.state_std
 
     @torch.no_grad()
@@ -425,9 +471,9 @@ class DeepPredictivePolicy(BaseAlgorithm):
         obs = obs if batched else obs[None]
         features = self.features(obs)
         if deterministic:
-            latents = self.search.act(features)
+            latents = self.searcher.act(features)
         else:
-            latents, _ = self.search.sample(features, generator=self._predict_generator)
+            latents, _ = self.searcher.sample(features, generator=self._predict_generator)
         result = self.trajectories(latents)
         return (result if batched else result[0]), state
 
@@ -449,9 +495,9 @@ class DeepPredictivePolicy(BaseAlgorithm):
         obs = self._last_obs
         while self.num_timesteps < total_timesteps:
             features = self.features(obs)
-            latents, log_probs = self.search.sample(features)
+            latents, log_probs = self.searcher.sample(features)
             new_obs, rewards, dones, infos = self.env.step(self.trajectories(latents))
-            stats = self.search.observe(features, latents, log_probs, torch.as_tensor(rewards, dtype=torch.float32))
+            stats = self.searcher.observe(features, latents, log_probs, torch.as_tensor(rewards, dtype=torch.float32))
             if stats is not None:
                 self._last_search_stats = stats
             self.num_timesteps += 1
@@ -479,7 +525,7 @@ class DeepPredictivePolicy(BaseAlgorithm):
         self.logger.record("time/trials", self._episode_num)
         self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
         self.logger.record("time/time_elapsed", int(elapsed), exclude="tensorboard")
-        for key in ("reward_mean", "approx_kl", "std_mean", "updates"):
+        for key in ("reward_mean", "approx_kl", "best_reward", "effective_trials", "std_mean", "updates"):
             if key in self._last_search_stats:
                 self.logger.record(f"search/{key}", self._last_search_stats[key])
         self.logger.dump(step=self.num_timesteps)
@@ -497,7 +543,7 @@ class DeepPredictivePolicy(BaseAlgorithm):
                 "pretraining_report": self.pretraining_report,
                 "ep_info_buffer": None if self.ep_info_buffer is None else list(self.ep_info_buffer),
                 "ep_success_buffer": None if self.ep_success_buffer is None else [bool(x) for x in self.ep_success_buffer]}
-        archive = {"format": SAVE_FORMAT, "meta": json.dumps(meta), "search": self.search.state_dict(),
+        archive = {"format": SAVE_FORMAT, "meta": json.dumps(meta), "search": self.searcher.state_dict(),
                    "predict_generator": self._predict_generator.get_state(),
                    "state_mean": self.state_mean.cpu(), "state_std": self.state_std.cpu()}
         if self.vae is not None:
@@ -531,7 +577,7 @@ class DeepPredictivePolicy(BaseAlgorithm):
         agent.register_state_scaling(archive["state_mean"].numpy(), archive["state_std"].numpy())
         if meta["is_pretrained"]:
             agent._freeze()
-        agent.search.load_state_dict(archive["search"])
+        agent.searcher.load_state_dict(archive["search"])
         agent._predict_generator.set_state(archive["predict_generator"])
         agent.num_timesteps, agent._episode_num = meta["num_timesteps"], meta["episodes"]
         agent.pretraining_seconds, agent.pretraining_report = meta["pretraining_seconds"], meta["pretraining_report"]

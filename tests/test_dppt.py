@@ -35,7 +35,7 @@ def test_pretraining_freezes_the_super_layers_and_the_policy_is_tiny(data_dir):
     assert agent.is_pretrained and set(agent.pretraining_seconds) == {"data", "behaviour", "perception"}
     assert not any(p.requires_grad for p in agent.vae.parameters()) and not any(p.requires_grad for p in agent.encoder.parameters())
     counts = agent.parameter_counts
-    assert counts["policy"] == 2 * 5 + 5 + 5  # a linear map from the target's feature point (x, y) to the 5-D latent, and the log-std
+    assert counts["policy"] == 6 * 5 + 5  # quadratic in the target's feature point (u, v, u^2, uv, v^2, 1) to the 5-D latent, and the log-std
     observation, _ = gym.make("SMC/ThrowBandit-v0").reset(seed=0)
     assert agent.features(observation[None]).shape == (1, 2)
     assert make_agent(data_dir, policy_points=None).features(observation[None]).shape == (1, 8)  # all 4 points

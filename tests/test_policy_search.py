@@ -1,14 +1,15 @@
-"""BanditPolicySearch: bandits with known optima (one context, two contexts), determinism, batching, resuming."""
+"""BanditPolicySearch and RewardWeightedRegression: bandits with known optima (one context, two contexts), determinism, batching, resuming."""
 
 from __future__ import annotations
 
 import io
+import math
 
 import pytest
 import torch
 
-from smc_agents.nets import GaussianHead, UnconditionalGaussian
-from smc_agents.policy_search import STATS, BanditPolicySearch
+from smc_agents.nets import GaussianHead, PolynomialGaussianHead, UnconditionalGaussian
+from smc_agents.policy_search import RWR_STATS, STATS, BanditPolicySearch, RewardWeightedRegression
 
 OPTIMA = torch.tensor([[0.8, -0.5, 0.3, 0.6, -0.4], [-0.6, 0.4, -0.7, -0.2, 0.5]])  # latent dim 5, inside the VAE prior
 
@@ -157,3 +158,82 @@ def test_any_policy_module_returning_a_distribution(multivariate):
     (latents, mean), (again, mean_again) = run(), run()
     assert torch.equal(latents, again) and torch.equal(mean, mean_again)
     assert mean[0] > 0.5 and mean[1:].abs().max() < 0.5 * mean[0]
+
+
+# ---- RewardWeightedRegression: the default of the deep predictive policy ------------------------
+
+def run_rwr(trials: int, seed: int, degree: int = 1) -> tuple[PolynomialGaussianHead, RewardWeightedRegression, list[dict]]:
+    """A contextual bandit with two contexts (features +-1), each its own optimum; trials in batches of the search's size."""
+    policy = PolynomialGaussianHead(2, 5, degree=degree)
+    search = RewardWeightedRegression(policy, decay_trials=trials, seed=seed)
+    contexts, stats = torch.Generator().manual_seed(seed + 1), []
+    for _ in range(trials // search.batch_trials):
+        context = torch.randint(0, 2, (search.batch_trials,), generator=contexts)
+        features = 2.0 * torch.nn.functional.one_hot(context, 2).float() - 1.0
+        latents, log_probs = search.sample(features)
+        result = search.observe(features, latents, log_probs, qualitative_reward(latents, OPTIMA[context]))
+        stats.append(result)
+    return policy, search, stats
+
+
+def test_rwr_learns_both_optima_of_a_contextual_bandit():
+    policy, search, stats = run_rwr(200, 0)
+    means = search.act(torch.tensor([[1.0, -1.0], [-1.0, 1.0]]))
+    initial = mean_reward(torch.zeros(5), torch.ones(5), OPTIMA[0])
+    assert (means - OPTIMA).norm(dim=-1).max() < 0.7, means  # the top category is 0.76 wide
+    assert qualitative_reward(means, OPTIMA).tolist() == [3.0, 3.0]
+    assert mean_reward(means[0], policy.log_std.exp(), OPTIMA[0]) > initial + 2.0
+    assert set(stats[-1]) == set(RWR_STATS) and stats[-1]["trials"] == 200 and stats[-1]["updates"] == 20
+    assert stats[-1]["std_mean"] == pytest.approx(0.1)  # the schedule's end
+    assert all(stat is not None for stat in stats)
+
+
+def test_rwr_fits_an_optimum_quadratic_in_a_continuous_context():
+    def optimum(context: torch.Tensor) -> torch.Tensor:
+        return OPTIMA[0] * context[:, None] + OPTIMA[1] * context[:, None] ** 2
+
+    policy = PolynomialGaussianHead(1, 5, degree=2)
+    search = RewardWeightedRegression(policy, decay_trials=300, seed=0)
+    contexts = torch.Generator().manual_seed(1)
+    for _ in range(30):
+        context = 2.0 * torch.rand(search.batch_trials, generator=contexts) - 1.0
+        latents, log_probs = search.sample(context[:, None])
+        search.observe(context[:, None], latents, log_probs, qualitative_reward(latents, optimum(context)))
+    grid = torch.linspace(-1.0, 1.0, 9)
+    prior = float(qualitative_reward(torch.randn(2000, 5, generator=torch.Generator().manual_seed(2)), optimum(torch.zeros(2000))).mean())
+    assert float(qualitative_reward(search.act(grid[:, None]), optimum(grid)).mean()) >= max(2.5, prior + 2.0)
+
+
+def test_rwr_schedule_weights_and_validation():
+    policy = PolynomialGaussianHead(1, 2, degree=1)
+    search = RewardWeightedRegression(policy, batch_trials=2, beta=4.0, std_start=1.0, std_end=0.25, decay_trials=4)
+    assert [search.std_at(t) for t in (0, 2, 4, 8)] == pytest.approx([1.0, 0.5, 0.25, 0.25])
+    # Two trials at one context: the top category's latent dominates the fit (weight 1 against e^-4).
+    features = torch.zeros(2, 1)
+    stats = search.observe(features, torch.tensor([[1.0, 1.0], [-1.0, -1.0]]), None, torch.tensor([3.0, 2.0]))
+    mean = search.act(torch.zeros(1, 1))[0]
+    assert torch.allclose(mean, torch.full((2,), (1 - math.exp(-4)) / (1 + math.exp(-4) + 0.1)), atol=1e-5)
+    assert stats["best_reward"] == 3.0 and stats["effective_trials"] == pytest.approx(1.0, abs=0.05)
+    assert float(policy.log_std.exp()[0]) == pytest.approx(0.5)
+    assert not any(p.requires_grad for p in policy.parameters())
+    with pytest.raises(ValueError, match="PolynomialGaussianHead"):
+        RewardWeightedRegression(GaussianHead(1, 2))
+    with pytest.raises(ValueError, match="ridge > 0"):
+        RewardWeightedRegression(PolynomialGaussianHead(1, 2), ridge=0.0)
+    with pytest.raises(ValueError, match="degree must be one of"):
+        PolynomialGaussianHead(1, 2, degree=3)
+
+
+def test_rwr_resumes_exactly_from_its_state_dict():
+    _, first, _ = run_rwr(60, 5)
+    buffer = io.BytesIO()
+    torch.save(first.state_dict(), buffer)
+    buffer.seek(0)
+    copy = RewardWeightedRegression(PolynomialGaussianHead(2, 5, degree=1), decay_trials=60, seed=99)
+    copy.load_state_dict(torch.load(buffer, weights_only=True))
+    features = torch.tensor([[1.0, -1.0]] * 10)
+    a, b = first.sample(features), copy.sample(features)
+    assert torch.equal(a[0], b[0])
+    rewards = qualitative_reward(a[0], OPTIMA[0])
+    assert first.observe(features, a[0], a[1], rewards) == copy.observe(features, b[0], b[1], rewards)
+    assert torch.equal(first.policy.weight, copy.policy.weight)

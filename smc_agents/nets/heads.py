@@ -105,3 +105,44 @@ class UnconditionalGaussian(GaussianPolicy):
     def mean_and_log_std(self, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         n = features.shape[0]
         return self.mean.expand(n, -1), self.log_std.clamp(self.min_log_std, self.max_log_std).expand(n, -1)
+
+
+def polynomial_design(features: torch.Tensor, degree: int) -> torch.Tensor:
+    """(N, F) -> (N, P): the features, with degree 2 also every product x_i x_j (i <= j), then a constant 1."""
+    columns = [features]
+    if degree == 2:
+        rows, cols = torch.triu_indices(features.shape[-1], features.shape[-1])
+        columns.append(features[:, rows] * features[:, cols])
+    columns.append(torch.ones_like(features[:, :1]))
+    return torch.cat(columns, dim=-1)
+
+
+class PolynomialGaussianHead(GaussianPolicy):
+    """Features (N, in_features) -> a diagonal Gaussian whose mean is linear in a polynomial design of the features.
+
+    mean = polynomial_design(features, degree) @ weight, the weight starting at zero (the VAE prior's
+    mean); one log standard deviation vector for all inputs. Linear in its parameters, so a weighted
+    least-squares fit is its exact maximum-likelihood update (`smc_agents.policy_search.RewardWeightedRegression`).
+    Degree 2 on the target's image point (u, v) has 6 design columns: 30 weights for a 5-D latent.
+    """
+
+    DEGREES = (1, 2)
+
+    def __init__(self, in_features: int, latent_dim: int = 5, degree: int = 2, log_std_init: float = 0.0,
+                 min_log_std: float = -5.0, max_log_std: float = 2.0) -> None:
+        super().__init__()
+        if degree not in self.DEGREES:
+            raise ValueError(f"degree must be one of {self.DEGREES}, got {degree!r}")
+        self.in_features, self.latent_dim, self.degree = int(in_features), int(latent_dim), int(degree)
+        self.min_log_std, self.max_log_std = float(min_log_std), float(max_log_std)
+        width = self.in_features + (self.in_features * (self.in_features + 1) // 2 if degree == 2 else 0) + 1
+        self.weight = nn.Parameter(torch.zeros(width, latent_dim))
+        self.log_std = nn.Parameter(torch.full((latent_dim,), float(log_std_init)))
+
+    def design(self, features: torch.Tensor) -> torch.Tensor:
+        """The design matrix (N, P) the mean is linear in."""
+        return polynomial_design(features, self.degree)
+
+    def mean_and_log_std(self, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        mean = self.design(features) @ self.weight
+        return mean, self.log_std.clamp(self.min_log_std, self.max_log_std).expand_as(mean)
