@@ -10,10 +10,10 @@ opening (metres per finger, 0 closed to 0.05 open).
 
 from __future__ import annotations
 
-import math
-
 import mujoco
 import numpy as np
+
+from smc_envs.kinematics import solve_ik
 
 ARM7_JOINTS = ("shoulder_pan", "shoulder_lift", "upper_arm_roll", "elbow_flex", "forearm_roll", "wrist_flex", "wrist_roll")
 FINGERS = ("finger_left", "finger_right")
@@ -29,6 +29,7 @@ class SevenJointArm:
     """
 
     def __init__(self, model: mujoco.MjModel, max_step: float) -> None:
+        self.joints = np.array([model.joint(name).id for name in ARM7_JOINTS])
         self.qpos = np.array([model.joint(name).qposadr[0] for name in ARM7_JOINTS])
         self.dof = np.array([model.joint(name).dofadr[0] for name in ARM7_JOINTS])
         self.actuators = np.array([model.actuator(name).id for name in ARM7_JOINTS])
@@ -89,33 +90,12 @@ class SevenJointArm:
         and runs on a scratch copy of the kinematics, so no simulation state changes. Returns
         the angles and the remaining error: the position error (m) plus the axes' angle errors (rad).
         """
-        axes = {} if axes is None else {int(k): np.asarray(v, dtype=np.float64) / np.linalg.norm(v) for k, v in axes.items()}
         if self._scratch is None or self._scratch.model is not model:
             self._scratch = _Scratch(model)
-        scratch = self._scratch.data
-        angles = np.zeros(7) if start is None else np.clip(np.asarray(start, dtype=np.float64), self.low, self.high)
-        target = np.asarray(position, dtype=np.float64)
-        jacp, jacr = np.zeros((3, model.nv)), np.zeros((3, model.nv))
-        error = np.inf
-        for _ in range(iterations):
-            scratch.qpos[self.qpos] = angles
-            mujoco.mj_kinematics(model, scratch)
-            mujoco.mj_comPos(model, scratch)
-            frame = scratch.xmat[self.hand_body].reshape(3, 3)
-            residuals = [target - scratch.site_xpos[self.grip_site]]
-            mujoco.mj_jacSite(model, scratch, jacp, jacr, self.grip_site)
-            rows = [jacp[:, self.dof]]
-            for axis, direction in axes.items():
-                residuals.append(np.cross(frame[:, axis], direction))  # the small rotation that turns the axis onto the direction
-                rows.append(jacr[:, self.dof])
-            residual, jacobian = np.concatenate(residuals), np.vstack(rows)
-            error = float(np.linalg.norm(residuals[0]) + sum(
-                math.acos(min(max(frame[:, axis] @ direction, -1.0), 1.0)) for axis, direction in axes.items()))
-            if error < 1e-5:
-                break
-            step = jacobian.T @ np.linalg.solve(jacobian @ jacobian.T + damping**2 * np.eye(len(residual)), residual)
-            angles = np.clip(angles + step, self.low, self.high)
-        return angles, error
+        qpos0 = model.qpos0.copy()
+        qpos0[self.qpos] = np.zeros(7) if start is None else start
+        return solve_ik(model, qpos0, ("site", self.grip_site), self.joints, position, axes=axes, axes_body=self.hand_body,
+                        bounds=(self.low, self.high), iterations=iterations, damping=damping, data=self._scratch.data)
 
 
 class _Scratch:
