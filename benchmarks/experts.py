@@ -1,9 +1,10 @@
 """How often the scripted experts of the manipulation tasks succeed, written into docs/benchmarks.md.
 
-    python benchmarks/experts.py [--episodes 200] [--dataset 5000] [--jobs 2] [--no-write]
+    python benchmarks/experts.py [--episodes 200] [--dataset 5000] [--jobs 2] [--env SMC/Throw-v0 ...] [--no-write]
 
 For each task with an expert (SMC/Throw-v0: `smc_envs.experts.ThrowExpert`; SMC/Screw-v0: `ScrewExpert`;
-SMC/Pour-v0: `PourExpert`, on the training mugs and on the held-out ones): the
+SMC/Pour-v0: `PourExpert`, on the training mugs and on the held-out ones; SMC/HandEyeReach-v0:
+`HandEyeReachExpert`), or only those of `--env` (then nothing is written unless all are measured): the
 expert's trajectory for each of `--episodes` episodes (seeds 20000 on, never used while the
 expert was developed: that used 100-199, the tests 300-309), replayed step by step; the
 success rate with a 95% Wilson interval, the median task error, and the time a trajectory
@@ -85,10 +86,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=200)
     parser.add_argument("--dataset", type=int, default=0, help="also time writing a data set of this many episodes")
     parser.add_argument("--jobs", type=int, default=2, help="workers for --dataset")
+    parser.add_argument("--env", action="append", choices=sorted(EXPERTS), help="measure only this task's expert (repeatable)")
     parser.add_argument("--no-write", action="store_true")
     args = parser.parse_args(argv)
+    env_ids = [env_id for env_id in EXPERTS if args.env is None or env_id in args.env]
     rows, timings = [], []
-    for env_id, env_kwargs in ((env_id, kwargs) for env_id in EXPERTS for kwargs in VARIANTS.get(env_id, ({},))):
+    for env_id, env_kwargs in ((env_id, kwargs) for env_id in env_ids for kwargs in VARIANTS.get(env_id, ({},))):
         result = measure(env_id, args.episodes, env_kwargs)
         low, high = wilson(result["successes"], result["episodes"])
         rate = result["successes"] / result["episodes"]
@@ -110,7 +113,9 @@ def main(argv: list[str] | None = None) -> int:
         "| task | expert | success [95% CI] | median task error | ms an episode | calibration (s) | goal met |",
         "|---|---|---:|---:|---:|---:|:---:|", *rows, *(["", *timings] if timings else []), END])
     print(text)
-    if not args.no_write:
+    if not args.no_write and len(env_ids) < len(EXPERTS):
+        print("not written: only some of the experts were measured (docs/benchmarks.md keeps its table)")
+    elif not args.no_write:
         write_section(text, START, END)
         print(f"wrote {REPORT}")
     return 0

@@ -18,6 +18,13 @@ it to near horizontal, lower the mouth to a pouring height above the rim, then t
 final angle and hold, the mouth kept over the mug's centre), solves the joint angles of each
 waypoint (the hand's x axis along a heading, its z axis along the bottle's planned axis), and
 turns them into joint increments, retimed so that no joint moves more than `max_step` a step.
+
+`HandEyeReachExpert` reaches the red target of `SMC/HandEyeReach-v0` with the shared position
+inverse kinematics (`smc_envs.kinematics.solve_ik`): it solves the 4 joint angles that put the
+yellow marker's centre on the target's centre (from the start pose; other starts if that search
+stalls), checks the solution's image-plane error with the head camera's projection (refining it
+along the camera's ray through the target when the 3-D point is out of reach), and moves the servo
+targets there in equal parts, arriving at a random step, then holds.
 """
 
 from __future__ import annotations
@@ -25,7 +32,10 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import mujoco
 import numpy as np
+
+from smc_envs.kinematics import solve_ik
 
 THROW_RELEASE_ANGLES = np.linspace(0.55, 0.95, 5)  # rad below horizontal: the shoulder angle at the release, drawn from this range
 THROW_SPEEDS = np.linspace(1.5, 7.5, 25)  # rad/s: the shoulder swing speeds the calibration tries
@@ -123,7 +133,7 @@ class ThrowExpert:
 
 
 def joint_path(start: np.ndarray, waypoints: list[tuple[np.ndarray, int]], max_step: float, steps: int) -> np.ndarray:
-    """The (steps, 7) increments (action units) that move the servo targets from `start` through `waypoints`.
+    """The (steps, joints) increments (action units) that move the servo targets from `start` through `waypoints`.
 
     Each waypoint is (angles, control steps to reach it from the one before, in equal parts);
     after the last the targets stay. Increments beyond `max_step` a step are clipped (action 1).
@@ -254,5 +264,101 @@ class PourExpert:
         return np.clip(actions, -1.0, 1.0), parameters
 
 
+HAND_EYE_ARRIVAL = (15, 35)  # the step the marker arrives on the target is drawn from these (inclusive)
+HAND_EYE_IMAGE_TOLERANCE = 0.5  # pixels: a solution whose predicted image error is larger is refined along the camera's ray
+
+
+class HandEyeReachExpert:
+    """Brings the marker of `SMC/HandEyeReach-v0` onto the target (see the module docstring), planned from the true task state.
+
+    Args:
+        env: an unwrapped `HandEyeReachEnv` (`gymnasium.make("SMC/HandEyeReach-v0", obs_mode="state").unwrapped`):
+            its model (kinematics only, on a scratch copy), joint ranges, step length, episode length and head
+            camera (at the env's image size, the one its pixel errors are measured in). Nothing is simulated.
+
+    The random parameter of each reach: the step the marker arrives on (`arrival_step`, uniform in
+    `HAND_EYE_ARRIVAL`; later if the joints need more steps at `max_step` a step). `trajectory` also
+    returns the solution's predicted image error (`image_error`, pixels) and 3-D error (`ik_error`, m).
+    """
+
+    def __init__(self, env: Any) -> None:
+        from smc_envs.hand_eye import ARM_JOINTS, HandEyeReachEnv
+
+        if not isinstance(env, HandEyeReachEnv):
+            raise ValueError(f"HandEyeReachExpert needs an unwrapped HandEyeReachEnv, got {type(env).__name__}")
+        if env.head_control:
+            raise ValueError("HandEyeReachExpert plans the arm only: pass an env made with head_control=False")
+        self.model, self.camera = env.model, env.eye_camera
+        self.joints = np.array([env.model.joint(name).id for name in ARM_JOINTS])
+        self.arm_qpos, self.head_qpos = env._arm_qpos, env._head.qpos
+        self.low, self.high = env._arm_low, env._arm_high
+        self.marker = env._marker_geom
+        self.max_step, self.steps = env.max_step, env.episode_steps
+        self._scratch = mujoco.MjData(env.model)
+
+    def _solve(self, start: np.ndarray, head: np.ndarray, point: np.ndarray) -> tuple[np.ndarray, float]:
+        """Joint angles that put the marker at `point`, from `start` or, if that stalls, the best of a few other starts."""
+        from smc_envs.hand_eye import TARGET_JOINT_RANGES
+
+        qpos0 = self.model.qpos0.copy()
+        qpos0[self.head_qpos] = head
+        best: tuple[np.ndarray, float] | None = None
+        middle = np.array([np.mean(bounds) for bounds in TARGET_JOINT_RANGES])
+        for first in (start, middle, middle * (1.0, 1.0, -1.0, 1.0), middle * (-1.0, 1.0, 1.0, 1.0)):
+            qpos0[self.arm_qpos] = first
+            angles, error = solve_ik(self.model, qpos0, ("geom", self.marker), self.joints, point,
+                                     bounds=(self.low, self.high), data=self._scratch)
+            if best is None or error < best[1] - 1e-6:
+                best = (angles, error)
+            if error < 1e-4:
+                break
+        return best
+
+    def _image_error(self, angles: np.ndarray, head: np.ndarray, target: np.ndarray) -> float:
+        """Pixels between the marker's and the target's projections in the head camera with the arm at `angles`."""
+        scratch = self._scratch
+        scratch.qpos[:] = self.model.qpos0
+        scratch.qpos[self.arm_qpos], scratch.qpos[self.head_qpos] = angles, head
+        mujoco.mj_kinematics(self.model, scratch)
+        mujoco.mj_camlight(self.model, scratch)
+        uv, _ = self.camera.project(np.stack((scratch.geom_xpos[self.marker], target)), self.camera.pose(scratch))
+        error = float(np.linalg.norm(uv[0] - uv[1]))
+        return error if math.isfinite(error) else math.inf  # a point behind the camera: no image error to speak of
+
+    def solution(self, task_state: np.ndarray) -> tuple[np.ndarray, float, float]:
+        """The arm angles that put the marker on the target of `task_state`, their 3-D error (m) and predicted image error (pixels).
+
+        When the target's centre is out of reach (the image error above HAND_EYE_IMAGE_TOLERANCE), the search
+        goes on from there with the marker free along the camera's ray through the target: any point of the ray
+        covers the target in the image. The 3-D error is then the distance from the ray (m).
+        """
+        state = np.asarray(task_state, dtype=np.float64)
+        start, head, target = state[0:4], state[4:6], state[9:12]
+        angles, error = self._solve(start, head, target)
+        image_error = self._image_error(angles, head, target)
+        if image_error > HAND_EYE_IMAGE_TOLERANCE:
+            scratch = self._scratch  # _image_error left the camera placed for this head pose
+            qpos0 = self.model.qpos0.copy()
+            qpos0[self.arm_qpos], qpos0[self.head_qpos] = angles, head
+            ray = target - scratch.cam_xpos[self.camera.id]
+            candidate, candidate_error = solve_ik(self.model, qpos0, ("geom", self.marker), self.joints, target,
+                                                  bounds=(self.low, self.high), free_direction=ray, data=scratch)
+            candidate_image = self._image_error(candidate, head, target)
+            if candidate_image < image_error:
+                angles, error, image_error = candidate, candidate_error, candidate_image
+        return angles, error, image_error
+
+    def trajectory(self, task_state: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, dict[str, float]]:
+        """A reach to the target of `task_state` (`info["task_state"]`): the (steps, 4) actions and its parameters."""
+        start = np.asarray(task_state[0:4], dtype=np.float64)
+        angles, error, image_error = self.solution(task_state)
+        arrival = int(rng.integers(HAND_EYE_ARRIVAL[0], HAND_EYE_ARRIVAL[1] + 1))
+        needed = int(math.ceil(np.abs(angles - start).max() / (0.95 * self.max_step)))  # no joint faster than max_step
+        count = max(arrival, needed, 1)
+        actions = joint_path(start, [(angles, count)], self.max_step, self.steps)
+        return actions, {"arrival_step": float(count), "ik_error": error, "image_error": image_error}
+
+
 # The tasks that have a scripted expert: env id -> expert class (each takes an unwrapped env of that id).
-EXPERTS = {"SMC/Throw-v0": ThrowExpert, "SMC/Screw-v0": ScrewExpert, "SMC/Pour-v0": PourExpert}
+EXPERTS = {"SMC/Throw-v0": ThrowExpert, "SMC/Screw-v0": ScrewExpert, "SMC/Pour-v0": PourExpert,
+           "SMC/HandEyeReach-v0": HandEyeReachExpert}

@@ -42,6 +42,7 @@ def solve_ik(
     axes: Mapping[int, np.ndarray] | None = None,
     axes_body: int | None = None,
     bounds: tuple[np.ndarray, np.ndarray] | None = None,
+    free_direction: np.ndarray | None = None,
     iterations: int = 300,
     damping: float = 0.05,
     tolerance: float = 1e-5,
@@ -60,14 +61,17 @@ def solve_ik(
             axes left out are free.
         axes_body: the body whose frame `axes` refers to (needed with `axes`).
         bounds: (low, high) of the joints' angles (default: the joints' ranges; unlimited joints are free).
+        free_direction: a world direction along which the point may end anywhere: the position error is then
+            measured across it, so the point goes onto the line through `target_position` along it (a camera's
+            ray through a target: the point then covers the target in the image, at whatever depth).
         iterations: the most Gauss-Newton steps.
         damping: the damping of the least-squares steps.
         tolerance: stop once the error is below this.
         data: a scratch MjData of `model` to work on (default: a new one); its qpos is overwritten.
 
     Returns:
-        The angles (clipped to `bounds` at every step) and the remaining error: the position error (m)
-        plus the axes' angle errors (rad).
+        The angles (clipped to `bounds` at every step) and the remaining error: the position error (m;
+        across `free_direction` where given) plus the axes' angle errors (rad).
     """
     joints = np.asarray(joint_ids, dtype=np.int64)
     if not np.isin(model.jnt_type[joints], (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))).all():
@@ -89,6 +93,10 @@ def solve_ik(
     target = np.asarray(target_position, dtype=np.float64)
     positions = {"site": scratch.site_xpos, "body": scratch.xpos, "geom": scratch.geom_xpos}[kind]
     jacobian_of = {"site": mujoco.mj_jacSite, "body": mujoco.mj_jacBody, "geom": mujoco.mj_jacGeom}[kind]
+    across = None
+    if free_direction is not None:
+        along = np.asarray(free_direction, dtype=np.float64) / np.linalg.norm(free_direction)
+        across = np.eye(3) - np.outer(along, along)  # projects out the free direction
     jacp, jacr = np.zeros((3, model.nv)), np.zeros((3, model.nv))
     error = np.inf
     for _ in range(iterations):
@@ -98,6 +106,8 @@ def solve_ik(
         residuals = [target - positions[index]]
         jacobian_of(model, scratch, jacp, jacr, index)
         rows = [jacp[:, dof_adr]]
+        if across is not None:
+            residuals[0], rows[0] = across @ residuals[0], across @ rows[0]
         frame = scratch.xmat[axes_body].reshape(3, 3) if directions else None
         for axis, direction in directions.items():
             residuals.append(np.cross(frame[:, axis], direction))  # the small rotation that turns the axis onto the direction
