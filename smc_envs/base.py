@@ -349,6 +349,10 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
         """Tasks with `label_classes`: (class index, body id, centre in the world) of each object labeled in this scene."""
         raise NotImplementedError(f"{type(self).__name__} labels no objects (its label_classes is empty)")
 
+    def labeled_geoms(self, body: int) -> np.ndarray:
+        """The geoms that make labeled object `body` in the images (recoloured and segmented): by default all the body's."""
+        return np.flatnonzero(self.model.geom_bodyid == body)
+
     def _finish_reset(self) -> None:
         """Last changes to the initial state, after the reset options and the perturbations due at step 0."""
 

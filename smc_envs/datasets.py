@@ -90,7 +90,7 @@ def labeled_images(env_id: str, indices: range, seed: int) -> dict[str, np.ndarr
     """Images of random scenes with their objects' labels, for auxiliary detection and localisation losses.
 
     The task declares what is labeled: its `label_classes` and, per scene, `labeled_objects()`
-    (class index, body, centre). Each image `i`: the task reset with seed `seed * SEED_STRIDE + i`
+    (class index, body, centre), each object made of the geoms `labeled_geoms(body)` (default: all the body's). Each image `i`: the task reset with seed `seed * SEED_STRIDE + i`
     (a larger start-pose noise) and domain randomisation from its own generator: the floor's tint,
     the light, and every labeled object's colour (never red, except objects of class 0 where the
     task's `label_target_red` says its target is the red one: their shade varies). Per object: its
@@ -122,11 +122,11 @@ def labeled_images(env_id: str, indices: range, seed: int) -> dict[str, np.ndarr
         for label, body, _ in objects:
             red = task.label_target_red and label == 0
             colour = (rng.uniform(0.7, 1.0), rng.uniform(0.0, 0.2), rng.uniform(0.0, 0.2), 1.0) if red else _random_colour(rng)
-            model.geom_rgba[model.geom_bodyid == body] = colour
+            model.geom_rgba[task.labeled_geoms(body)] = colour
         mujoco.mj_forward(model, task.data)
         owner = np.full(model.ngeom + 1, -1)  # geom id + 1 -> object index (-1: none), so that background -1 maps to -1
         for k, (_, body, _) in enumerate(objects):
-            owner[1 + np.flatnonzero(model.geom_bodyid == body)] = k
+            owner[1 + task.labeled_geoms(body)] = k
         renderer = task.observation_renderer
         renderer.update(task.data)
         image, segmentation = renderer.rgb(), owner[renderer.segmentation() + 1]

@@ -155,6 +155,8 @@ class HandEyeReachEnv(SMCMujocoEnv):
     observation_camera = "eye"
     task_error_unit = "pixels"
     image_size_default = 64
+    label_classes = ("target", "marker")  # labeled images (smc_envs.datasets): the red sphere, the hand's marker
+    label_target_red = True
 
     def __init__(
         self,
@@ -371,6 +373,17 @@ class HandEyeReachEnv(SMCMujocoEnv):
         offset = state[6:9] - state[9:12]
         _, seen = self._image_points()
         return {"distance_3d": math.sqrt(offset @ offset), "hand_visible": bool(seen[0]), "target_visible": bool(seen[1])}
+
+    def labeled_objects(self) -> list[tuple[int, int, np.ndarray]]:
+        """(class, body, centre in the world) of each labeled object: the target sphere and the marker."""
+        model, data = self.model, self.data
+        return [(0, int(model.geom_bodyid[self._target_geom]), data.mocap_pos[self._target_mocap].copy()),
+                (1, int(model.geom_bodyid[self._marker_geom]), data.geom_xpos[self._marker_geom].copy())]
+
+    def labeled_geoms(self, body: int) -> np.ndarray:
+        """The labeled objects are single geoms: the target sphere (not its stand), the marker (not the forearm it is on)."""
+        own = {int(self.model.geom_bodyid[geom]): geom for geom in (self._target_geom, self._marker_geom)}
+        return np.array([own[body]]) if body in own else super().labeled_geoms(body)
 
     @property
     def goal(self) -> np.ndarray:
