@@ -38,6 +38,13 @@ class HandEyeReachEnv(SMCMujocoEnv):
     cannot pass through it), nothing else collides. Joint angles are 0 with the arm straight
     forward; shoulder lift and elbow flex are positive downwards.
 
+    A scripted expert, `smc_envs.experts.HandEyeReachExpert`, reaches the target from the
+    true task state (`info["task_state"]`): the marker onto the target by inverse kinematics
+    (`smc_envs.kinematics.solve_ik`), arriving at a random step and held there: the data a
+    trajectory model is trained on. `benchmarks/experts.py` measures its success. Labeled
+    images (`smc_envs.datasets.labeled_images`) box the target sphere (class 0, kept red) and
+    the marker (class 1).
+
     ## Action Space
     `Box(-1, 1, (4,), float32)`: joint position increments, in units of `max_step` (0.1 rad)
     a step; position servos move the joints to the commanded angles (within 0.01 rad by the
