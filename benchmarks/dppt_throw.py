@@ -7,12 +7,14 @@ In one run, on one machine, written into docs/benchmarks.md with plots (docs/ima
    (`smc-envs dataset --env SMC/Throw-v0 -n 5000 --labeled 2000 --seed 0`), and 200 more
    throws (seed 1) held out for the VAE's reconstruction error.
 2. Per seed, one single-threaded process per variant: DPPT with its defaults (`dppt`: image,
-   VAE latent); `state`: the state observation in place of the perception (the upper bound);
-   `raw`: policy search over the whole 20x7 trajectory, no VAE. Each pretrains (timed, not
-   counted as trials), then runs `--trials` bandit trials with the qualitative reward; every 30
-   trials, 50 evaluation throws (seeds 700000-700049: target placements never used in
-   training or while developing), the mean latent, no learning: the fraction "excellent" (in
-   the red bin) and the mean category.
+   VAE latent, reward-weighted regression); `ppo`: the same with the clipped policy search
+   (search="ppo"); `state`: the target bin's true position (x, y) in place of the perception
+   (the upper bound); `raw`: policy search over the whole 20x7 trajectory, no VAE. Each pretrains
+   (timed, not counted as trials; kept in benchmarks/data per seed, so `ppo` reuses `dppt`'s),
+   then runs `--trials` bandit trials with the qualitative reward; every 30 trials, 50
+   evaluation throws (seeds 710000-710049: target placements never used in training or while
+   developing; 700000-700099 were, in diagnostics on 2026-12-18), the mean latent, no
+   learning: the fraction "excellent" (in the red bin) and the mean category.
 3. The behaviour super-layer of seed 0: its reconstruction error in radians (action units x
    `max_step` 0.4 rad) on the held-out throws; the fraction of 200 latents drawn from the prior
    whose decoded trajectories are valid (every commanded joint angle within its range to 0.05 rad, and the
@@ -47,7 +49,7 @@ from bench_envs import REPORT, write_section  # noqa: E402
 
 START, END = "<!-- bench-dppt:start -->", "<!-- bench-dppt:end -->"
 BANDIT = "SMC/ThrowBandit-v0"
-EVAL_SEEDS = range(700_000, 700_050)
+EVAL_SEEDS = range(710_000, 710_050)
 EVAL_EVERY = 30
 DATA_DIR = os.path.join(ROOT, "benchmarks", "data")  # cached data sets (not committed)
 RESULTS = os.path.join(ROOT, "benchmarks", "results", "dppt_throw.json")
@@ -56,9 +58,15 @@ LATENT_PLOT = os.path.join(ROOT, "docs", "images", "bench_dppt_latents.png")
 POINTS_PLOT = os.path.join(ROOT, "docs", "images", "bench_dppt_feature_points.png")
 VARIANTS = {  # name -> (DeepPredictivePolicy arguments, bandit obs_mode)
     "dppt": ({}, "pixels"),
-    "state": ({"perception": "state"}, "state"),
+    "ppo": ({"search": "ppo"}, "pixels"),
+    "state": ({"perception": "state", "state_parts": ("target",)}, "state"),
     "raw": ({"behaviour": "raw"}, "pixels"),
 }
+PRETRAINING = {"dppt": "image-vae", "ppo": "image-vae", "state": "state-vae", "raw": "image-raw"}  # variants that share a pretraining
+
+
+def pretrained_path(variant: str, seed: int) -> str:
+    return os.path.join(DATA_DIR, f"dppt_pretrained_{PRETRAINING[variant]}_seed{seed}.pt")
 GOAL = 0.8
 LIMIT_TOLERANCE = 0.05  # rad: a decoded trajectory's commanded angles may pass a joint's range by this much (the servo clips them)
 
@@ -88,9 +96,12 @@ def run_variant(arguments: tuple[str, int, int]) -> dict:
     variant, seed, trials = arguments
     torch.set_num_threads(1)
     agent, obs_mode = make_agent(variant, seed)
-    began = time.perf_counter()
-    agent.pretrain()
-    pretraining_s = time.perf_counter() - began
+    if os.path.isfile(pretrained_path(variant, seed)):
+        agent.load_pretrained(pretrained_path(variant, seed))  # its recorded times are the pretraining's
+    else:
+        agent.pretrain()
+        agent.save_pretrained(pretrained_path(variant, seed))
+    pretraining_s = sum(seconds for name, seconds in agent.pretraining_seconds.items() if name != "data")
     checkpoints, excellent, categories = [0], *([value] for value in evaluate(agent, obs_mode))
     began = time.perf_counter()
     while agent.num_timesteps < trials:
@@ -99,8 +110,6 @@ def run_variant(arguments: tuple[str, int, int]) -> dict:
         rate, category = evaluate(agent, obs_mode)
         excellent.append(rate), categories.append(category)
     search_s = time.perf_counter() - began  # the evaluations included
-    if variant == "dppt" and seed == 0:
-        agent.save_pretrained(os.path.join(DATA_DIR, "dppt_seed0_pretrained.pt"))
     return {"variant": variant, "seed": seed, "checkpoints": checkpoints, "excellent": excellent, "category": categories,
             "pretraining_s": pretraining_s, "pretraining_parts_s": agent.pretraining_seconds, "report": agent.pretraining_report,
             "search_s": search_s, "parameters": agent.parameter_counts}
@@ -113,7 +122,7 @@ def behaviour_report(seed: int = 0) -> dict:
 
     torch.set_num_threads(1)
     agent, _ = make_agent("dppt", seed)
-    agent.load_pretrained(os.path.join(DATA_DIR, "dppt_seed0_pretrained.pt"))
+    agent.load_pretrained(pretrained_path("dppt", seed))
     held_out = os.path.join(DATA_DIR, "throw_held_out_200_seed1.npz")
     if not os.path.isfile(held_out):
         write_trajectories("SMC/Throw-v0", 200, 1, held_out, progress=False)
@@ -212,7 +221,7 @@ def plot_curves(results: list[dict]) -> None:
     import matplotlib.pyplot as plt
 
     figure, axis = plt.subplots(figsize=(7, 4))
-    colours = {"dppt": "tab:blue", "state": "tab:green", "raw": "tab:red"}
+    colours = {"dppt": "tab:blue", "ppo": "tab:purple", "state": "tab:green", "raw": "tab:red"}
     for variant in VARIANTS:
         runs = [r for r in results if r["variant"] == variant]
         if not runs:
@@ -256,10 +265,11 @@ def section(results: list[dict], behaviour: dict, seeds: list[int], trials: int)
         f"Measured {datetime.date.today().isoformat()} by `python benchmarks/dppt_throw.py --seeds {' '.join(map(str, seeds))} "
         f"--trials {trials}`: each seed and variant a single-threaded process, 2 at a time on 2 cores. Pretraining: 5,000 expert "
         "throws and 2,000 labeled images (made once, not counted as trials); then bandit trials with the qualitative terminal "
-        f"reward; every {EVAL_EVERY} trials, 50 throws at held-out target placements (seeds 700000-700049) with the mean latent. "
-        "`dppt`: the image through the perception super-layer (the policy sees the target's feature point), policy search over "
-        "the 5-D VAE latent; `state`: the state "
-        "observation instead of the perception (upper bound); `raw`: policy search over the whole 20x7 trajectory, no VAE. "
+        f"reward; every {EVAL_EVERY} trials, 50 throws at held-out target placements (seeds {EVAL_SEEDS.start}-{EVAL_SEEDS.stop - 1}) "
+        "with the mean latent. `dppt`: the image through the perception super-layer (the policy sees the target's feature point), "
+        "reward-weighted regression over the 5-D VAE latent (the default); `ppo`: the same with the clipped policy search; "
+        "`state`: the target bin's true position instead of the perception (upper bound); `raw`: policy search over the whole "
+        "20x7 trajectory, no VAE. Pretraining times exclude making the data set (once for all). "
         f"Goal: at least {GOAL:.0%} excellent (in the red bin) after at most 180 trials on every seed.",
         "",
         f"| variant | excellent after {trials} trials, per seed | mean | mean category (0-3) | before the trials | pretraining (min) | "
