@@ -7,9 +7,11 @@ action, and the **behaviour** super-layer (the decoder of a trajectory VAE) turn
 the whole open-loop `T x action_dim` trajectory. Perception and behaviour are pretrained on
 simulated data (the task's scripted expert, `smc_envs.experts`, and its labeled images,
 `smc_envs.datasets`) and then frozen; the trials train only the small policy, by bandit policy
-search (`smc_agents.policy_search.BanditPolicySearch`, PPO-style clipped updates) on the task's
-terminal reward (the qualitative category with `reward_mode="qualitative"`). The latent
-turns a search over 140 numbers into a search over 5: paper E's 180 trials rest on that
+search on the task's terminal reward (the qualitative category with `reward_mode="qualitative"`):
+by default reward-weighted regression over every trial so far
+(`smc_agents.policy_search.RewardWeightedRegression`, a policy quadratic in the target's feature
+point), or PPO-style clipped updates (`search="ppo"`, `BanditPolicySearch`). The latent turns a
+search over 140 numbers into a search over 5: paper E's 180 trials rest on that
 (docs/benchmarks.md says what this implementation reaches).
 
 Ablations (the same class): `behaviour="raw"` searches the raw trajectory space directly (no
@@ -125,8 +127,8 @@ class DeepPredictivePolicy(BaseAlgorithm):
         perception_epochs, perception_batch_size, perception_lr: perception training.
         search: "rwr" (`RewardWeightedRegression`: every trial so far refits a `PolynomialGaussianHead`,
             the exploration spread on a schedule) or "ppo" (`BanditPolicySearch`, PPO's clipped update of a
-            `GaussianHead`). A development run on ThrowBandit from pixels: about 60% excellent after 180
-            trials with "rwr", 15-40% with "ppo".
+            `GaussianHead`). On ThrowBandit from pixels after 180 trials (benchmarks/dppt_throw.py, 3 seeds):
+            33% excellent with "rwr", 31% with "ppo".
         policy_degree, rwr_beta, rwr_ridge, std_end, std_decay_trials: search="rwr": the head's polynomial
             degree (1 or 2), the reward weights' exp(beta (r - r_max)), the ridge towards the previous
             weights, and the spread's schedule from exp(log_std_init) to `std_end` over `std_decay_trials` trials.

@@ -20,9 +20,11 @@ the mean of a `PolynomialGaussianHead` to *every* trial so far, each weighted by
 (weighted least squares with a ridge pull towards the current weights: the exact maximum-likelihood
 step of reward-weighted regression, Peters and Schaal 2007), while the exploration spread follows a
 fixed geometric schedule from `std_start` to `std_end` over `decay_trials` trials. Reusing all trials,
-not only the last batch, is what makes it more sample-efficient than the clipped update here (a
-development run on ThrowBandit from pixels: about 60% excellent after 180 trials against 15-40%);
-fitting the spread too (plain RWR) collapsed it within a few batches and stalled.
+not only the last batch, made it more sample-efficient than the clipped update on development
+runs (ThrowBandit from pixels, one pretraining: 30-72% excellent after 180 trials against 10-60%);
+on the benchmark's held-out targets, each seed with its own pretraining, the two were level (33%
+and 31% mean: docs/benchmarks.md). Fitting the spread too (plain RWR) collapsed it within a few
+batches and stalled.
 
 The policy is any module whose `forward(features)` returns a distribution with batch shape (N,) and
 event shape (latent_dim,) (the heads of `smc_agents.nets`); a `Normal` with batch shape (N, D) is

@@ -9,8 +9,15 @@ default:
   env_kwargs: {reward_mode: qualitative}
 
 # Paper E's throwing task from pixels: 180 trials with the qualitative terminal reward (3: in the
-# red bin). The settings are the defaults (added 2026-12-18), not tuned: a development run with
-# the true state in place of the perception reached 47-71% excellent after 180 trials.
+# red bin). The settings are the defaults, not tuned by smc-zoo tune: the policy search
+# (reward-weighted regression, a quadratic head, the spread from 1 to 0.1 over 180 trials) was chosen
+# on development seeds (2026-12-18); docs/benchmarks.md has the measured rates (33% excellent, goal 80%).
 SMC/ThrowBandit-v0:
   n_timesteps: 180
   env_kwargs: {reward_mode: qualitative}
+
+# Reaching a visual target (the second task of issue 13) from the head camera's image: 50 x 4 joint
+# increments a trial. The defaults, not tuned; the expert data come from HandEyeReachExpert.
+SMC/HandEyeReachBandit-v0:
+  n_timesteps: 180
+  env_kwargs: {reward_mode: qualitative, obs_mode: pixels}
