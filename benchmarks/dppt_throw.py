@@ -63,54 +63,58 @@ VARIANTS = {  # name -> (DeepPredictivePolicy arguments, bandit obs_mode)
     "raw": ({"behaviour": "raw"}, "pixels"),
 }
 PRETRAINING = {"dppt": "image-vae", "ppo": "image-vae", "state": "state-vae", "raw": "image-raw"}  # variants that share a pretraining
-
-
-def pretrained_path(variant: str, seed: int) -> str:
-    return os.path.join(DATA_DIR, f"dppt_pretrained_{PRETRAINING[variant]}_seed{seed}.pt")
 GOAL = 0.8
 LIMIT_TOLERANCE = 0.05  # rad: a decoded trajectory's commanded angles may pass a joint's range by this much (the servo clips them)
 
 
-def make_agent(variant: str, seed: int):
+def pretrained_path(bandit: str, variant: str, seed: int) -> str:
+    """Where a variant's pretraining for one bandit and seed is kept (variants in PRETRAINING's groups share it)."""
+    task = bandit.split("/")[-1].split("-")[0]
+    return os.path.join(DATA_DIR, f"dppt_pretrained_{task}_{PRETRAINING[variant]}_seed{seed}.pt")
+
+
+def make_agent(variant: str, seed: int, bandit: str = BANDIT):
     from smc_agents import DeepPredictivePolicy
 
     arguments, obs_mode = VARIANTS[variant]
-    env = gym.make(BANDIT, obs_mode=obs_mode, reward_mode="qualitative")
+    env = gym.make(bandit, obs_mode=obs_mode, reward_mode="qualitative")
     return DeepPredictivePolicy(env, seed=seed, data_dir=DATA_DIR, **arguments), obs_mode
 
 
-def evaluate(agent, obs_mode: str) -> tuple[float, float]:
-    """(fraction excellent, mean category) of the mean latent's throws on EVAL_SEEDS."""
-    env = gym.make(BANDIT, obs_mode=obs_mode, reward_mode="qualitative")
+def evaluate(agent, obs_mode: str, bandit: str = BANDIT) -> tuple[float, float, float]:
+    """(fraction excellent, fraction good or better, mean category) of the mean latent's trials on EVAL_SEEDS."""
+    env = gym.make(bandit, obs_mode=obs_mode, reward_mode="qualitative")
     rewards = []
     for seed in EVAL_SEEDS:
         observation, _ = env.reset(seed=seed)
         rewards.append(env.step(agent.predict(observation, deterministic=True)[0])[1])
     env.close()
     rewards = np.array(rewards)
-    return float(np.mean(rewards == 3)), float(np.mean(rewards))
+    return float(np.mean(rewards == 3)), float(np.mean(rewards >= 2)), float(np.mean(rewards))
 
 
-def run_variant(arguments: tuple[str, int, int]) -> dict:
-    """One variant on one seed: pretrain, then trials with evaluations; single-threaded."""
-    variant, seed, trials = arguments
+def run_variant(arguments: tuple) -> dict:
+    """One variant on one seed (on BANDIT, or the bandit given fourth): pretrain, then trials with evaluations; single-threaded."""
+    variant, seed, trials, *rest = arguments
+    bandit = rest[0] if rest else BANDIT
     torch.set_num_threads(1)
-    agent, obs_mode = make_agent(variant, seed)
-    if os.path.isfile(pretrained_path(variant, seed)):
-        agent.load_pretrained(pretrained_path(variant, seed))  # its recorded times are the pretraining's
+    agent, obs_mode = make_agent(variant, seed, bandit)
+    pretrained = pretrained_path(bandit, variant, seed)
+    if os.path.isfile(pretrained):
+        agent.load_pretrained(pretrained)  # its recorded times are the pretraining's
     else:
         agent.pretrain()
-        agent.save_pretrained(pretrained_path(variant, seed))
+        agent.save_pretrained(pretrained)
     pretraining_s = sum(seconds for name, seconds in agent.pretraining_seconds.items() if name != "data")
-    checkpoints, excellent, categories = [0], *([value] for value in evaluate(agent, obs_mode))
+    checkpoints, excellent, good, categories = [0], *([value] for value in evaluate(agent, obs_mode, bandit))
     began = time.perf_counter()
     while agent.num_timesteps < trials:
         agent.learn(min(EVAL_EVERY, trials - agent.num_timesteps), reset_num_timesteps=agent.num_timesteps == 0)
         checkpoints.append(agent.num_timesteps)
-        rate, category = evaluate(agent, obs_mode)
-        excellent.append(rate), categories.append(category)
+        rate, good_rate, category = evaluate(agent, obs_mode, bandit)
+        excellent.append(rate), good.append(good_rate), categories.append(category)
     search_s = time.perf_counter() - began  # the evaluations included
-    return {"variant": variant, "seed": seed, "checkpoints": checkpoints, "excellent": excellent, "category": categories,
+    return {"variant": variant, "seed": seed, "checkpoints": checkpoints, "excellent": excellent, "good": good, "category": categories,
             "pretraining_s": pretraining_s, "pretraining_parts_s": agent.pretraining_seconds, "report": agent.pretraining_report,
             "search_s": search_s, "parameters": agent.parameter_counts}
 
@@ -122,7 +126,7 @@ def behaviour_report(seed: int = 0) -> dict:
 
     torch.set_num_threads(1)
     agent, _ = make_agent("dppt", seed)
-    agent.load_pretrained(pretrained_path("dppt", seed))
+    agent.load_pretrained(pretrained_path(BANDIT, "dppt", seed))
     held_out = os.path.join(DATA_DIR, "throw_held_out_200_seed1.npz")
     if not os.path.isfile(held_out):
         write_trajectories("SMC/Throw-v0", 200, 1, held_out, progress=False)
@@ -214,7 +218,9 @@ def plot_feature_points(agent) -> None:
     plt.close(figure)
 
 
-def plot_curves(results: list[dict]) -> None:
+def plot_curves(results: list[dict], path: str = CURVES_PLOT, ylabel: str = "throws in the red bin (50 held-out targets)",
+                key: str = "excellent") -> None:
+    """A fraction (`key`: "excellent" or "good") against trials, per variant: the mean over seeds and the seeds' range."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -227,16 +233,16 @@ def plot_curves(results: list[dict]) -> None:
         if not runs:
             continue
         checkpoints = runs[0]["checkpoints"]
-        rates = np.array([r["excellent"] for r in runs])
+        rates = np.array([r[key] for r in runs])
         axis.plot(checkpoints, rates.mean(axis=0), color=colours[variant], label=f"{variant} (mean of {len(runs)} seeds)")
         axis.fill_between(checkpoints, rates.min(axis=0), rates.max(axis=0), color=colours[variant], alpha=0.15)
     axis.axhline(GOAL, color="grey", linestyle="--", linewidth=1, label="goal 80%")
     axis.set_xlabel("bandit trials")
-    axis.set_ylabel("throws in the red bin (50 held-out targets)")
+    axis.set_ylabel(ylabel)
     axis.set_ylim(0, 1)
     axis.legend(fontsize=8)
     figure.tight_layout()
-    figure.savefig(CURVES_PLOT, dpi=80)
+    figure.savefig(path, dpi=80)
     plt.close(figure)
 
 

@@ -91,9 +91,12 @@ SMC/Throw-v0:
   n_timesteps: !!float 2e4
   env_kwargs: {obs_mode: state}
 
+# The 100x budget of DPPT's 180 trials (issue 13's comparison): the settings tuned on ArmDynamicsBandit
+# (a bandit with a whole trajectory as its action), the state observation and the terminal reward
+# (minus the landing distance): both tell it more than DPPT's image and qualitative category.
 SMC/ThrowBandit-v0:
   <<: *sac-bandit
-  n_timesteps: !!float 2e3
+  n_timesteps: !!float 1.8e4
   env_kwargs: {obs_mode: state}
 
 # Screw (added 2026-12-18): the defaults, not tuned. Its default observation is the image, which

@@ -1,0 +1,123 @@
+"""The deep predictive policy on SMC/HandEyeReachBandit-v0 from the head camera's image: issue 13's second task.
+
+    python benchmarks/dppt_hand_eye.py [--seeds 0 1 2] [--trials 180] [--jobs 2] [--no-write] [--from-results]
+
+The same protocol as benchmarks/dppt_throw.py (its run_variant does the work), on the reaching
+task of thesis paper B turned into a bandit: one image of the scene, then the whole open-loop
+50 x 4 trajectory of joint increments; the qualitative category of the final image-plane distance
+between the hand's marker and the target (3: within 3 px, 2: within 9 px, 1: within 24 px, else 0). Pretraining: 5,000 reaches of `HandEyeReachExpert` and 2,000 labeled
+images (`smc-envs dataset --env SMC/HandEyeReach-v0 -n 5000 --labeled 2000 --seed 0`), made once.
+Per seed and variant (`dppt`, `ppo`, `state`: the target's true 3-D position, `raw`: no VAE),
+every 30 trials, 50 reaches at held-out targets (seeds 710000-710049) with the mean latent.
+
+Goal (set here, before the first measurement, 2026-12-18): at least 80% of the reaches "good" or
+better (within 9 px of the target in the 64x64 image) after at most 180 trials on every seed; the
+fraction "excellent" (within 3 px) is reported beside it. Numbers: benchmarks/results/dppt_hand_eye.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import multiprocessing
+import os
+import sys
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import gymnasium as gym  # noqa: E402
+import numpy as np  # noqa: E402
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from bench_envs import REPORT, write_section  # noqa: E402
+from dppt_throw import DATA_DIR, EVAL_EVERY, EVAL_SEEDS, ROOT, VARIANTS, plot_curves, run_variant  # noqa: E402
+
+START, END = "<!-- bench-dppt-hand-eye:start -->", "<!-- bench-dppt-hand-eye:end -->"
+BANDIT = "SMC/HandEyeReachBandit-v0"
+RESULTS = os.path.join(ROOT, "benchmarks", "results", "dppt_hand_eye.json")
+CURVES_PLOT = os.path.join(ROOT, "docs", "images", "bench_dppt_hand_eye_curves.png")
+GOAL = 0.8  # of the reaches "good" or better (within 9 px)
+
+
+def section(results: list[dict], seeds: list[int], trials: int) -> str:
+    rows = []
+    for variant in VARIANTS:
+        runs = sorted((r for r in results if r["variant"] == variant), key=lambda r: r["seed"])
+        if not runs:
+            continue
+        good = [r["good"][-1] for r in runs]
+        excellent = [r["excellent"][-1] for r in runs]
+        met = "yes" if min(good) >= GOAL else "**no**"
+        rows.append(f"| {variant} | {', '.join(f'{100 * g:.0f}%' for g in good)} | {100 * np.mean(good):.0f}% | "
+                    f"{', '.join(f'{100 * e:.0f}%' for e in excellent)} | {np.mean([r['category'][-1] for r in runs]):.2f} | "
+                    f"{100 * np.mean([r['good'][0] for r in runs]):.0f}% | {np.mean([r['pretraining_s'] for r in runs]) / 60:.1f} | "
+                    f"{np.mean([r['search_s'] for r in runs]) / 60:.1f} | {met if variant == 'dppt' else '-'} |")
+    dppt = [r for r in results if r["variant"] == "dppt"]
+    report = dppt[0]["report"] if dppt else {}
+    return "\n".join([
+        START,
+        "## Deep predictive policy on HandEyeReachBandit (the second task)",
+        "",
+        f"Measured {datetime.date.today().isoformat()} by `python benchmarks/dppt_hand_eye.py --seeds {' '.join(map(str, seeds))} "
+        f"--trials {trials}`, with the protocol of the ThrowBandit benchmark above: 5,000 expert reaches (`HandEyeReachExpert`, "
+        "200/200 successful) and 2,000 labeled images pretrain the VAE (50 x 4 trajectories, 5-D latent) and the perception; "
+        f"then bandit trials with the qualitative terminal reward; every {EVAL_EVERY} trials, 50 reaches at held-out targets "
+        f"(seeds {EVAL_SEEDS.start}-{EVAL_SEEDS.stop - 1}) with the mean latent. `state`: the target's true 3-D position instead "
+        f"of the perception. Goal: at least {GOAL:.0%} of the reaches good or better (the marker within 9 px of the target in "
+        "the 64x64 image) after at most 180 trials on every seed.",
+        "",
+        f"| variant | good or better after {trials} trials, per seed | mean | excellent (3 px), per seed | mean category (0-3) | "
+        "good before the trials | pretraining (min) | trials + evaluations (min) | goal met |",
+        "|---|---|---:|---|---:|---:|---:|---:|:---:|",
+        *rows,
+        "",
+        (f"Pretraining of `dppt` seed 0: the VAE's reconstruction RMS {report.get('vae_rmse', float('nan')):.4f} action units; "
+         f"the perception's keypoint RMS error {report.get('keypoint_rmse', float('nan')):.3f} (keypoint units, [-1, 1] over the "
+         "image: 1 unit is 32 px)."),
+        "",
+        f"![DPPT on HandEyeReachBandit](images/{os.path.basename(CURVES_PLOT)})",
+        END,
+    ])
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--trials", type=int, default=180)
+    parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--no-write", action="store_true")
+    parser.add_argument("--from-results", action="store_true", help="rewrite the section and plot from the results file")
+    args = parser.parse_args(argv)
+    if args.from_results:
+        with open(RESULTS) as handle:
+            stored = json.load(handle)
+    else:
+        from smc_agents import DeepPredictivePolicy
+        from tqdm import tqdm
+
+        os.makedirs(DATA_DIR, exist_ok=True)
+        probe = DeepPredictivePolicy(gym.make(BANDIT, obs_mode="pixels"), data_dir=DATA_DIR, data_jobs=args.jobs)
+        probe.load_dataset(progress=True)  # made once, before the workers read it
+        work = [(variant, seed, args.trials, BANDIT) for seed in args.seeds for variant in args.variants]
+        results = []
+        with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
+            for result in tqdm(pool.imap_unordered(run_variant, work), total=len(work), desc="DPPT runs"):
+                results.append(result)
+                print(f"{result['variant']} seed {result['seed']}: good {result['good']} excellent {result['excellent']}", flush=True)
+        stored = {"runs": results, "seeds": args.seeds, "trials": args.trials}
+        os.makedirs(os.path.dirname(RESULTS), exist_ok=True)
+        with open(RESULTS, "w") as handle:
+            json.dump(stored, handle, indent=1)
+    plot_curves(stored["runs"], CURVES_PLOT, "reaches within 9 px of the target (50 held-out targets)", key="good")
+    text = section(stored["runs"], stored["seeds"], stored["trials"])
+    print(text)
+    if not args.no_write:
+        write_section(text, START, END)
+        print(f"wrote {REPORT}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
