@@ -100,7 +100,9 @@ def main(argv: list[str] | None = None) -> int:
         os.makedirs(DATA_DIR, exist_ok=True)
         probe = DeepPredictivePolicy(gym.make(BANDIT, obs_mode="pixels"), data_dir=DATA_DIR, data_jobs=args.jobs)
         probe.load_dataset(progress=True)  # made once, before the workers read it
-        work = [(variant, seed, args.trials, BANDIT) for seed in args.seeds for variant in args.variants]
+        # `ppo` last: it reuses the pretraining `dppt` saves.
+        work = sorted(((variant, seed, args.trials, BANDIT) for seed in args.seeds for variant in args.variants),
+                      key=lambda item: item[0] == "ppo")
         results = []
         with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
             for result in tqdm(pool.imap_unordered(run_variant, work), total=len(work), desc="DPPT runs"):
