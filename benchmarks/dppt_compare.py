@@ -4,15 +4,18 @@
 
 The runs are those of
 
-    smc-zoo compare --algos dppt ppo sac --envs SMC/ThrowBandit-v0 --seeds 3 --eval-freq 30 --eval-episodes 20
+    smc-zoo compare --algos ppo sac --envs SMC/ThrowBandit-v0 --seeds 3 --eval-freq 30 --eval-episodes 20 -n 18000
+    smc-zoo compare --algos dppt --envs SMC/ThrowBandit-v0 --seeds 3 --eval-freq 30 --eval-episodes 20 -n 1800
 
 (resumable: finished runs in the log folder are kept; their run.json and evaluations.npz are copied
-to benchmarks/results/dppt_compare/, committed, and restored from there in a fresh checkout). Every
-algorithm gets the same budget, the largest of the zoo entries (18,000 trials: 100x DPPT's 180), the
-same checkpoint grid (every 30 trials, 20 evaluation throws on the zoo's evaluation seeds, the
-deterministic action) and the zoo entries of zoo/hyperparams/: DPPT from the image with the
-qualitative category; PPO and SAC with the settings tuned on ArmDynamicsBandit, the state
-observation and the terminal reward (minus the landing distance), which tell them more.
+to benchmarks/results/dppt_compare/, committed, and restored from there in a fresh checkout). The
+baselines get 18,000 trials (100x DPPT's 180), DPPT 1,800 (10x: its pixel trials cost more, and a
+shorter budget can only hurt it); the same checkpoint grid (every 30 trials, 20 evaluation throws
+on the zoo's evaluation seeds, the deterministic action) and the zoo entries of zoo/hyperparams/:
+DPPT from the image with the qualitative category; PPO and SAC with the settings tuned on
+ArmDynamicsBandit, the state observation and the terminal reward (minus the landing distance),
+which tell them more. DPPT starts from the pretraining benchmarks/dppt_throw.py keeps for the same
+seed (benchmarks/data, not committed) where it is there, else pretrains (same settings either way).
 
 Reported: the success rate (the ball rests in the red bin) after 180, 1,800 and 18,000 trials, the
 mean over seeds with a 95% bootstrap interval; the trials each baseline needs to reach DPPT's
@@ -33,13 +36,15 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_envs import REPORT, write_section  # noqa: E402
+from dppt_throw import pretrained_path  # noqa: E402
 from fair_headline import bootstrap_mean, copy_results, load_run  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 START, END = "<!-- bench-dppt-compare:start -->", "<!-- bench-dppt-compare:end -->"
 ENV = "SMC/ThrowBandit-v0"
-ALGOS = ["dppt", "ppo", "sac"]
+BUDGETS = {"dppt": 1_800, "ppo": 18_000, "sac": 18_000}
+ALGOS = list(BUDGETS)
 SEEDS = [0, 1, 2]
 EVAL_FREQ, EVAL_EPISODES = 30, 20
 CHECKPOINTS = (180, 1_800, 18_000)
@@ -53,7 +58,11 @@ def run(log_folder: str, jobs: int) -> dict[str, list[dict]]:
     """Every run of the comparison (made, resumed or restored), loaded: algo -> per-seed checkpoints."""
     from zoo import compare
 
-    runs = compare.plan(ALGOS, [ENV], SEEDS, None, EVAL_FREQ, EVAL_EPISODES)
+    runs = [spec for algo in reversed(ALGOS) if algo != "dppt" for spec in compare.plan([algo], [ENV], SEEDS, BUDGETS[algo], EVAL_FREQ, EVAL_EPISODES)]
+    for seed in SEEDS:  # DPPT starts from the pretraining the DPPT benchmark keeps for the same seed, where it is there
+        pretrained = pretrained_path(ENV, "dppt", seed)
+        hyperparams = {"pretrained": pretrained} if os.path.isfile(pretrained) else {}
+        runs += compare.plan(["dppt"], [ENV], [seed], BUDGETS["dppt"], EVAL_FREQ, EVAL_EPISODES, hyperparams)
     copy_results(RESULTS, log_folder, runs, only_missing=True)
     compare.run_all(runs, log_folder, "local", jobs, None, True, False, 1)
     copy_results(log_folder, RESULTS, runs)
@@ -63,8 +72,10 @@ def run(log_folder: str, jobs: int) -> dict[str, list[dict]]:
     return loaded
 
 
-def success_at(run: dict, trials: int) -> float:
-    """The success rate at the last checkpoint at or before `trials`."""
+def success_at(run: dict, trials: int) -> float | None:
+    """The success rate at the last checkpoint at or before `trials` (None: beyond the run's budget)."""
+    if trials > run["budget"]:
+        return None
     inside = np.flatnonzero(run["steps"] <= trials)
     return float(run["success"][inside[-1]]) if len(inside) else 0.0
 
@@ -108,7 +119,11 @@ def section(results: dict[str, list[dict]], rng: np.random.Generator) -> str:
     for algo, runs in results.items():
         cells = []
         for trials in CHECKPOINTS:
-            mean, low, high = bootstrap_mean(np.array([success_at(r, trials) for r in runs]), rng)
+            values = [success_at(r, trials) for r in runs]
+            if None in values:
+                cells.append("- (beyond its budget)")
+                continue
+            mean, low, high = bootstrap_mean(np.array(values), rng)
             cells.append(f"{100 * mean:.0f}% [{100 * low:.0f}, {100 * high:.0f}]")
         if algo == "dppt":
             reach = f"{DPPT_TRIALS} (by definition)"
@@ -128,8 +143,10 @@ def section(results: dict[str, list[dict]], rng: np.random.Generator) -> str:
         "## DPPT against PPO and SAC on ThrowBandit",
         "",
         f"Measured {datetime.date.today().isoformat()} by `python benchmarks/dppt_compare.py` (the runs of `smc-zoo compare --algos "
-        f"dppt ppo sac --envs {ENV} --seeds 3 --eval-freq {EVAL_FREQ} --eval-episodes {EVAL_EPISODES}`; every run's `run.json` and "
-        "`evaluations.npz` in benchmarks/results/dppt_compare/). Every algorithm: 18,000 trials (100x DPPT's 180), a checkpoint every "
+        f"ppo sac --envs {ENV} --seeds 3 --eval-freq {EVAL_FREQ} --eval-episodes {EVAL_EPISODES} -n 18000`, and the same for dppt "
+        "with `-n 1800`; every run's `run.json` and "
+        "`evaluations.npz` in benchmarks/results/dppt_compare/). PPO and SAC: 18,000 trials (100x DPPT's 180); DPPT: 1,800 (its "
+        "pixel trials cost more; a shorter budget can only hurt it). A checkpoint every "
         f"{EVAL_FREQ} trials with {EVAL_EPISODES} evaluation throws (the zoo's evaluation seeds, the deterministic action), seeds 0-2. "
         "DPPT sees the image and gets the qualitative category; PPO and SAC (the zoo's settings tuned on ArmDynamicsBandit) see "
         "the state and get minus the landing distance, which tell them more. Cells: success rate, mean over seeds [95% bootstrap "

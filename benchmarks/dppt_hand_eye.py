@@ -17,21 +17,18 @@ fraction "excellent" (within 3 px) is reported beside it. Numbers: benchmarks/re
 
 from __future__ import annotations
 
-import argparse
 import datetime
 import json
-import multiprocessing
 import os
 import sys
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_envs import REPORT, write_section  # noqa: E402
-from dppt_throw import DATA_DIR, EVAL_EVERY, EVAL_SEEDS, ROOT, VARIANTS, plot_curves, run_variant  # noqa: E402
+from dppt_throw import EVAL_EVERY, EVAL_SEEDS, ROOT, VARIANTS, benchmark_parser, plot_curves, run_variants  # noqa: E402
 
 START, END = "<!-- bench-dppt-hand-eye:start -->", "<!-- bench-dppt-hand-eye:end -->"
 BANDIT = "SMC/HandEyeReachBandit-v0"
@@ -82,32 +79,12 @@ def section(results: list[dict], seeds: list[int], trials: int) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    parser.add_argument("--trials", type=int, default=180)
-    parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
-    parser.add_argument("--jobs", type=int, default=2)
-    parser.add_argument("--no-write", action="store_true")
-    parser.add_argument("--from-results", action="store_true", help="rewrite the section and plot from the results file")
-    args = parser.parse_args(argv)
+    args = benchmark_parser(__doc__).parse_args(argv)
     if args.from_results:
         with open(RESULTS) as handle:
             stored = json.load(handle)
     else:
-        from smc_agents import DeepPredictivePolicy
-        from tqdm import tqdm
-
-        os.makedirs(DATA_DIR, exist_ok=True)
-        probe = DeepPredictivePolicy(gym.make(BANDIT, obs_mode="pixels"), data_dir=DATA_DIR, data_jobs=args.jobs)
-        probe.load_dataset(progress=True)  # made once, before the workers read it
-        # `ppo` last: it reuses the pretraining `dppt` saves.
-        work = sorted(((variant, seed, args.trials, BANDIT) for seed in args.seeds for variant in args.variants),
-                      key=lambda item: item[0] == "ppo")
-        results = []
-        with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
-            for result in tqdm(pool.imap_unordered(run_variant, work), total=len(work), desc="DPPT runs"):
-                results.append(result)
-                print(f"{result['variant']} seed {result['seed']}: good {result['good']} excellent {result['excellent']}", flush=True)
+        results = run_variants(BANDIT, args.seeds, args.variants, args.trials, args.jobs)
         stored = {"runs": results, "seeds": args.seeds, "trials": args.trials}
         os.makedirs(os.path.dirname(RESULTS), exist_ok=True)
         with open(RESULTS, "w") as handle:

@@ -301,14 +301,38 @@ def section(results: list[dict], behaviour: dict, seeds: list[int], trials: int)
     ])
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def benchmark_parser(description: str) -> argparse.ArgumentParser:
+    """The options the DPPT benchmarks share."""
+    parser = argparse.ArgumentParser(description=description, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--trials", type=int, default=180)
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--no-write", action="store_true")
     parser.add_argument("--from-results", action="store_true", help="rewrite the section and plots from the results file")
+    return parser
+
+
+def run_variants(bandit: str, seeds: list[int], variants: list[str], trials: int, jobs: int) -> list[dict]:
+    """Every variant on every seed, `jobs` single-threaded processes at a time; the data set is made first, once."""
+    from smc_agents import DeepPredictivePolicy
+    from tqdm import tqdm
+
+    os.makedirs(DATA_DIR, exist_ok=True)
+    probe = DeepPredictivePolicy(gym.make(bandit, obs_mode="pixels"), data_dir=DATA_DIR, data_jobs=jobs)
+    probe.load_dataset(progress=True)  # made once, before the workers read it
+    # `ppo` last: it reuses the pretraining `dppt` saves.
+    work = sorted(((variant, seed, trials, bandit) for seed in seeds for variant in variants), key=lambda item: item[0] == "ppo")
+    results = []
+    with multiprocessing.get_context("spawn").Pool(jobs) as pool:
+        for result in tqdm(pool.imap_unordered(run_variant, work), total=len(work), desc="DPPT runs"):
+            results.append(result)
+            print(f"{result['variant']} seed {result['seed']}: excellent {result['excellent']} good {result['good']}", flush=True)
+    return results
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = benchmark_parser(__doc__)
     parser.add_argument("--behaviour-only", action="store_true",
                         help="with --from-results: measure the behaviour report again from the saved seed-0 pretraining")
     args = parser.parse_args(argv)
@@ -321,18 +345,7 @@ def main(argv: list[str] | None = None) -> int:
                 json.dump(stored, handle, indent=1)
         results, behaviour, seeds, trials = stored["runs"], stored["behaviour"], stored["seeds"], stored["trials"]
     else:
-        from smc_agents import DeepPredictivePolicy
-        from tqdm import tqdm
-
-        os.makedirs(DATA_DIR, exist_ok=True)
-        probe = DeepPredictivePolicy(gym.make(BANDIT), data_dir=DATA_DIR, _init_setup_model=True)
-        probe.load_dataset(progress=True)  # made once, before the workers read it
-        work = [(variant, seed, args.trials) for seed in args.seeds for variant in args.variants]
-        results = []
-        with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
-            for result in tqdm(pool.imap_unordered(run_variant, work), total=len(work), desc="DPPT runs"):
-                results.append(result)
-                print(f"{result['variant']} seed {result['seed']}: excellent {result['excellent']}", flush=True)
+        results = run_variants(BANDIT, args.seeds, args.variants, args.trials, args.jobs)
         seeds, trials = args.seeds, args.trials
         os.makedirs(os.path.dirname(RESULTS), exist_ok=True)
         stored = {"runs": results, "behaviour": {}, "seeds": seeds, "trials": trials}

@@ -311,6 +311,10 @@ class DeepPredictivePolicy(BaseAlgorithm):
         from smc_envs.datasets import read_trajectories, write_trajectories
 
         path = self.dataset_path()
+        if not os.path.isfile(path) and self.perception == "state":
+            # The same trajectories with labeled images (an image agent's data set) serve as well: the images are not read.
+            with_images = os.path.join(os.path.dirname(path), os.path.basename(path).replace("-l0-", f"-l{self.n_labeled}-"))
+            path = with_images if os.path.isfile(with_images) else path
         if not os.path.isfile(path):
             labeled = self.n_labeled if self.perception == "image" else 0
             write_trajectories(self.task_id, self.n_trajectories, self.data_seed, path, jobs=self.data_jobs, progress=progress,

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -119,3 +121,19 @@ def test_policy_search_over_the_latent_improves_the_throws(data_dir):
     before = mean_category()
     agent.learn(150)
     assert mean_category() >= before + 0.4
+
+
+def test_the_state_ablation_sees_the_named_parts_and_reuses_the_image_data_set(data_dir):
+    torch.set_num_threads(1)
+    make_agent(data_dir).load_dataset()  # the image agent's data set: the trajectories with labeled images
+    before = sorted(os.listdir(data_dir))
+    env = gym.make("SMC/ThrowBandit-v0", obs_mode="state", reward_mode="qualitative")
+    agent = DeepPredictivePolicy(env, data_dir=data_dir, seed=0, perception="state", state_parts=("target",), **TINY).pretrain()
+    assert sorted(os.listdir(data_dir)) == before  # no state-only data set was written
+    observation, _ = env.reset(seed=5)
+    features = agent.features(observation[None])
+    target = env.unwrapped.task.observation_slices["target"]
+    assert features.shape == (1, 2)
+    np.testing.assert_allclose(features[0].numpy() * agent.state_std.numpy() + agent.state_mean.numpy(), observation[target], rtol=1e-5)
+    with pytest.raises(ValueError, match="state_parts"):
+        DeepPredictivePolicy(env, perception="state", state_parts=("bins",), **TINY)
