@@ -37,7 +37,7 @@ CURVES_PLOT = os.path.join(ROOT, "docs", "images", "bench_dppt_hand_eye_curves.p
 GOAL = 0.8  # of the reaches "good" or better (within 9 px)
 
 
-def section(results: list[dict], seeds: list[int], trials: int) -> str:
+def section(results: list[dict], seeds: list[int], trials: int, conditions: str = "") -> str:
     rows = []
     for variant in VARIANTS:
         runs = sorted((r for r in results if r["variant"] == variant), key=lambda r: r["seed"])
@@ -62,7 +62,7 @@ def section(results: list[dict], seeds: list[int], trials: int) -> str:
         f"then bandit trials with the qualitative terminal reward; every {EVAL_EVERY} trials, 50 reaches at held-out targets "
         f"(seeds {EVAL_SEEDS.start}-{EVAL_SEEDS.stop - 1}) with the mean latent. `state`: the target's true 3-D position instead "
         f"of the perception. Goal: at least {GOAL:.0%} of the reaches good or better (the marker within 9 px of the target in "
-        "the 64x64 image) after at most 180 trials on every seed.",
+        "the 64x64 image) after at most 180 trials on every seed." + (f" {conditions}" if conditions else ""),
         "",
         f"| variant | good or better after {trials} trials, per seed | mean | excellent (3 px), per seed | mean category (0-3) | "
         "good before the trials | pretraining (min) | trials + evaluations (min) | goal met |",
@@ -79,18 +79,24 @@ def section(results: list[dict], seeds: list[int], trials: int) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = benchmark_parser(__doc__).parse_args(argv)
+    parser = benchmark_parser(__doc__)
+    parser.add_argument("--conditions", default="", help="a sentence on the run's conditions (kept in the results), e.g. what else ran")
+    args = parser.parse_args(argv)
     if args.from_results:
         with open(RESULTS) as handle:
             stored = json.load(handle)
+        if args.conditions:
+            stored["conditions"] = args.conditions
+            with open(RESULTS, "w") as handle:
+                json.dump(stored, handle, indent=1)
     else:
         results = run_variants(BANDIT, args.seeds, args.variants, args.trials, args.jobs)
-        stored = {"runs": results, "seeds": args.seeds, "trials": args.trials}
+        stored = {"runs": results, "seeds": args.seeds, "trials": args.trials, "conditions": args.conditions}
         os.makedirs(os.path.dirname(RESULTS), exist_ok=True)
         with open(RESULTS, "w") as handle:
             json.dump(stored, handle, indent=1)
-    plot_curves(stored["runs"], CURVES_PLOT, "reaches within 9 px of the target (50 held-out targets)", key="good")
-    text = section(stored["runs"], stored["seeds"], stored["trials"])
+    plot_curves(stored["runs"], CURVES_PLOT, "reaches within 9 px (50 held-out targets)", key="good")
+    text = section(stored["runs"], stored["seeds"], stored["trials"], stored.get("conditions", ""))
     print(text)
     if not args.no_write:
         write_section(text, START, END)
