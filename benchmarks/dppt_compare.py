@@ -60,7 +60,7 @@ def run(log_folder: str, jobs: int) -> dict[str, list[dict]]:
 
     runs = [spec for algo in reversed(ALGOS) if algo != "dppt" for spec in compare.plan([algo], [ENV], SEEDS, BUDGETS[algo], EVAL_FREQ, EVAL_EPISODES)]
     for seed in SEEDS:  # DPPT starts from the pretraining the DPPT benchmark keeps for the same seed, where it is there
-        pretrained = pretrained_path(ENV, "dppt", seed)
+        pretrained = os.path.relpath(pretrained_path(ENV, "dppt", seed), ROOT)  # relative: main() works in ROOT
         hyperparams = {"pretrained": pretrained} if os.path.isfile(pretrained) else {}
         runs += compare.plan(["dppt"], [ENV], [seed], BUDGETS["dppt"], EVAL_FREQ, EVAL_EPISODES, hyperparams)
     copy_results(RESULTS, log_folder, runs, only_missing=True)
@@ -169,7 +169,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("-f", "--log-folder", default=os.path.join("logs", "dppt_compare"))
     parser.add_argument("--no-write", action="store_true")
     args = parser.parse_args(argv)
-    results = run(args.log_folder, args.jobs)
+    log_folder = os.path.abspath(args.log_folder)
+    os.chdir(ROOT)  # the runs' settings name the pretraining files relative to the checkout
+    results = run(log_folder, args.jobs)
     plot(results, np.random.default_rng(0))
     text = section(results, np.random.default_rng(0))
     print(text)
