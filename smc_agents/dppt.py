@@ -575,7 +575,9 @@ class DeepPredictivePolicy(BaseAlgorithm):
         overrides = dict(kwargs)
         seed = overrides.pop("seed", meta["seed"])
         verbose = overrides.pop("verbose", meta["verbose"])
-        agent = cls(env, seed=seed, verbose=verbose, device=device, **{**meta["hyperparameters"], **overrides})
+        saved = dict(meta["hyperparameters"])
+        saved.setdefault("search", "ppo")  # files saved before `search` existed were trained with the clipped search
+        agent = cls(env, seed=seed, verbose=verbose, device=device, **{**saved, **overrides})
         if agent.vae is not None:
             agent.vae.load_state_dict(archive["vae"])
         if agent.encoder is not None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 
 import gymnasium as gym
@@ -137,3 +138,20 @@ def test_the_state_ablation_sees_the_named_parts_and_reuses_the_image_data_set(d
     np.testing.assert_allclose(features[0].numpy() * agent.state_std.numpy() + agent.state_mean.numpy(), observation[target], rtol=1e-5)
     with pytest.raises(ValueError, match="state_parts"):
         DeepPredictivePolicy(env, perception="state", state_parts=("bins",), **TINY)
+
+
+def test_a_file_saved_before_the_search_option_loads_as_the_clipped_search(data_dir, tmp_path):
+    torch.set_num_threads(1)
+    agent = make_agent(data_dir, search="ppo")
+    agent.learn(10)
+    agent.save(str(tmp_path / "old"))
+    archive = torch.load(str(tmp_path / "old.pt"), weights_only=True)
+    meta = json.loads(archive["meta"])
+    for key in ("search", "policy_degree", "rwr_beta", "rwr_ridge", "std_end", "std_decay_trials", "state_parts"):
+        del meta["hyperparameters"][key]  # what a file of the first version holds
+    archive["meta"] = json.dumps(meta)
+    torch.save(archive, str(tmp_path / "old.pt"))
+    loaded = DeepPredictivePolicy.load(str(tmp_path / "old"), env=gym.make("SMC/ThrowBandit-v0", reward_mode="qualitative"))
+    observation, _ = gym.make("SMC/ThrowBandit-v0").reset(seed=2)
+    assert loaded.search == "ppo"
+    np.testing.assert_array_equal(loaded.predict(observation, deterministic=True)[0], agent.predict(observation, deterministic=True)[0])
