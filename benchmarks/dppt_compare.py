@@ -137,7 +137,7 @@ def section(results: dict[str, list[dict]], rng: np.random.Generator) -> str:
                      f"{'' if hits == len(reached) else ', a lower bound'}; {ratio:.0f}x)")
         rows.append(f"| {algo} | {' | '.join(cells)} | {reach} |")
     best = min(ratios) if ratios else float("nan")
-    met = "met" if best >= GOAL_RATIO else "**missed**"
+    met = "met, with baselines not re-tuned on this bandit" if best >= GOAL_RATIO else "**missed**"
     return "\n".join([
         START,
         "## DPPT against PPO and SAC on ThrowBandit",
