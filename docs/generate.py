@@ -45,12 +45,15 @@ def parse_args_section(docstring: str | None) -> dict[str, str]:
         if inside:
             if line and not line.startswith(" "):
                 break
-            match = re.match(r"^\s{4}(\*{0,2}\w+):\s*(.*)$", line)
+            match = re.match(r"^\s{4}(\*{0,2}\w+(?:,\s*\w+)*):\s*(.*)$", line)  # "name:" or "a, b, c:" (one entry for several)
             if match:
                 current = match.group(1)
                 descriptions[current] = match.group(2).strip()
             elif current and line.strip():
                 descriptions[current] += " " + line.strip()
+    for names in [key for key in descriptions if "," in key]:
+        for name in names.split(","):
+            descriptions.setdefault(name.strip(), descriptions[names])
     return descriptions
 
 
@@ -66,6 +69,9 @@ def arguments_table(cls: type) -> str:
     descriptions = parse_args_section(cls.__init__.__doc__ or cls.__doc__)
     rows = ["| Parameter | Type | Default | Description |", "|---|---|---|---|"]
     for name, parameter in signature.parameters.items():
+        if parameter.kind == parameter.VAR_KEYWORD and f"**{name}" in descriptions:
+            rows.append(f"| `**{name}` | | | {descriptions[f'**{name}']} |")
+            continue
         if name == "self" or parameter.kind in (parameter.VAR_KEYWORD, parameter.VAR_POSITIONAL):
             continue
         annotation = parameter.annotation if isinstance(parameter.annotation, str) else getattr(parameter.annotation, "__name__", str(parameter.annotation))
@@ -236,13 +242,28 @@ agent.save("dppt_throw")                 # dppt_throw.pt: tensors + JSON, loads 
 agent = DeepPredictivePolicy.load("dppt_throw", env=env)
 trajectory, _ = agent.predict(env.reset(seed=1)[0], deterministic=True)  # (20, 7): the whole throw
 """
+EM_USAGE = """\
+import gymnasium as gym
+import smc_envs
+from smc_agents import EMGuidedRL
+
+env = gym.make("SMC/ThrowBandit-v0", reward_mode="qualitative")  # a 64x64 image in, one 20x7 trajectory out
+# Small pretraining for this example (the defaults: 5,000 expert throws, 2,000 labeled images, 300 VAE epochs)
+agent = EMGuidedRL(env, seed=0, n_trajectories=100, n_labeled=50, vae_epochs=20, perception_epochs=2, m_steps=5, data_dir="data")
+agent.learn(total_timesteps=20)          # pretraining, then 20 trials: an EM iteration (reward model, E-step, M-step) every 10
+agent.save("em_throw")                   # em_throw.pt: tensors + JSON, loads with torch.load(weights_only=True)
+agent = EMGuidedRL.load("em_throw", env=env)
+trajectory, _ = agent.predict(env.reset(seed=1)[0], deterministic=True)  # the image policy alone: no task state at decision time
+"""
 # key -> (module, class, benchmark markers, usage code, what log_interval counts)
 AGENTS = {
     "gp_mpc": ("smc_agents.gp_mpc", "GPMPC", ("bench-headline", "bench-gp-mpc-learning", "bench-gp-mpc-ball", "bench-gp-mpc-rrt", "bench-gp"),
                GP_USAGE.format(name="GPMPC"), "episodes"),
     "gp_q": ("smc_agents.gp_q", "GPQ", ("bench-gp-q-learning",), GP_USAGE.format(name="GPQ"), "episodes"),
     "dppt": ("smc_agents.dppt", "DeepPredictivePolicy", ("bench-dppt", "bench-experts"), DPPT_USAGE, "trials"),
+    "em_grl": ("smc_agents.em_guided_rl", "EMGuidedRL", ("bench-em",), EM_USAGE, "trials"),
 }
+PAGE_NAMES = {"em_grl": "em_guided_rl"}  # zoo name -> page name, where they differ
 AGENT_DIR = os.path.join(DOCS_DIR, "agents")
 # Learned models that are not SB3-style agents: key -> (module, class, benchmark markers, usage code).
 MODELS = {
@@ -339,7 +360,7 @@ def model_page(key: str) -> str:
 
 
 def agent_path(key: str) -> str:
-    return os.path.join(AGENT_DIR, f"{key}.md")
+    return os.path.join(AGENT_DIR, f"{PAGE_NAMES.get(key, key)}.md")
 
 
 def main(argv: list[str] | None = None) -> int:

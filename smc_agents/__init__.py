@@ -1,4 +1,5 @@
-"""Learning agents for the smc-gym tasks: the GP core (`smc_agents.gp`), the planners, GP-MPC, GP-Q and the visual forward model,
+"""Learning agents for the smc-gym tasks: the GP core (`smc_agents.gp`), the planners, GP-MPC, GP-Q, the visual forward model,
+the deep predictive policy and EM guided RL,
 and the torch pieces of the deep agents (`smc_agents.nets`, `smc_agents.policy_search`).
 
     from smc_agents import GPMPC, GPQ, ExactGP, GPForwardModel, VisualForwardModel
@@ -30,6 +31,7 @@ _EXPORTS = {  # public name -> the module that defines it
     "optimise_actions": "smc_agents.planning",
     "VisualForwardModel": "smc_agents.visual_forward_model",
     "DeepPredictivePolicy": "smc_agents.dppt",
+    "EMGuidedRL": "smc_agents.em_guided_rl",
     "BanditPolicySearch": "smc_agents.policy_search",
     "ConvEncoder": "smc_agents.nets.perception",
     "SpatialDecoder": "smc_agents.nets.perception",

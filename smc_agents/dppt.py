@@ -40,7 +40,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.type_aliases import MaybeCallback
 
 from smc_agents.nets.heads import GaussianHead, PolynomialGaussianHead, count_parameters
-from smc_agents.nets.perception import ConvEncoder, SpatialDecoder, box_masks, keypoint_loss, labeled_keypoint_targets
+from smc_agents.nets.perception import ConvEncoder, LabeledImageSet, SpatialDecoder
 from smc_agents.nets.vae import TrajectoryVAE, beta_staircase, fit_trajectory_vae
 from smc_agents.policy_search import BanditPolicySearch, RewardWeightedRegression
 
@@ -84,6 +84,12 @@ def resolve_device(device: str | torch.device) -> torch.device:
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     return torch.device(name)
+
+
+def as_hwc_images(observation: np.ndarray) -> np.ndarray:
+    """A batch of image observations as (N, H, W, 3): channels-first ones (SB3's VecTransposeImage) are moved back."""
+    images = np.asarray(observation)
+    return np.ascontiguousarray(np.moveaxis(images, -3, -1)) if images.shape[-1] != 3 else images
 
 
 def task_id_of(env: Any) -> str:
@@ -144,6 +150,7 @@ class DeepPredictivePolicy(BaseAlgorithm):
     """
 
     save_format = SAVE_FORMAT
+    hyperparameter_names = HYPERPARAMETERS
     policy_aliases: dict[str, Any] = {}
 
     def __init__(
@@ -229,7 +236,7 @@ class DeepPredictivePolicy(BaseAlgorithm):
     @property
     def hyperparameters(self) -> dict[str, Any]:
         """The hyperparameters' values (what `save` records and `load` rebuilds from)."""
-        return {name: getattr(self, name) for name in HYPERPARAMETERS}
+        return {name: getattr(self, name) for name in self.hyperparameter_names}
 
     # ---- set-up ----------------------------------------------------------------------------------
     def _setup_model(self) -> None:
@@ -252,6 +259,17 @@ class DeepPredictivePolicy(BaseAlgorithm):
             self.state_index = self._state_index()
             feature_dim = len(self.state_index)
         self.register_state_scaling(np.zeros(feature_dim), np.ones(feature_dim))
+        self._setup_policy(feature_dim, search_dim)
+        self._predict_generator = torch.Generator().manual_seed(self._base_seed + 1)
+        self.is_pretrained = False
+        self.pretraining_seconds: dict[str, float] = {}
+        self.pretraining_report: dict[str, float] = {}
+        self._last_search_stats: dict[str, float] = {}
+        if self.pretrained_path is not None:
+            self.load_pretrained(self.pretrained_path)
+
+    def _setup_policy(self, feature_dim: int, search_dim: int) -> None:
+        """The policy super-layer and what trains it (`self.searcher`: sample / act / state_dict)."""
         if self.search == "rwr":
             self.policy_head: torch.nn.Module = PolynomialGaussianHead(feature_dim, search_dim, degree=self.policy_degree,
                                                                        log_std_init=self.log_std_init).to(self.device)
@@ -263,13 +281,6 @@ class DeepPredictivePolicy(BaseAlgorithm):
             self.searcher = BanditPolicySearch(self.policy_head, lr=self.learning_rate, clip=self.clip, epochs=self.n_epochs,
                                                batch_trials=self.batch_trials, entropy_coef=self.entropy_coef,
                                                seed=self._base_seed, target_kl=self.target_kl)
-        self._predict_generator = torch.Generator().manual_seed(self._base_seed + 1)
-        self.is_pretrained = False
-        self.pretraining_seconds: dict[str, float] = {}
-        self.pretraining_report: dict[str, float] = {}
-        self._last_search_stats: dict[str, float] = {}
-        if self.pretrained_path is not None:
-            self.load_pretrained(self.pretrained_path)
 
     def _state_index(self) -> np.ndarray:
         """perception="state": the state observation's entries the policy sees (`state_parts` of `observation_structure`)."""
@@ -336,9 +347,11 @@ class DeepPredictivePolicy(BaseAlgorithm):
             self.pretraining_report["vae_rmse"] = history["rmse"][-1]
             self.pretraining_report["vae_kl"] = history["kl"][-1]
         if self.encoder is not None:
-            started = time.perf_counter()
-            self.pretraining_report["keypoint_rmse"] = self._fit_perception(data, seed, progress_bar)
-            self.pretraining_seconds["perception"] = time.perf_counter() - started
+            if self.uses_labeled_images:
+                started = time.perf_counter()
+                labeled = self._labeled_images(data)
+                self.pretraining_report["keypoint_rmse"] = self._fit_perception(labeled, self._detection_decoder(labeled), seed, progress_bar)
+                self.pretraining_seconds["perception"] = time.perf_counter() - started
         else:
             states = data["task_states"][:, : self.observation_space.shape[0]][:, self.state_index]
             # A floor on the spread, so that parts which hardly vary (the start pose's noise) are not blown up to unit noise.
@@ -346,21 +359,14 @@ class DeepPredictivePolicy(BaseAlgorithm):
         self._freeze()
         return self
 
-    def _fit_perception(self, data: dict[str, np.ndarray], seed: int, progress: bool) -> float:
+    def _fit_perception(self, labeled: LabeledImageSet, decoder: SpatialDecoder, seed: int, progress: bool) -> float:
         """Train the encoder as a spatial autoencoder that restores the labeled objects' masks, with keypoint regression.
 
         Feature point m regresses the centre of labeled object m (its class and place from the
         segmentation renders); the decoder restores, from all feature points, the masks of the
         objects' classes. Returns the keypoint error (keypoint units, RMS over valid objects) at the end.
         """
-        images, classes = data["labeled_images"], data["labeled_classes"]
-        height, width = images.shape[1:3]
-        num_classes = int(classes.max()) + 1
-        targets, valid = labeled_keypoint_targets(data["labeled_centres"], data["labeled_pixels"], width, height)
-        masks = box_masks(data["labeled_boxes"], classes, num_classes, width, height)
-        if targets.shape[1] > self.num_points:
-            raise ValueError(f"num_points={self.num_points} is fewer than the {targets.shape[1]} labeled objects of {self.task_id}")
-        decoder = SpatialDecoder(self.num_points, out_shape=tuple(masks.shape[1:])).to(self.device)
+        images, targets, valid = labeled.images, labeled.targets, labeled.valid
         parameters = list(self.encoder.parameters()) + list(decoder.parameters())
         optimiser = torch.optim.Adam(parameters, lr=self.perception_lr)
         generator = torch.Generator().manual_seed(seed)
@@ -376,8 +382,8 @@ class DeepPredictivePolicy(BaseAlgorithm):
             for start in range(0, n, self.perception_batch_size):
                 index = order[start:start + self.perception_batch_size]
                 points = self.encoder(torch.as_tensor(images[index.numpy()], device=self.device))
-                loss = keypoint_loss(points, targets[index].to(self.device), valid[index].to(self.device)) + decoder.loss(
-                    points, masks[index].to(self.device))
+                detection, localisation = labeled.losses(points, decoder, index)
+                loss = localisation + detection
                 optimiser.zero_grad()
                 loss.backward()
                 optimiser.step()
@@ -392,8 +398,28 @@ class DeepPredictivePolicy(BaseAlgorithm):
         squared = ((points - targets) ** 2).sum(-1)
         return float((squared[valid].mean()).sqrt())
 
+    @property
+    def uses_labeled_images(self) -> bool:
+        """Whether the perception is trained on the data set's labeled images (DPPT: always, before the trials)."""
+        return True
+
+    def _labeled_images(self, data: dict[str, np.ndarray], num_classes: int | None = None) -> LabeledImageSet:
+        """The data set's labeled images (masks of `num_classes` classes; None: as many as it labels), checked against num_points."""
+        labeled = LabeledImageSet(data, num_classes=num_classes)
+        if labeled.num_objects > self.num_points:
+            raise ValueError(f"num_points={self.num_points} is fewer than the {labeled.num_objects} labeled objects of {self.task_id}")
+        return labeled
+
+    def _detection_decoder(self, labeled: LabeledImageSet) -> SpatialDecoder:
+        """The decoder of the detection loss during pretraining (DPPT: a new one, dropped afterwards)."""
+        return SpatialDecoder(self.num_points, out_shape=tuple(labeled.masks.shape[1:])).to(self.device)
+
+    def _frozen_modules(self) -> tuple[torch.nn.Module | None, ...]:
+        """The super-layers frozen after pretraining (DPPT: behaviour and perception)."""
+        return (self.vae, self.encoder)
+
     def _freeze(self) -> None:
-        for module in (self.vae, self.encoder):
+        for module in self._frozen_modules():
             if module is not None:
                 module.eval()
                 module.requires_grad_(False)
@@ -408,7 +434,7 @@ class DeepPredictivePolicy(BaseAlgorithm):
                     "seconds": json.dumps(self.pretraining_seconds), "report": json.dumps(self.pretraining_report)}
         if self.vae is not None:
             artefact["vae"] = self.vae.state_dict()
-        if self.encoder is not None:
+        if self.encoder is not None and self.uses_labeled_images:
             artefact["encoder"] = self.encoder.state_dict()
         os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
         torch.save(artefact, path)
@@ -424,7 +450,7 @@ class DeepPredictivePolicy(BaseAlgorithm):
             raise ValueError(f"{path} was pretrained with {saved}, this agent has {self._pretraining_config()}")
         if self.vae is not None:
             self.vae.load_state_dict(artefact["vae"])
-        if self.encoder is not None:
+        if self.encoder is not None and self.uses_labeled_images:
             self.encoder.load_state_dict(artefact["encoder"])
         self.register_state_scaling(artefact["state_mean"].numpy(), artefact["state_std"].numpy())
         self.pretraining_seconds = json.loads(artefact["seconds"])
@@ -442,10 +468,7 @@ class DeepPredictivePolicy(BaseAlgorithm):
     def features(self, observation: np.ndarray) -> torch.Tensor:
         """The perception state (N, F) of a batch of observations: feature points, or the standardised state."""
         if self.encoder is not None:
-            images = np.asarray(observation)
-            if images.shape[-1] != 3:  # channels first, as SB3's VecTransposeImage gives them: back to (N, H, W, 3)
-                images = np.moveaxis(images, -3, -1)
-            points = self.encoder(torch.as_tensor(np.ascontiguousarray(images), device=self.device))
+            points = self.encoder(torch.as_tensor(as_hwc_images(observation), device=self.device))
             return points if self.policy_points is None else points[:, : 2 * self.policy_points]
         state = torch.as_tensor(np.asarray(observation)[..., self.state_index], dtype=torch.float32, device=self.device)
         return (state - self.state_mean) / self.state_std
@@ -531,10 +554,14 @@ class DeepPredictivePolicy(BaseAlgorithm):
         self.logger.record("time/trials", self._episode_num)
         self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
         self.logger.record("time/time_elapsed", int(elapsed), exclude="tensorboard")
+        self._log_search_stats()
+        self.logger.dump(step=self.num_timesteps)
+
+    def _log_search_stats(self) -> None:
+        """The last policy-search update's records (search/...)."""
         for key in ("reward_mean", "approx_kl", "best_reward", "effective_trials", "std_mean", "updates"):
             if key in self._last_search_stats:
                 self.logger.record(f"search/{key}", self._last_search_stats[key])
-        self.logger.dump(step=self.num_timesteps)
 
     # ---- persistence ---------------------------------------------------------------------------------------
     def save(self, path: str, exclude: Any = None, include: Any = None) -> None:  # type: ignore[override]
@@ -549,7 +576,7 @@ class DeepPredictivePolicy(BaseAlgorithm):
                 "pretraining_report": self.pretraining_report,
                 "ep_info_buffer": None if self.ep_info_buffer is None else list(self.ep_info_buffer),
                 "ep_success_buffer": None if self.ep_success_buffer is None else [bool(x) for x in self.ep_success_buffer]}
-        archive = {"format": SAVE_FORMAT, "meta": json.dumps(meta), "search": self.searcher.state_dict(),
+        archive = {"format": self.save_format, "meta": json.dumps(meta), "search": self.searcher.state_dict(),
                    "predict_generator": self._predict_generator.get_state(),
                    "state_mean": self.state_mean.cpu(), "state_std": self.state_std.cpu()}
         if self.vae is not None:
@@ -567,7 +594,7 @@ class DeepPredictivePolicy(BaseAlgorithm):
             archive = torch.load(path, map_location="cpu", weights_only=True)
         except Exception as error:  # noqa: BLE001 - torch raises many kinds for a bad file
             raise ValueError(f"{path} is not a saved {cls.__name__} (or it is corrupt): {error}") from error
-        if not isinstance(archive, dict) or archive.get("format") != SAVE_FORMAT:
+        if not isinstance(archive, dict) or archive.get("format") != cls.save_format:
             raise ValueError(f"{path} is not a saved {cls.__name__} (format {archive.get('format') if isinstance(archive, dict) else None!r})")
         if env is None:
             raise ValueError(f"{cls.__name__}.load needs env= (the bandit env the agent acts on)")
@@ -576,7 +603,7 @@ class DeepPredictivePolicy(BaseAlgorithm):
         seed = overrides.pop("seed", meta["seed"])
         verbose = overrides.pop("verbose", meta["verbose"])
         saved = dict(meta["hyperparameters"])
-        saved.setdefault("search", "ppo")  # files saved before `search` existed were trained with the clipped search
+        cls._upgrade_hyperparameters(saved)
         agent = cls(env, seed=seed, verbose=verbose, device=device, **{**saved, **overrides})
         if agent.vae is not None:
             agent.vae.load_state_dict(archive["vae"])
@@ -593,6 +620,11 @@ class DeepPredictivePolicy(BaseAlgorithm):
             agent.ep_info_buffer = deque(meta["ep_info_buffer"], maxlen=agent._stats_window_size)
             agent.ep_success_buffer = deque(meta["ep_success_buffer"] or [], maxlen=agent._stats_window_size)
         return agent
+
+    @staticmethod
+    def _upgrade_hyperparameters(saved: dict[str, Any]) -> None:
+        """Fill in hyperparameters that files saved by earlier versions lack."""
+        saved.setdefault("search", "ppo")  # files saved before `search` existed were trained with the clipped search
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         return [], []

@@ -167,6 +167,9 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
     # classes, and whether objects of class 0 are the red target (kept red under randomisation).
     label_classes: ClassVar[tuple[str, ...]] = ()
     label_target_red: ClassVar[bool] = False
+    # The observation_structure parts that are the poses of the task-relevant objects: the true task
+    # state z a variational policy conditions on in training (thesis 4.4; smc_agents.EMGuidedRL).
+    object_state_parts: ClassVar[tuple[str, ...]] = ()
 
     def __init__(
         self,

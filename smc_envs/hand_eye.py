@@ -163,6 +163,7 @@ class HandEyeReachEnv(SMCMujocoEnv):
     task_error_unit = "pixels"
     image_size_default = 64
     label_classes = ("target", "marker")  # labeled images (smc_envs.datasets): the red sphere, the hand's marker
+    object_state_parts = ("target",)  # the target's world position
     label_target_red = True
 
     def __init__(

@@ -240,6 +240,7 @@ class PourEnv(SMCMujocoEnv):
     task_error_unit = ""
     mug_splits = tuple(MUG_SPLITS)
     label_classes = ("mug", "bottle")  # labeled images (smc_envs.datasets)
+    object_state_parts = ("mug_pos", "mug_shape")
 
     def __init__(
         self,

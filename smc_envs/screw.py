@@ -135,6 +135,7 @@ class ScrewEnv(SMCMujocoEnv):
     task_error_unit = "turns"
     qualitative_thresholds = (SEATED, 0.25, 0.5)
     label_classes = ("cap", "bottle")  # labeled images (smc_envs.datasets)
+    object_state_parts = ("grasp_point", "turns_left")
 
     def __init__(
         self,

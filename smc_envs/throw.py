@@ -153,6 +153,7 @@ class ThrowEnv(SMCMujocoEnv):
     task_error_unit = "m"
     releases = ("step", "action")
     label_classes = ("target_bin", "distractor_bin", "ball")  # labeled images (smc_envs.datasets), class 0 red
+    object_state_parts = ("target",)  # the red bin's centre
     label_target_red = True
 
     def __init__(

@@ -110,6 +110,25 @@ def test_dppt_trains_on_a_bandit_saves_and_evaluates_through_the_zoo(tmp_path, c
     assert status == 0, err
 
 
+def test_em_grl_trains_on_the_training_mugs_and_evaluates_on_the_unseen_ones(tmp_path, capsys):
+    """EM guided RL's registry entry on PourBandit (tiny pretraining): train records run.json; evaluate takes --env-kwargs mugs:test."""
+    status, out, err = run_cli(capsys, "train", "--algo", "em_grl", "--env", "SMC/PourBandit-v0", "--env-kwargs", "mugs:train", "-n", "10",
+                               "--eval-freq", "10", "--eval-episodes", "2", "-f", str(tmp_path), "--hyperparams", "n_trajectories:10",
+                               "n_labeled:10", "vae_epochs:3", "perception_epochs:1", "vae_hidden:[32, 16]", "perception_channels:[8, 8, 4]",
+                               "num_points:4", "batch_trials:5", "e_steps:5", "m_steps:2", "reward_steps:5", f"data_dir:{tmp_path / 'data'}")
+    assert status == 0, err
+    run_dir = tmp_path / "em_grl" / "SMC-PourBandit-v0_1"
+    run = json.loads((run_dir / "run.json").read_text())
+    assert (run_dir / "SMC-PourBandit-v0.pt").exists() and run["final"]["timesteps"] == 10 and run["final"]["success_rate"] is not None
+    status, out, err = run_cli(capsys, "evaluate", "--algo", "em_grl", "--env", "SMC/PourBandit-v0", "-f", str(tmp_path), "--episodes", "2",
+                               "--env-kwargs", "mugs:test")
+    assert status == 0, err
+    assert "env kwargs {" in out and "'mugs': 'test'" in out
+    status, out, err = run_cli(capsys, "evaluate", "--algo", "em_grl", "--env", "SMC/PourBandit-v0", "-f", str(tmp_path), "--episodes", "1",
+                               "--env-kwargs", "mugs:unseen")
+    assert status == 2 and "mugs='unseen' is not accepted" in err
+
+
 # ---- compare, report, resume ------------------------------------------------------------------
 
 COMPARE = ["compare", "--algos", "a2c", "ppo", "--envs", ENV, "--seeds", "2"] + TINY + ["--no-progress"]

@@ -119,6 +119,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="reset options over the run's own, e.g. evaluate under a perturbation: payload_mass:0.5")
     p.add_argument("--video", type=int, default=0, metavar="N",
                    help="also record N episodes into RUN/videos/ (MP4 with imageio[ffmpeg], else GIF)")
+    p.add_argument("--env-kwargs", nargs="+", default=None, metavar="KEY:VALUE",
+                   help="env arguments over the run's own, e.g. evaluate PourBandit on the held-out mugs: mugs:test")
     p.add_argument("--gym-packages", nargs="+", default=[])
 
     p = sub.add_parser("compare", help="every algorithm on every env for every seed, then the report")
@@ -302,12 +304,14 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     try:
         result = evaluate(args.algo, args.env, args.log_folder, args.exp_id, args.episodes or 10, args.seed, args.load_best,
                           not args.stochastic, n_timesteps=args.n_timesteps,
-                          reset_options=parse_kv(args.reset_options, "--reset-options"), video_episodes=args.video)
+                          reset_options=parse_kv(args.reset_options, "--reset-options"), video_episodes=args.video,
+                          env_kwargs=parse_kv(args.env_kwargs, "--env-kwargs"))
     except ValueError as error:
         raise UsageError(str(error)) from error
     if result["note"]:
         print(f"note: {result['note']}")
     options = f", reset options {result['reset_options']}" if result["reset_options"] else ""
+    options += f", env kwargs {result['env_kwargs']}" if args.env_kwargs else ""
     print(f"{result['model']}: {result['episodes']} episodes, {result['steps']} steps (seed {args.seed}{options})")
     print(f"  return       {result['return_mean']:.2f} +/- {result['return_std']:.2f}")
     print(f"  success rate {_fmt(result['success_rate'])}")

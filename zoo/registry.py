@@ -181,6 +181,15 @@ BUILTIN: tuple[AlgoSpec, ...] = (
         load_with_suffix=False,
         description="DPPT: deep predictive policy, image -> latent action -> whole trajectory, policy search on bandits (thesis ch. 4, paper E)",
     ),
+    AlgoSpec(
+        name="em_grl",
+        target="smc_agents.em_guided_rl:EMGuidedRL",
+        takes_policy=False,
+        single_env=True,
+        model_suffixes=(".pt",),
+        load_with_suffix=False,
+        description="EM guided RL: a variational policy on the true state guides an image policy by supervised M-steps (thesis 4.4, paper F)",
+    ),
 )
 
 _REGISTRY: dict[str, AlgoSpec] = {}

@@ -410,8 +410,9 @@ def find_run_dir(log_folder: str, algo: str, env_id: str, exp_id: str | int = 0)
                      f"{_why_not_finished(folders[0])}")
 
 
-def run_env_settings(run_dir: str, env_id: str, reset_options: dict[str, Any] | None = None) -> EnvSettings:
-    """The env settings a run trained with (its config.yml), with `reset_options` laid over its own."""
+def run_env_settings(run_dir: str, env_id: str, reset_options: dict[str, Any] | None = None,
+                     env_kwargs: dict[str, Any] | None = None) -> EnvSettings:
+    """The env settings a run trained with (its config.yml), with `reset_options` and `env_kwargs` laid over its own."""
     config_path = os.path.join(run_dir, env_name(env_id), "config.yml")
     hyperparams: dict[str, Any] = {}
     if os.path.exists(config_path):
@@ -419,16 +420,20 @@ def run_env_settings(run_dir: str, env_id: str, reset_options: dict[str, Any] | 
             hyperparams = yaml.safe_load(handle) or {}
     if reset_options:
         hyperparams["reset_options"] = {**(hyperparams.get("reset_options") or {}), **reset_options}
+    if env_kwargs:
+        hyperparams["env_kwargs"] = {**(hyperparams.get("env_kwargs") or {}), **env_kwargs}
     return env_settings(hyperparams)
 
 
 def evaluate(algo: str, env_id: str, log_folder: str, exp_id: str | int = 0, n_episodes: int | None = 10, seed: int = 0,
              load_best: bool = False, deterministic: bool = True, n_timesteps: int | None = None,
-             reset_options: dict[str, Any] | None = None, video_episodes: int = 0) -> dict[str, Any]:
+             reset_options: dict[str, Any] | None = None, video_episodes: int = 0,
+             env_kwargs: dict[str, Any] | None = None) -> dict[str, Any]:
     """Load a trained model and evaluate it on seeded episodes: `n_episodes` of them, or, given
     `n_timesteps` (rl-baselines3-zoo's enjoy -n), as many whole episodes as that many steps make.
 
-    `reset_options` (e.g. a perturbation) are laid over the run's own; `video_episodes` > 0 also
+    `reset_options` (e.g. a perturbation) and `env_kwargs` (e.g. PourBandit's held-out mugs,
+    `{"mugs": "test"}`) are laid over the run's own; `video_episodes` > 0 also
     records that many episodes into `RUN/videos/` (see zoo.video). The model files and
     vecnormalize.pkl are unpickled: only load runs you trust."""
     from stable_baselines3.common.vec_env import VecNormalize
@@ -445,7 +450,9 @@ def evaluate(algo: str, env_id: str, log_folder: str, exp_id: str | int = 0, n_e
         raise ValueError(f"--video must be a number of episodes >= 0, got {video_episodes}")
     run_dir, note = find_run_dir(log_folder, algo, env_id, exp_id)
     name = env_name(env_id)
-    settings = run_env_settings(run_dir, env_id, reset_options)
+    settings = run_env_settings(run_dir, env_id, reset_options, env_kwargs)
+    if env_kwargs:
+        probe_env(env_id, settings)  # bad env_kwargs fail here, with the argument named
     base = os.path.join(run_dir, "best_model" if load_best else name)
     model_path = spec.model_file(base)
     if model_path is None:
@@ -474,7 +481,7 @@ def evaluate(algo: str, env_id: str, log_folder: str, exp_id: str | int = 0, n_e
     successes, errors = result["successes"], result["task_errors"]
     return {
         "run_dir": run_dir, "note": note, "model": model_path, "episodes": n_episodes, "steps": int(result["lengths"].sum()),
-        "reset_options": settings.reset_options, "video": video,
+        "reset_options": settings.reset_options, "env_kwargs": settings.env_kwargs, "video": video,
         "return_mean": float(result["returns"].mean()), "return_std": float(result["returns"].std()),
         "length_mean": float(result["lengths"].mean()),
         "success_rate": float(np.nanmean(successes)) if np.isfinite(successes).any() else None,

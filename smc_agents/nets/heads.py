@@ -146,3 +146,13 @@ class PolynomialGaussianHead(GaussianPolicy):
     def mean_and_log_std(self, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         mean = self.design(features) @ self.weight
         return mean, self.log_std.clamp(self.min_log_std, self.max_log_std).expand_as(mean)
+
+
+def diagonal_gaussian_kl(mean_q: torch.Tensor, log_std_q: torch.Tensor, mean_p: torch.Tensor, log_std_p: torch.Tensor) -> torch.Tensor:
+    """KL(q || p) of two diagonal Gaussians, in closed form, summed over the last dimension: (..., D) -> (...).
+
+    sum_d [log(s_p / s_q) + (s_q^2 + (m_q - m_p)^2) / (2 s_p^2) - 1/2].
+    """
+    variance_ratio = torch.exp(2.0 * (log_std_q - log_std_p))
+    scaled_gap = (mean_q - mean_p) ** 2 * torch.exp(-2.0 * log_std_p)
+    return (log_std_p - log_std_q + 0.5 * (variance_ratio + scaled_gap) - 0.5).sum(dim=-1)

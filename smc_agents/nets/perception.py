@@ -174,3 +174,36 @@ def keypoint_loss(points: torch.Tensor, targets: torch.Tensor, valid: torch.Tens
         return squared.mean()
     weights = valid.to(squared)
     return (squared * weights).sum() / weights.sum().clamp(min=1.0)
+
+
+class LabeledImageSet:
+    """A data set's labeled images (`smc_envs.datasets.labeled_images`) with the targets of the auxiliary vision losses.
+
+    - detection: the `SpatialDecoder` restores, from the feature points, one mask per object class
+      (`box_masks`): where each class is in the image (thesis eq. 4.11's L_det, as a squared error);
+    - localisation: feature point m regresses the centre of labeled object m (`keypoint_loss`, L_loc).
+    """
+
+    def __init__(self, data: dict[str, np.ndarray], num_classes: int | None = None, mask_size: int = 32) -> None:
+        self.images = data["labeled_images"]
+        classes = data["labeled_classes"]
+        height, width = self.images.shape[1:3]
+        self.num_classes = int(classes.max()) + 1 if num_classes is None else int(num_classes)
+        if int(classes.max()) >= self.num_classes:
+            raise ValueError(f"num_classes={num_classes!r} is too few: the images label classes up to {int(classes.max())}")
+        self.targets, self.valid = labeled_keypoint_targets(data["labeled_centres"], data["labeled_pixels"], width, height)
+        self.masks = box_masks(data["labeled_boxes"], classes, self.num_classes, width, height, size=mask_size)
+
+    def __len__(self) -> int:
+        return int(self.images.shape[0])
+
+    @property
+    def num_objects(self) -> int:
+        """Labeled objects per image (feature points 0 .. num_objects - 1 are tied to them)."""
+        return int(self.targets.shape[1])
+
+    def losses(self, points: torch.Tensor, decoder: SpatialDecoder, index: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(detection, localisation) losses of the feature points `points` of the images `index`."""
+        device = points.device
+        localisation = keypoint_loss(points, self.targets[index].to(device), self.valid[index].to(device))
+        return decoder.loss(points, self.masks[index].to(device)), localisation
