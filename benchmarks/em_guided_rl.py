@@ -11,8 +11,8 @@ In one run, on one machine, written into docs/benchmarks.md with plots (docs/ima
    detection and localisation losses; it pretrains the VAE and the perception, timed and kept in
    benchmarks/data per seed) and `no_aux` (det_weight = loc_weight = 0: the same VAE, the
    perception from its random start, trained by the trials alone). Then `--trials` bandit trials
-   from pixels with the qualitative reward, PourBandit on `mugs="train"`; every EVAL_EVERY trials,
-   evaluation pours with the image policy's mean latent, no learning: PourBandit on 40 held-out
+   from pixels with the qualitative reward, PourBandit on `mugs="train"`; every 100 trials (Screw: 50),
+   evaluation trials with the image policy's mean latent, no learning: PourBandit on 40 held-out
    placements (seeds 720000-720039, never used in training or while developing) with the
    training mugs and the same 40 with the unseen mugs (`mugs="test"`); ScrewBandit on 50
    (seeds 720000-720049).
@@ -50,13 +50,13 @@ RESULTS = os.path.join(ROOT, "benchmarks", "results", "em_guided_rl.json")
 DEV_RESULTS = os.path.join(ROOT, "benchmarks", "results", "em_guided_rl_dev.json")
 CURVES_PLOT = os.path.join(ROOT, "docs", "images", "bench_em_curves.png")
 EVAL_START, DEV_EVAL_START = 720_000, 700_000
-EVAL_EVERY = 50
 GOAL = 0.8
-# task -> (bandit id, EMGuidedRL arguments, evaluation splits: name -> (env kwargs, episodes), success category)
+# task -> (bandit id, EMGuidedRL arguments, evaluation splits: name -> (env kwargs, episodes), success category, trials between
+# evaluations). A pour costs about 0.5 s, a screw 0.04 s.
 TASKS = {
     "pour": ("SMC/PourBandit-v0", {"n_trajectories": 2000, "target_category": 2},
-             {"train mugs": ({"mugs": "train"}, 40), "unseen mugs": ({"mugs": "test"}, 40)}, 2),
-    "screw": ("SMC/ScrewBandit-v0", {}, {"bottles": ({}, 50)}, 3),
+             {"train mugs": ({"mugs": "train"}, 40), "unseen mugs": ({"mugs": "test"}, 40)}, 2, 100),
+    "screw": ("SMC/ScrewBandit-v0", {}, {"bottles": ({}, 50)}, 3, 50),
 }
 VARIANTS = {"em": {}, "no_aux": {"det_weight": 0.0, "loc_weight": 0.0}}
 
@@ -69,7 +69,7 @@ def pretrained_path(task: str, seed: int) -> str:
 def make_agent(task: str, variant: str, seed: int):
     from smc_agents import EMGuidedRL
 
-    bandit, arguments, splits, _ = TASKS[task]
+    bandit, arguments, splits, *_ = TASKS[task]
     train_kwargs = next(iter(splits.values()))[0]
     env = gym.make(bandit, reward_mode="qualitative", **train_kwargs)
     return EMGuidedRL(env, seed=seed, data_dir=DATA_DIR, **arguments, **VARIANTS[variant])
@@ -77,7 +77,7 @@ def make_agent(task: str, variant: str, seed: int):
 
 def evaluate(agent, task: str, dev: bool) -> dict[str, list[int]]:
     """Per split, the category of each evaluation trial with the mean latent (no learning)."""
-    bandit, _, splits, _ = TASKS[task]
+    bandit, _, splits, *_ = TASKS[task]
     start = DEV_EVAL_START if dev else EVAL_START
     outcomes = {}
     for split, (kwargs, episodes) in splits.items():
@@ -105,14 +105,17 @@ def run_variant(arguments: tuple) -> dict:
             agent.save_pretrained(pretrained)
     pretraining_s = sum(seconds for name, seconds in agent.pretraining_seconds.items()
                         if name == "behaviour" or (name == "perception" and agent.uses_labeled_images))
+    every = TASKS[task][4]
     checkpoints, evaluations = [0], [evaluate(agent, task, dev)]
     trial_seconds = 0.0
     while agent.num_timesteps < trials:
         began = time.perf_counter()
-        agent.learn(min(EVAL_EVERY, trials - agent.num_timesteps), reset_num_timesteps=agent.num_timesteps == 0)
+        agent.learn(min(every, trials - agent.num_timesteps), reset_num_timesteps=agent.num_timesteps == 0)
         trial_seconds += time.perf_counter() - began
         checkpoints.append(agent.num_timesteps)
         evaluations.append(evaluate(agent, task, dev))
+        print(f"{task} {variant} seed {seed}: {agent.num_timesteps} trials, "
+              + ", ".join(f"{split} {np.mean(np.array(c) >= TASKS[task][3]):.2f}" for split, c in evaluations[-1].items()), flush=True)
     return {"task": task, "variant": variant, "seed": seed, "checkpoints": checkpoints, "evaluations": evaluations,
             "pretraining_s": pretraining_s, "learn_s": trial_seconds, "em_s": agent.searcher.total_seconds,
             "iterations": agent.searcher.iterations, "report": agent.pretraining_report, "parameters": agent.parameter_counts}
@@ -159,7 +162,7 @@ def plot_curves(results: list[dict], path: str = CURVES_PLOT) -> None:
     colours = {"em": "tab:blue", "no_aux": "tab:orange"}
     styles = ["-", "--"]
     for axis, task in zip(axes[0], tasks):
-        bandit, _, splits, category = TASKS[task]
+        bandit, _, splits, category, _ = TASKS[task]
         for variant in VARIANTS:
             runs = [r for r in results if r["task"] == task and r["variant"] == variant]
             if not runs:
@@ -183,7 +186,7 @@ def plot_curves(results: list[dict], path: str = CURVES_PLOT) -> None:
 def section(results: list[dict], seeds: list[int], trials: int) -> str:
     rows, gaps = [], []
     for task in TASKS:
-        bandit, _, splits, category = TASKS[task]
+        bandit, _, splits, category, _ = TASKS[task]
         for variant in VARIANTS:
             runs = sorted((r for r in results if r["task"] == task and r["variant"] == variant), key=lambda r: r["seed"])
             if not runs:
@@ -253,7 +256,7 @@ def main(argv: list[str] | None = None) -> int:
 
         os.makedirs(DATA_DIR, exist_ok=True)
         for task in args.tasks:  # the data sets, made once before the workers read them
-            bandit, arguments, _, _ = TASKS[task]
+            bandit, arguments, *_ = TASKS[task]
             EMGuidedRL(gym.make(bandit), data_dir=DATA_DIR, data_jobs=args.jobs, **arguments).load_dataset(progress=True)
         # `no_aux` after `em`: it takes the VAE `em` saves.
         work = sorted(((task, variant, seed, args.trials, args.dev) for task in args.tasks for seed in args.seeds
@@ -262,7 +265,7 @@ def main(argv: list[str] | None = None) -> int:
         with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
             for result in tqdm(pool.imap_unordered(run_variant, work), total=len(work), desc="EM runs"):
                 results.append(result)
-                _, _, splits, category = TASKS[result["task"]]
+                _, _, splits, category, _ = TASKS[result["task"]]
                 print(f"{result['task']} {result['variant']} seed {result['seed']}: "
                       + "; ".join(f"{split} {success_rates(result, split, category)}" for split in splits), flush=True)
         seeds, trials = args.seeds, args.trials

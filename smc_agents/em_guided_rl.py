@@ -130,9 +130,8 @@ class ExpectationMaximisation(LatentSearch):
     def trials(self) -> int:
         return len(self._categories)
 
-    def image_features(self, images: torch.Tensor | np.ndarray) -> torch.Tensor:
-        """The image policy's input: the encoder's (first `policy_points`) feature points of uint8 (N, H, W, 3) images."""
-        points = self.encoder(images)
+    def policy_features(self, points: torch.Tensor) -> torch.Tensor:
+        """The image policy's input from the encoder's feature points (N, 2K): the first `policy_points` (None: all)."""
         return points if self.policy_points is None else points[:, : 2 * self.policy_points]
 
     def standardise(self, states: np.ndarray | torch.Tensor) -> torch.Tensor:
@@ -214,8 +213,7 @@ class ExpectationMaximisation(LatentSearch):
                 labeled_index = torch.randint(0, len(labeled), (self.m_batch_size,), generator=self.generator)
                 batch = torch.cat([batch, torch.as_tensor(labeled.images[labeled_index.numpy()])])
             points = self.encoder(batch)
-            trial_points = points[: len(index)]
-            features = trial_points if self.policy_points is None else trial_points[:, : 2 * self.policy_points]
+            features = self.policy_features(points[: len(index)])
             device_index = index.to(states.device)
             loss = self.m_step_loss(features, variational_mean[device_index], variational_log_std[device_index])
             kl = loss.detach()
@@ -241,12 +239,7 @@ class ExpectationMaximisation(LatentSearch):
     def _features_of(self, images: torch.Tensor) -> torch.Tensor:
         """The image policy's features of many images, in chunks (evaluation mode)."""
         self.encoder.eval()
-        return torch.cat([self.image_features(images[start:start + 256]) for start in range(0, images.shape[0], 256)])
-
-    @torch.no_grad()
-    def variational_action(self, states: torch.Tensor) -> torch.Tensor:
-        """q's mean latent (N, D) at standardised object states (N, Z): what the image policy is trained towards."""
-        return self.variational.mean_and_log_std(states)[0]
+        return torch.cat([self.policy_features(self.encoder(images[start:start + 256])) for start in range(0, images.shape[0], 256)])
 
     def state_dict(self) -> dict[str, Any]:
         """Everything to resume exactly: the networks (the encoder is saved by the agent), optimisers, generator, trials, counters."""

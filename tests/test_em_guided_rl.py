@@ -196,14 +196,15 @@ def test_bad_arguments_are_refused(data_dir):
 
 
 def test_em_guided_rl_learns_to_throw_from_pixels(data_dir):
-    """Seeded: 100 trials from pixels raise the mean category of 40 held-out throws by at least 0.6 (measured: 0.90 -> 2.30).
+    """Seeded: 100 trials from pixels raise the mean category of 40 held-out throws by at least 0.6 (measured: 0.90 -> 2.43).
 
-    A small pretraining (300 expert throws, 300 labeled images, a small encoder) keeps it within CI's budget.
+    A small pretraining (300 expert throws, 300 labeled images, a small encoder) and M-step batches of 16 keep it within
+    CI's budget (about 70 s on one core).
     """
     torch.set_num_threads(1)
     env = gym.make("SMC/ThrowBandit-v0", reward_mode="qualitative")
     agent = EMGuidedRL(env, n_trajectories=300, n_labeled=300, vae_epochs=60, vae_hidden=(128, 64), perception_channels=(16, 16, 8),
-                       perception_epochs=5, num_points=4, data_dir=data_dir, seed=0).pretrain()
+                       perception_epochs=5, num_points=4, m_batch_size=16, data_dir=data_dir, seed=0).pretrain()
     evaluation = gym.make("SMC/ThrowBandit-v0", reward_mode="qualitative")
 
     def mean_category() -> float:

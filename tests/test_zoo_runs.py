@@ -112,7 +112,7 @@ def test_dppt_trains_on_a_bandit_saves_and_evaluates_through_the_zoo(tmp_path, c
 
 def test_em_grl_trains_on_the_training_mugs_and_evaluates_on_the_unseen_ones(tmp_path, capsys):
     """EM guided RL's registry entry on PourBandit (tiny pretraining): train records run.json; evaluate takes --env-kwargs mugs:test."""
-    status, out, err = run_cli(capsys, "train", "--algo", "em_grl", "--env", "SMC/PourBandit-v0", "--env-kwargs", "mugs:train", "-n", "10",
+    status, out, err = run_cli(capsys, "train", "--algo", "em_grl", "--env", "SMC/PourBandit-v0", "--env-kwargs", "mugs:train", "n_particles:8", "-n", "10",
                                "--eval-freq", "10", "--eval-episodes", "2", "-f", str(tmp_path), "--hyperparams", "n_trajectories:10",
                                "n_labeled:10", "vae_epochs:3", "perception_epochs:1", "vae_hidden:[32, 16]", "perception_channels:[8, 8, 4]",
                                "num_points:4", "batch_trials:5", "e_steps:5", "m_steps:2", "reward_steps:5", f"data_dir:{tmp_path / 'data'}")
