@@ -47,7 +47,7 @@ from dppt_throw import DATA_DIR, benchmark_parser  # noqa: E402
 
 START, END = "<!-- bench-em:start -->", "<!-- bench-em:end -->"
 RESULTS = os.path.join(ROOT, "benchmarks", "results", "em_guided_rl.json")
-DEV_RESULTS = os.path.join(ROOT, "benchmarks", "results", "em_guided_rl_dev.json")
+DEV_RESULTS = os.path.join(ROOT, "logs", "em_guided_rl_dev.json")  # not committed
 CURVES_PLOT = os.path.join(ROOT, "docs", "images", "bench_em_curves.png")
 EVAL_START, DEV_EVAL_START = 720_000, 700_000
 GOAL = 0.8

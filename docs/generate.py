@@ -51,9 +51,11 @@ def parse_args_section(docstring: str | None) -> dict[str, str]:
                 descriptions[current] = match.group(2).strip()
             elif current and line.strip():
                 descriptions[current] += " " + line.strip()
-    for names in [key for key in descriptions if "," in key]:
-        for name in names.split(","):
-            descriptions.setdefault(name.strip(), descriptions[names])
+    for names in [key for key in descriptions if "," in key]:  # the first name carries the entry, the others point to it
+        first, *others = (name.strip() for name in names.split(","))
+        descriptions.setdefault(first, f"{', '.join(f'`{n}`' for n in (first, *others))}: {descriptions[names]}")
+        for name in others:
+            descriptions.setdefault(name, f"see `{first}`")
     return descriptions
 
 
@@ -79,6 +81,14 @@ def arguments_table(cls: type) -> str:
         cells = (f"`{name}`", f"`{annotation}`", default, descriptions.get(name, ""))
         rows.append("| " + " | ".join(cell.replace("|", "\\|") for cell in cells) + " |")  # `int | None` must not split a cell
     return "\n".join(rows)
+
+
+# A change of the bandit interface every task shares (smc_envs.bandit), appended to every env page's Version History.
+BANDIT_HISTORY = """\
+- v0, changed 2026-12-18 (unreleased, so the ids stay v0), the bandit `SMC/<Task>Bandit-v0` with image or feature
+  observations: the observation is rendered once, after the rollout's last step, not after every step (the same
+  images, 2-3x faster trials). A rollout that goes unstable (`info["sim_unstable"]`) now returns the trial's first
+  image; before, the image of its last stable step."""
 
 
 def env_page(name: str) -> str:
@@ -121,7 +131,10 @@ def env_page(name: str) -> str:
     if "## Arguments" not in body:
         raise ValueError(f"{cls.__name__}'s docstring has no '## Arguments' section")
     body = body.replace("## Arguments", arguments, 1)
-    return header + "\n" + body + "\n"
+    history = body.find("## Version History")
+    if history < 0 or "\n## " in body[history + 3:]:
+        raise ValueError(f"{cls.__name__}'s docstring must end with its '## Version History' section (the bandit's entry follows it)")
+    return header + "\n" + body + "\n" + BANDIT_HISTORY + "\n"
 
 
 def has_expert(name: str) -> bool:
@@ -309,7 +322,7 @@ def agent_page(key: str) -> str:
     module_name, class_name, markers, usage, unit = AGENTS[key]
     module = importlib.import_module(module_name)
     cls = getattr(module, class_name)
-    log_rows = "\n".join(f"| `{name}` | {meaning} |" for name, meaning in module.LOG_KEYS.items())
+    log_rows = "\n".join(f"| `{name}` | {meaning.replace('|', chr(92) + '|')} |" for name, meaning in module.LOG_KEYS.items())
     return "\n".join([
         f"# {class_name}",
         "",

@@ -9,7 +9,10 @@ whole open-loop trajectory, as in the deep predictive policy (`smc_agents.dppt`)
 this agent reuses. The loop of figure 4.3, after every `batch_trials` trials sampled with pi_theta:
 
 1. **Reward model** p(r | alpha, z): a classifier over the trial's outcome category (the qualitative
-   reward, or success), refitted to every trial so far.
+   reward, or success), refitted to every trial so far. By default an ordinal one
+   (`smc_agents.nets.reward.OrdinalClassifier`: the categories share one score, quadratic in alpha and
+   z), which on development runs (ThrowBandit) learnt where a plain softmax MLP over the categories,
+   fitted to a hundred trials, memorised them and guided q nowhere.
 2. **E-step** (equation 4.7): q minimises
    L_E = -E_q[log p(r >= target | alpha, z)] + kl_weight * KL(q(alpha | z) || pi_theta(alpha | o)),
    the expectation estimated with `e_samples` reparameterised samples through the reward model, the
@@ -45,6 +48,7 @@ from smc_agents.policy_search import LatentSearch
 
 SAVE_FORMAT = "smc_agents.EMGuidedRL/1"
 OUTCOMES = ("qualitative", "success")
+REWARD_KINDS = ("ordinal", "softmax")
 MASK_SIZE = 32  # the detection decoder's class masks are MASK_SIZE x MASK_SIZE
 # DeepPredictivePolicy's arguments that shape the pretraining, which this agent shares.
 PRETRAINING_NAMES = (
@@ -68,7 +72,7 @@ LOG_KEYS = {
     "em/iterations": "EM iterations so far (one per batch_trials trials)",
     "em/iteration_seconds": "seconds the last iteration's reward-model fit, E-step and M-step took (the trials not counted)",
     "em/total_seconds": "seconds all iterations so far took (the trials not counted)",
-    "em/reward_loss": "the reward model's cross-entropy on every trial so far, after its fit",
+    "em/reward_loss": "the reward model's negative log-likelihood of every trial's category so far, after its fit",
     "em/e_log_likelihood": "E_q[log p(r >= target | alpha, z)] over the trials' states after the E-step",
     "em/e_kl": "KL(q || pi_theta) over the trials after the E-step (the trust region the E-step pays for)",
     "em/kl_weight": "the weight of the E-step's KL term",
@@ -290,8 +294,10 @@ class EMGuidedRL(DeepPredictivePolicy):
         batch_trials: trials per EM iteration.
         e_steps, e_samples, e_lr: E-step: full-batch Adam steps, samples of q per state, step size.
         m_steps, m_batch_size, m_lr: M-step: Adam steps, trials (and as many labeled images) per step, step size.
-        reward_hidden, reward_steps, reward_lr, reward_weight_decay: the reward model's hidden layers and its
-            refit every iteration (full-batch Adam steps, step size, weight decay).
+        reward_kind: "ordinal" (`OrdinalClassifier`, cumulative logits on one score) or "softmax"
+            (`CategoryClassifier`, one logit per category).
+        reward_hidden, reward_steps, reward_lr, reward_weight_decay: the reward model's hidden layers (none: the
+            score is quadratic in (alpha, z)) and its refit every iteration (full-batch Adam steps, step size, weight decay).
         variational_hidden: q's hidden layers (tanh); q's spread is one learned vector.
         policy_hidden: pi_theta's head's hidden layers on the feature points.
         policy_points: the feature points pi_theta sees: the first `policy_points` (None: all). With the
@@ -347,6 +353,8 @@ class EMGuidedRL(DeepPredictivePolicy):
             raise TypeError(f"{type(self).__name__} got unexpected arguments {unknown}; besides its own it takes {PRETRAINING_NAMES}")
         if outcome not in OUTCOMES:
             raise ValueError(f"outcome={outcome!r} is not accepted; accepted values: {OUTCOMES}")
+        if reward_kind not in REWARD_KINDS:
+            raise ValueError(f"reward_kind={reward_kind!r} is not accepted; accepted values: {REWARD_KINDS}")
         num_categories = 2 if outcome == "success" else int(num_categories)
         if num_categories < 2:
             raise ValueError(f"num_categories must be >= 2, got {num_categories!r}")

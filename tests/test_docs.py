@@ -47,7 +47,7 @@ def test_every_argument_is_documented():
             assert not row.endswith("|  |"), f"{name}: undocumented argument in {row}"
 
 
-@pytest.mark.parametrize("key,parameter", [("gp_mpc", "horizon"), ("gp_q", "omega"), ("dppt", "latent_dim")])
+@pytest.mark.parametrize("key,parameter", [("gp_mpc", "horizon"), ("gp_q", "omega"), ("dppt", "latent_dim"), ("em_grl", "kl_weight")])
 def test_agent_page_is_current(key, parameter):
     generator = load_generator()
     path = generator.agent_path(key)

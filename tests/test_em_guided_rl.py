@@ -180,6 +180,8 @@ def test_bad_arguments_are_refused(data_dir):
     env = gym.make("SMC/ThrowBandit-v0")
     with pytest.raises(ValueError, match="outcome="):
         EMGuidedRL(env, outcome="stars")
+    with pytest.raises(ValueError, match="reward_kind="):
+        EMGuidedRL(env, reward_kind="forest")
     with pytest.raises(ValueError, match="target_category"):
         EMGuidedRL(env, target_category=4)
     with pytest.raises(ValueError, match="kl_weight"):
