@@ -147,6 +147,7 @@ class DeepPredictivePolicy(BaseAlgorithm):
         seed: seed of the networks' initialisation, the data shuffles and the trials' sampling.
         verbose: 0 silent, 1 logs every `log_interval` trials and pretraining progress.
         device: "auto" (CUDA when present), "cpu" or "cuda"; CPU is the tested default.
+        _init_setup_model: SB3 convention: build the model in the constructor.
     """
 
     save_format = SAVE_FORMAT

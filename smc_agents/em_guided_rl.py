@@ -307,6 +307,7 @@ class EMGuidedRL(DeepPredictivePolicy):
         pretrained: a `save_pretrained` file (DPPT's or this agent's, made with the same pretraining settings)
             to start from; without the auxiliary losses only its VAE is used.
         seed, verbose, device: as in Stable-Baselines3 ("auto": CUDA when present; CPU is the tested default).
+        _init_setup_model: SB3 convention: build the model in the constructor.
         **pretraining: DeepPredictivePolicy's pretraining arguments (PRETRAINING_NAMES: the expert and labeled data
             set, the VAE, the perception network).
     """
