@@ -210,10 +210,12 @@ def section(results: list[dict], seeds: list[int], trials: int) -> str:
             rows.append(f"| {bandit} | {variant} | {'; '.join(cells)} | {np.mean([r['pretraining_s'] for r in runs]) / 60:.1f} | "
                         f"{iteration_s:.1f} | {np.mean([r['em_s'] for r in runs]) / 60:.1f} | "
                         f"{np.mean([r['learn_s'] for r in runs]) / 60:.1f} | {'yes' if met else '**no**'} |")
+    measured = [TASKS[task][0].split("/")[1].replace("-v0", "") for task in TASKS if any(r["task"] == task for r in results)]
+    missing = [TASKS[task][0] for task in TASKS if not any(r["task"] == task for r in results)]
     gap_text = "; ".join(f"`{variant}` {100 * p:+.0f} points [{100 * lo:+.0f}, {100 * hi:+.0f}]" for variant, (p, lo, hi) in gaps)
     return "\n".join([
         START,
-        "## EM guided RL on PourBandit and ScrewBandit (paper F)",
+        f"## EM guided RL on {' and '.join(measured)} (paper F)",
         "",
         f"Measured {datetime.date.today().isoformat()} by `python benchmarks/em_guided_rl.py --seeds {' '.join(map(str, seeds))} "
         f"--trials {trials}` on 2 CPU cores, each run a single-threaded process, 2 at a time. Each run: pretraining (not counted as "
@@ -223,7 +225,7 @@ def section(results: list[dict], seeds: list[int], trials: int) -> str:
         "losses on 2,000 labeled images of the training mugs; `no_aux`: the same without them (no labeled image, the perception "
         "from its random start). Success: good or better for Pour, the cap seated for Screw; brackets: 95% bootstrap interval "
         "over seeds and episodes. Goals: Pour, at least 80% on the unseen mugs after at most 300 trials and at least 0.8 of the "
-        "training mugs' rate; Screw, at least 80% seated.",
+        "training mugs' rate; Screw, at least 80% seated." + (f" Not measured in this run: {', '.join(missing)}." if missing else ""),
         "",
         f"| bandit | variant | success after {trials} trials: mean [interval] (per seed) | pretraining (min) | "
         "per EM iteration (s) | EM updates in total (min) | trials + updates (min) | goal met |",
