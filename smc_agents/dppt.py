@@ -524,12 +524,7 @@ class DeepPredictivePolicy(BaseAlgorithm):
         callback.on_training_start(locals(), globals())
         obs = self._last_obs
         while self.num_timesteps < total_timesteps:
-            features = self.features(obs)
-            latents, log_probs = self.searcher.sample(features)
-            new_obs, rewards, dones, infos = self.env.step(self.trajectories(latents))
-            stats = self.searcher.observe(features, latents, log_probs, torch.as_tensor(rewards, dtype=torch.float32))
-            if stats is not None:
-                self._last_search_stats = stats
+            new_obs, rewards, dones, infos = self._trial(obs)
             self.num_timesteps += 1
             self._episode_num += 1
             self._update_info_buffer(infos, dones)
@@ -544,6 +539,16 @@ class DeepPredictivePolicy(BaseAlgorithm):
                 break
         callback.on_training_end()
         return self
+
+    def _trial(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
+        """One bandit trial from the observation `obs`, and the search's update when it is due; the env step's results."""
+        features = self.features(obs)
+        latents, log_probs = self.searcher.sample(features)
+        new_obs, rewards, dones, infos = self.env.step(self.trajectories(latents))
+        stats = self.searcher.observe(features, latents, log_probs, torch.as_tensor(rewards, dtype=torch.float32))
+        if stats is not None:
+            self._last_search_stats = stats
+        return new_obs, rewards, dones, infos
 
     def _dump_logs(self) -> None:
         """SB3 logger records: see LOG_KEYS."""

@@ -495,31 +495,18 @@ class EMGuidedRL(DeepPredictivePolicy):
         if not self.is_pretrained:
             self.pretrain(progress_bar=progress_bar)
         self._prepare_training_data(progress_bar)
-        total_timesteps, callback = self._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
-        callback.on_training_start(locals(), globals())
-        obs = self._last_obs
-        while self.num_timesteps < total_timesteps:
-            state = self._decision_state()
-            features = self.features(obs)
-            latents, _ = self.searcher.sample(features)
-            new_obs, rewards, dones, infos = self.env.step(self.trajectories(latents))
-            self.searcher.add(as_hwc_images(obs)[0], state, latents[0], self._category(rewards[0], infos[0]))
-            if self.searcher.pending >= self.batch_trials:
-                self._last_search_stats = self.searcher.iterate(self.labeled)
-            self.num_timesteps += 1
-            self._episode_num += 1
-            self._update_info_buffer(infos, dones)
-            callback.update_locals(locals())
-            keep_going = callback.on_step()
-            if log_interval and self._episode_num % log_interval == 0:
-                self._dump_logs()
-            obs = new_obs
-            self._last_obs = obs
-            self._update_current_progress_remaining(self.num_timesteps, total_timesteps)
-            if not keep_going:
-                break
-        callback.on_training_end()
-        return self
+        return super().learn(total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, progress_bar)
+
+    def _trial(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
+        """One trial sampled with the image policy, kept with its true object state; an EM iteration when a batch is full."""
+        state = self._decision_state()
+        features = self.features(obs)
+        latents, _ = self.searcher.sample(features)
+        new_obs, rewards, dones, infos = self.env.step(self.trajectories(latents))
+        self.searcher.add(as_hwc_images(obs)[0], state, latents[0], self._category(rewards[0], infos[0]))
+        if self.searcher.pending >= self.batch_trials:
+            self._last_search_stats = self.searcher.iterate(self.labeled)
+        return new_obs, rewards, dones, infos
 
     def _log_search_stats(self) -> None:
         for key in STATS:
