@@ -217,7 +217,8 @@ def section(results: list[dict], seeds: list[int], trials: int) -> str:
         START,
         f"## EM guided RL on {' and '.join(measured)} (paper F)",
         "",
-        f"Measured {datetime.date.today().isoformat()} by `python benchmarks/em_guided_rl.py --seeds {' '.join(map(str, seeds))} "
+        f"Measured {datetime.date.today().isoformat()} by `python benchmarks/em_guided_rl.py"
+        f"{' --tasks ' + ' '.join(t for t in TASKS if TASKS[t][0] not in missing) if missing else ''} --seeds {' '.join(map(str, seeds))} "
         f"--trials {trials}` on 2 CPU cores, each run a single-threaded process, 2 at a time. Each run: pretraining (not counted as "
         f"trials), then {trials} bandit trials from 64x64 pixels with the qualitative reward, an EM iteration every 10; evaluation "
         "with the image policy's mean latent on held-out placements (seeds 720000-; PourBandit: 40 with the training mugs, the "
