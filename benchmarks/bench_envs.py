@@ -230,8 +230,9 @@ def machine_line() -> str:
     )
 
 
-def run(duration: float, memory_steps: int, memory_resets: int) -> tuple[str, bool]:
-    """Measure everything; return the markdown section and whether every target is met."""
+def run(duration: float, memory_steps: int, memory_resets: int, tasks: list[str] | None = None) -> tuple[str, bool]:
+    """Measure everything (the per-task rows for `tasks` only, default all); return the markdown section and whether every
+    target is met."""
     import_s, process_s = import_time()
     import_met = import_s < IMPORT_GOAL_S
     print(f"import smc_envs: {import_s:.3f} s (median of {IMPORT_RUNS} fresh processes; whole process {process_s:.3f} s)", flush=True)
@@ -247,7 +248,7 @@ def run(duration: float, memory_steps: int, memory_resets: int) -> tuple[str, bo
         rows.append(f"| {reference} (Gymnasium) | {references[reference]:,.0f} | 1.00 (x {reference}) | {reference_raw:,.0f} | - | - | - | - |")
     all_met = import_met
     camera = []
-    for name in smc_envs.TASKS:
+    for name in tasks or smc_envs.TASKS:
         env_id = f"SMC/{name}-v0"
         sps = benchmark_step(gym.make(env_id, obs_mode="state"), target_duration=duration, seed=0)
         raw = raw_physics_rate(env_id, duration)
@@ -329,7 +330,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--memory-resets", type=int, default=1_000)
     parser.add_argument("--no-write", action="store_true", help="print only, leave docs/benchmarks.md alone")
     parser.add_argument("--only-throughput", action="store_true", help="only state-mode steps/s against the reference envs, printed (writes nothing)")
+    parser.add_argument("--tasks", nargs="+", choices=list(smc_envs.TASKS), help="measure these tasks only (with --no-write: "
+                        "the docs' table covers every task)")
     args = parser.parse_args(argv)
+    if args.tasks and not args.no_write:
+        parser.error("--tasks measures a subset of the tasks; the docs' table needs them all: add --no-write")
     if args.only_throughput:
         rates = throughput(args.duration)
         all_met = True
@@ -339,7 +344,7 @@ def main(argv: list[str] | None = None) -> int:
             all_met &= ratio >= target
             print(f"SMC/{name}-v0: {rates[f'SMC/{name}-v0']:,.0f} steps/s ({ratio:.2f}x {reference}; goal {target}x)")
         return 0 if all_met else 1
-    section, all_met = run(args.duration, args.memory_steps, args.memory_resets)
+    section, all_met = run(args.duration, args.memory_steps, args.memory_resets, args.tasks)
     if not args.no_write:
         write_section(section)
         print(f"wrote {REPORT}")

@@ -44,8 +44,14 @@ def all_finite(obs) -> bool:
     return all(np.isfinite(part).all() for part in parts)
 
 
+# A bandit step is a whole open-loop trajectory (a pour is about 0.6 s of simulation): its rollouts are capped at this.
+BANDIT_ROLLOUT_STEPS = 10
+
+
 def rollout(env: gym.Env, seed: int, steps: int) -> list[tuple]:
     """Seeded random rollout: (obs, reward, terminated, truncated, info) per step, reseeding on done."""
+    if env.spec is not None and env.spec.id in BANDIT_IDS:
+        steps = min(steps, BANDIT_ROLLOUT_STEPS)
     env.action_space.seed(seed)
     obs, info = env.reset(seed=seed)
     records = [(obs, 0.0, False, False, info)]

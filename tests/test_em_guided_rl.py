@@ -198,10 +198,11 @@ def test_bad_arguments_are_refused(data_dir):
 
 
 def test_em_guided_rl_learns_to_throw_from_pixels(data_dir):
-    """Seeded: 100 trials from pixels raise the mean category of 40 held-out throws by at least 0.6 (measured: 0.90 -> 2.43).
+    """Seeded: 60 trials from pixels raise the mean category of 40 held-out throws by at least 0.6 (measured: 0.90 -> 2.00;
+    2.43 after 100 trials).
 
     A small pretraining (300 expert throws, 300 labeled images, a small encoder) and M-step batches of 16 keep it within
-    CI's budget (about 70 s on one core).
+    CI's budget (about 75 s on one core, 40 s of it making the data set).
     """
     torch.set_num_threads(1)
     env = gym.make("SMC/ThrowBandit-v0", reward_mode="qualitative")
@@ -217,5 +218,5 @@ def test_em_guided_rl_learns_to_throw_from_pixels(data_dir):
         return float(np.mean(rewards))
 
     before = mean_category()
-    agent.learn(100)
+    agent.learn(60)
     assert mean_category() >= before + 0.6

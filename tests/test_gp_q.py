@@ -422,17 +422,18 @@ def episode_lengths(policy, seeds) -> list[int]:
 
 
 def test_gp_q_keeps_the_ball_on_the_plank_longer_than_holding_still():
-    """Seeded learning check: 800 steps (80 s at 10 Hz) with the zoo's BallBalance settings, then 3
-    evaluation episodes with the passive human. The zero action loses the ball after 52-72 steps on
-    these seeds; GP-Q must keep it on at least twice as long on average (measured: 300, 300, 300)."""
+    """Seeded learning check: 600 steps (60 s at 10 Hz) with the zoo's BallBalance settings, then 2
+    evaluation episodes with the passive human. The zero action loses the ball after 72 and 52 steps on
+    these seeds; GP-Q must keep it on at least twice as long on average (measured: 300, 300; after
+    300 steps 133, 265, and after 500 steps 139, 122: the test fails for an agent that learns less)."""
     from zoo.hyperparams import get_hyperparams, preprocess
     from zoo.registry import get
 
     torch.set_num_threads(1)
     hyperparams, _ = get_hyperparams(get("gp_q").hyperparams_path(), BALL)
     agent = GPQ(gym.make(BALL, human="passive"), seed=0, **preprocess(hyperparams).algo_kwargs)
-    agent.learn(800)
-    seeds = (500, 501, 502)
+    agent.learn(600)
+    seeds = (500, 501)
     zero = episode_lengths(lambda obs, start: np.zeros(1), seeds)
     learned = episode_lengths(lambda obs, start: agent.predict(obs, episode_start=np.array([start]), deterministic=True)[0], seeds)
     assert np.mean(learned) >= 2.0 * np.mean(zero), (learned, zero)

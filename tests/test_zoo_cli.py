@@ -197,9 +197,10 @@ def test_bench_envs_runs_into_the_log_folder_and_leaves_the_docs_alone(capsys, t
     docs = os.path.join(ROOT, "docs", "benchmarks.md")
     before = open(docs).read()
     status, out, _ = run_cli(capsys, "bench", "envs", "-f", str(tmp_path), "--duration", "0.02", "--memory-steps", "50",
-                             "--memory-resets", "1")
+                             "--memory-resets", "1", "--tasks", "ArmDynamics", "BallBalance")
     assert status == 0  # it ran: missed targets (likely at 0.02 s per measurement) are printed, not an exit status
     assert "SMC/ArmDynamics-v0" in out and "steps/s" in out and "docs/benchmarks.md left alone" in out
+    assert "SMC/Pour-v0" not in out  # --tasks keeps the run short
     assert open(docs).read() == before
     assert "SMC/ArmDynamics-v0" in (tmp_path / "bench" / "envs.txt").read_text()
 
