@@ -5,7 +5,10 @@ The loop, per environment step:
    (`env.unwrapped.task_cost`), by gradient descent through the GP's analytic input
    gradients, warm-started from the previous plan; transitions the model is unsure of are
    penalised, and the first action is only taken where the model's variance is under the
-   bound (the trust region). When the local optimiser stalls far from the goal, an RRT*
+   bound (the trust region). Every predicted next state gets the disturbance estimate
+   added (offset-free MPC: an exponential average of the episode's one-step prediction
+   errors, `disturbance_rate`), so a small model error near the goal, or a payload the
+   model has not learnt yet, leaves no steady offset. When the local optimiser stalls far from the goal, an RRT*
    over the model plans a longer path, which is executed and refines the model; when the
    tree knows nothing cheaper than the stall, its path to the edge of the known region is
    executed instead, so the next tree reaches further;
@@ -44,9 +47,11 @@ from smc_agents.gp.data_manager import RULES
 from smc_agents.gp.forward_model import GPForwardModel
 from smc_agents.planning import ModelRRTStar, optimise_actions
 
-SAVE_FORMAT = "smc_agents.GPMPC/2"
-# Still loaded: the hyperparameters, the model and the counters; the generators start afresh from the seed.
-OLD_SAVE_FORMATS = ("smc_agents.GPMPC/1",)
+SAVE_FORMAT = "smc_agents.GPMPC/3"
+# Still loaded: the hyperparameters, the model and the counters; /1's generators start afresh from the seed. /2 is
+# restored whole; it predates `disturbance_rate`, so its agents load with the disturbance estimate off, as they ran.
+OLD_SAVE_FORMATS = ("smc_agents.GPMPC/2", "smc_agents.GPMPC/1")
+RESTORED_OLD_FORMATS = ("smc_agents.GPMPC/2",)  # old formats whose counters, buffers and planner states are restored too
 DEVICES = ("auto", "cpu")
 LATENCY_WINDOW = 1000  # decision latencies kept per planner state (the log line's mean is over these)
 # Hyperparameters that configure the forward model and its data manager (synchronised before each use).
@@ -141,7 +146,8 @@ def is_stalled(costs: Sequence[float], first_cost: float, floor: float, stall_fr
 
 
 # PlannerState fields that belong to one episode of one env (cleared when it ends).
-EPISODE_MEMORY = ("plans", "last_actions", "queued", "recent_costs", "first_costs", "best_costs", "last_transition_start")
+EPISODE_MEMORY = ("plans", "last_actions", "queued", "recent_costs", "first_costs", "best_costs", "last_transition_start",
+                  "disturbances", "last_decisions")
 
 
 @dataclass
@@ -161,6 +167,8 @@ class PlannerState:
     first_costs: dict[int, float] = field(default_factory=dict)  # the episode's first transition cost
     best_costs: dict[int, float] = field(default_factory=dict)  # the episode's lowest transition cost
     last_transition_start: dict[int, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)  # predict: (obs, action)
+    disturbances: dict[int, np.ndarray] = field(default_factory=dict)  # the offset estimate added to the model's predictions
+    last_decisions: dict[int, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)  # (obs, action) of the last decision
     latencies: deque = field(default_factory=lambda: deque(maxlen=LATENCY_WINDOW))  # seconds per decision
     rrt_plans: int = 0
     rrt_explorations: int = 0
@@ -188,6 +196,8 @@ class PlannerState:
             "first_costs": per_env(self.first_costs, float),
             "best_costs": per_env(self.best_costs, float),
             "last_transition_start": per_env(self.last_transition_start, lambda start: [start[0].tolist(), start[1].tolist()]),
+            "disturbances": per_env(self.disturbances, lambda offset: offset.tolist()),
+            "last_decisions": per_env(self.last_decisions, lambda start: [start[0].tolist(), start[1].tolist()]),
             "latencies": list(self.latencies),
             "rrt_plans": self.rrt_plans,
             "rrt_explorations": self.rrt_explorations,
@@ -198,7 +208,7 @@ class PlannerState:
     def from_json(cls, data: dict[str, Any], rng: np.random.Generator) -> "PlannerState":
         """The inverse of to_json, with `rng` as the generator."""
         def per_env(name: str, decode: Callable[[Any], Any]) -> dict[int, Any]:
-            return {int(index): decode(value) for index, value in data[name].items()}
+            return {int(index): decode(value) for index, value in data.get(name, {}).items()}  # absent: saved before it existed
 
         def array(values: Any) -> np.ndarray:
             return np.asarray(values, dtype=np.float64)
@@ -212,6 +222,8 @@ class PlannerState:
             first_costs=per_env("first_costs", float),
             best_costs=per_env("best_costs", float),
             last_transition_start=per_env("last_transition_start", lambda start: (array(start[0]), array(start[1]))),
+            disturbances=per_env("disturbances", array),
+            last_decisions=per_env("last_decisions", lambda start: (array(start[0]), array(start[1]))),
             latencies=deque(data["latencies"], maxlen=LATENCY_WINDOW),
             rrt_plans=int(data["rrt_plans"]),
             rrt_explorations=int(data["rrt_explorations"]),
@@ -283,6 +295,11 @@ class GPMPC(BaseAlgorithm):
         smoothness: weight of the planner's penalty on squared action changes (anti-chattering:
             near a goal the distance cost's gradient does not vanish, and a heavy payload held
             near the torque limit made the arm chatter, moving too fast to count as still).
+        disturbance_rate: offset-free MPC: the planner adds a constant disturbance to every
+            predicted next state, an exponential moving average of the episode's one-step
+            prediction errors (observed minus predicted, on the modelled dimensions) with this
+            weight on the newest; 0 turns it off. A small model error near the goal (gravity at a
+            pose with few data, a payload) otherwise leaves a steady offset the planner cannot see.
         seed: seed of every random choice: learn()'s generator, predict()'s own generator (reseeded
             from it whenever every env in a predict call starts an episode, so an evaluation's actions
             do not depend on the evaluations before it), SB3's global seeds and the env.
@@ -327,6 +344,7 @@ class GPMPC(BaseAlgorithm):
         stall_fraction: float = 0.2,
         variance_steps: int = 1,
         smoothness: float = 3.0,
+        disturbance_rate: float = 0.3,
         seed: int | None = None,
         verbose: int = 0,
         device: str = "auto",
@@ -335,6 +353,9 @@ class GPMPC(BaseAlgorithm):
         if str(device) not in DEVICES:
             raise ValueError(f"device={device!r} is not accepted; accepted values: {DEVICES} (both mean the CPU: "
                              f"{type(self).__name__}'s GPs run in float64 numpy on the CPU)")
+        if not 0.0 <= disturbance_rate <= 1.0:
+            raise ValueError(f"disturbance_rate={disturbance_rate!r} is not accepted; accepted values: a number in [0, 1] "
+                             "(0 turns the disturbance estimate off)")
         super().__init__(
             policy=None,  # type: ignore[arg-type]  # no neural policy: the planner is the policy
             env=env,
@@ -362,6 +383,7 @@ class GPMPC(BaseAlgorithm):
             exploration_steps=exploration_steps, refit_every=refit_every,
             fit_points=fit_points, n_restarts=n_restarts, use_rrt=use_rrt, rrt_iterations=rrt_iterations, rrt_explore=rrt_explore,
             stall_steps=stall_steps, stall_fraction=stall_fraction, variance_steps=variance_steps, smoothness=smoothness,
+            disturbance_rate=disturbance_rate,
         )
         self._hyperparameter_names = tuple(hyperparameters)
         for name, value in hyperparameters.items():
@@ -433,13 +455,32 @@ class GPMPC(BaseAlgorithm):
     def _decide(self, state: PlannerState, obs: np.ndarray, env_index: int = 0) -> np.ndarray:
         """One planning decision (planning units) from a state observation."""
         start = time.perf_counter()
+        self._update_disturbance(state, obs, env_index)
         queued = state.queued.get(env_index)
         if queued:
             action = queued.pop(0)
         else:
             action = self._plan_locally(state, obs, env_index)
+        state.last_decisions[env_index] = (obs.copy(), action.copy())
         state.latencies.append(time.perf_counter() - start)
         return action
+
+    def _update_disturbance(self, state: PlannerState, obs: np.ndarray, env_index: int) -> None:
+        """Move the env's disturbance estimate toward the last decision's one-step prediction error (modelled dims only)."""
+        previous = state.last_decisions.get(env_index)
+        if not self.disturbance_rate or previous is None:
+            return
+        with torch.no_grad():
+            predicted, _ = self.model.step(*(torch.as_tensor(x[None], dtype=torch.float64) for x in previous), with_variance=False)
+        error = np.zeros(self.state_dim)
+        outputs = self.model.output_dims
+        error[outputs] = obs[outputs] - predicted.numpy()[0, outputs]
+        estimate = state.disturbances.get(env_index, np.zeros(self.state_dim))
+        estimate[np.setdiff1d(np.arange(self.state_dim), outputs)] = 0.0  # a refit may have changed the modelled dims
+        state.disturbances[env_index] = (1.0 - self.disturbance_rate) * estimate + self.disturbance_rate * error
+
+    def _disturbance(self, state: PlannerState, env_index: int) -> np.ndarray | None:
+        return state.disturbances.get(env_index) if self.disturbance_rate else None
 
     def _plan_locally(self, state: PlannerState, obs: np.ndarray, env_index: int) -> np.ndarray:
         previous = state.plans.get(env_index)
@@ -450,15 +491,16 @@ class GPMPC(BaseAlgorithm):
         plan = optimise_actions(self.model, self._cost, obs, np.array(initial[: max(self.n_candidates, 1)]),
                                 iterations=self.optimizer_steps, previous_action=state.last_actions.get(env_index),
                                 smoothness=self.smoothness, variance_bound=self.variance_bound, trust_penalty=self.trust_penalty,
-                                variance_steps=self.variance_steps)
+                                variance_steps=self.variance_steps, disturbance=self._disturbance(state, env_index))
         action = plan.actions[0]
         if plan.variance_ratios[0] > self.variance_bound:
-            action = self._edge_action(state.rng, obs, action)
+            action = self._edge_action(state.rng, obs, action, self._disturbance(state, env_index))
         state.plans[env_index] = plan.actions
         state.last_actions[env_index] = action
         return action
 
-    def _edge_action(self, rng: np.random.Generator, obs: np.ndarray, proposed: np.ndarray) -> np.ndarray:
+    def _edge_action(self, rng: np.random.Generator, obs: np.ndarray, proposed: np.ndarray,
+                     disturbance: np.ndarray | None = None) -> np.ndarray:
         """The proposal lies outside the trust region: the cheapest known action, or the nearest to known."""
         candidates = np.vstack((proposed[None], rng.uniform(-1, 1, (31, self.action_dim)),
                                 proposed[None] * np.linspace(0.9, 0.0, 8)[:, None]))
@@ -466,6 +508,8 @@ class GPMPC(BaseAlgorithm):
             states = torch.as_tensor(np.repeat(obs[None], len(candidates), 0), dtype=torch.float64)
             actions = torch.as_tensor(candidates, dtype=torch.float64)
             next_states, ratios = self.model.step(states, actions)
+            if disturbance is not None:
+                next_states = next_states + torch.as_tensor(disturbance)
             costs = self._cost(states, actions, next_states).numpy()
         ratios = ratios.numpy()
         inside = ratios <= self.variance_bound
@@ -720,7 +764,10 @@ class GPMPC(BaseAlgorithm):
         reseed = "seed" in overrides
         seed = overrides.pop("seed", meta["seed"])
         verbose = overrides.pop("verbose", meta.get("verbose", 0))
-        agent = cls(env, seed=seed, verbose=verbose, device=device, **{**meta["hyperparameters"], **overrides})
+        saved = dict(meta["hyperparameters"])
+        if meta["format"] in OLD_SAVE_FORMATS:  # GPMPC's own old formats (a subclass has its own)
+            saved.setdefault("disturbance_rate", 0.0)  # saved before the disturbance estimate existed: it ran without
+        agent = cls(env, seed=seed, verbose=verbose, device=device, **{**saved, **overrides})
         if agent.state_dim != meta["state_dim"] or agent.action_dim != meta["action_dim"]:
             raise ValueError(f"{path} was saved for state/action dims {meta['state_dim']}/{meta['action_dim']}, "
                              f"the env has {agent.state_dim}/{agent.action_dim}")
@@ -732,7 +779,7 @@ class GPMPC(BaseAlgorithm):
             raise ValueError(f"{path}: the saved forward model or agent state is corrupt: {error}") from error
         agent.num_timesteps, agent._episode_num = meta["num_timesteps"], meta["episodes"]
         agent.total_rules = meta["total_rules"]
-        if meta["format"] == cls.save_format:
+        if meta["format"] == cls.save_format or meta["format"] in RESTORED_OLD_FORMATS:
             agent._restore(meta, arrays, generators=not reseed)
         return agent
 

@@ -39,13 +39,15 @@ def rollout_with_gradient(
     variance_steps: int | None,
     previous_action: np.ndarray | None,
     smoothness: float,
+    disturbance: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Loss of action sequences (B, H, A) and its exact gradient, by backpropagation in numpy.
 
     The forward pass follows the model's mean with `model.step_with_jacobians`; the task cost
     of all H x B transitions is one torch call (its gradient one backward pass); the chain
     rule through the dynamics runs in numpy with the model's Jacobians, so no torch graph is
-    built through the rollout. Returns (loss (B,), gradient,
+    built through the rollout. `disturbance` (S,), when given, is added to every predicted next
+    state (a constant offset: the Jacobians are unchanged). Returns (loss (B,), gradient,
     cost (B,), variance ratios (B, H)).
     """
     batch, horizon, action_dim = actions.shape
@@ -54,6 +56,8 @@ def rollout_with_gradient(
     steps = []
     for k in range(horizon):
         step = model.step_with_jacobians(states[-1], actions[:, k], with_variance=k < checked)
+        if disturbance is not None:
+            step["next"] = step["next"] + disturbance
         steps.append(step)
         states.append(step["next"])
     current = torch.tensor(np.stack(states[:-1]), requires_grad=True)
@@ -101,6 +105,7 @@ def optimise_actions(
     variance_steps: int | None = None,
     previous_action: np.ndarray | None = None,
     smoothness: float = 0.0,
+    disturbance: np.ndarray | None = None,
 ) -> LocalPlan:
     """Gradient-based optimisation of action sequences in [-1, 1], best of a batch.
 
@@ -110,11 +115,12 @@ def optimise_actions(
     the predicted cost, plus `trust_penalty` times the squared excess of variance over the
     bound, plus `smoothness` times the squared change between consecutive actions (from
     `previous_action`, the one just executed): an input-rate penalty that keeps the
-    controller from chattering around a kink of the cost.
+    controller from chattering around a kink of the cost. `disturbance` is added to every
+    predicted next state (offset-free MPC; see `rollout_with_gradient`).
     """
     shape = initial.shape
     previous = None if previous_action is None else np.asarray(previous_action, dtype=np.float64)
-    options = (variance_bound, trust_penalty, variance_steps, previous, smoothness)
+    options = (variance_bound, trust_penalty, variance_steps, previous, smoothness, disturbance)
 
     def loss_and_grad(flat: np.ndarray) -> tuple[float, np.ndarray]:
         loss, gradient, _, _ = rollout_with_gradient(model, cost_fn, state, flat.reshape(shape), *options)

@@ -484,6 +484,65 @@ def test_an_agent_saved_in_the_previous_format_still_loads(trained, tmp_path):
     np.testing.assert_allclose(loaded.model.predict(obs, np.zeros(3))[0], agent.model.predict(obs, np.zeros(3))[0], atol=1e-9)
 
 
+def test_the_disturbance_estimate_tracks_a_constant_model_error_on_the_modelled_dimensions(trained):
+    agent, env = trained
+    state = copy.deepcopy(agent.predict_state)  # the agent's own planner states stay untouched
+    obs, _ = env.reset(seed=11)
+    action = np.full(agent.action_dim, 0.2)
+    predicted = agent.model.step(torch.as_tensor(obs[None]), torch.as_tensor(action[None]), with_variance=False)[0].numpy()[0]
+    modelled = np.zeros(agent.state_dim, dtype=bool)
+    modelled[agent.model.output_dims] = True
+    assert modelled.any() and not modelled.all()  # the target is carried over, not modelled
+    offset = np.where(modelled, 0.01 * (-1.0) ** np.arange(agent.state_dim), 0.0)
+    for _ in range(40):  # (1 - 0.3)^40: the first error is forgotten
+        state.last_decisions[0] = (obs, action)
+        agent._update_disturbance(state, predicted + offset + np.where(modelled, 0.0, 1.0), 0)
+    np.testing.assert_allclose(state.disturbances[0], offset, atol=1e-7)
+    state.forget_episode(0)
+    assert 0 not in state.disturbances and 0 not in state.last_decisions  # a new episode starts without an estimate
+
+
+def test_the_disturbance_estimate_removes_the_offset_the_babbled_model_leaves():
+    """Seeded: after the 100 babbling steps alone, planning with the estimate (the default) ends 2 held-out episodes
+    within 0.05 rad of the target; the same model without it (disturbance_rate=0) stops further away (measured: final
+    errors 0.0016 and 0.0029 rad against 0.079 and 0.051)."""
+    torch.set_num_threads(1)
+    agent = GPMPC(gym.make("SMC/ArmDynamics-v0"), seed=0)
+    agent.set_logger(configure(None, []))
+    agent.learn(100)
+    seeds = [1000, 1001]
+    _, with_estimate = run_episodes(lambda obs, start: agent.predict(obs, episode_start=np.array([start]))[0], seeds)
+    agent.disturbance_rate = 0.0
+    _, without = run_episodes(lambda obs, start: agent.predict(obs, episode_start=np.array([start]))[0], seeds)
+    assert max(with_estimate) < 0.05, with_estimate
+    assert min(without) > 5 * max(with_estimate), (without, with_estimate)
+
+
+def test_a_disturbance_rate_outside_zero_to_one_is_refused():
+    with pytest.raises(ValueError, match=r"disturbance_rate=1\.5 is not accepted; accepted values: a number in \[0, 1\]"):
+        GPMPC(gym.make("SMC/ArmDynamics-v0"), disturbance_rate=1.5)
+
+
+def test_an_agent_saved_before_the_disturbance_estimate_loads_with_it_off(trained, tmp_path):
+    """Format 2 agents ran without the estimate: they load with disturbance_rate 0 and their planner states."""
+    import json
+
+    agent, env = trained
+    agent.save(tmp_path / "agent")
+    with np.load(tmp_path / "agent.npz") as archive:
+        arrays = {key: archive[key] for key in archive.files}
+    meta = json.loads(str(arrays.pop("meta")))
+    meta["format"] = "smc_agents.GPMPC/2"
+    del meta["hyperparameters"]["disturbance_rate"]
+    for name in ("learn_state", "predict_state"):
+        for key in ("disturbances", "last_decisions"):
+            del meta[name][key]
+    np.savez(tmp_path / "old.npz", meta=np.array(json.dumps(meta)), **arrays)
+    loaded = GPMPC.load(tmp_path / "old", env=env)
+    assert loaded.disturbance_rate == 0.0 and GPMPC.load(tmp_path / "agent", env=env).disturbance_rate == agent.disturbance_rate
+    assert loaded.num_timesteps == agent.num_timesteps and loaded.rng.bit_generator.state == agent.rng.bit_generator.state
+
+
 # ---- interfaces that do what they say ------------------------------------------------------------------
 def test_the_documented_imports_work_and_import_smc_agents_stays_light():
     import subprocess

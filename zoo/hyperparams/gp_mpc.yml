@@ -14,7 +14,9 @@ SMC/ArmDynamics-v0:
 # the oldest, so the dataset cap is raised from the default 500 to 1,500, to keep it longer
 # (a choice made by hand: no committed script compares caps). smoothness stays at 1.0, the
 # value benchmarks/gp_mpc_learning.py measures these settings with (the default became 3.0
-# for ArmDynamics, where it stops the arm chattering under a payload).
+# for ArmDynamics, where it stops the arm chattering under a payload). disturbance_rate stays at
+# 0 (the estimate off), the value those results were measured with; on ArmDynamics the default
+# 0.3 is measured by benchmarks/gp_mpc_pace.py, and on BallBalance it is not measured yet.
 SMC/BallBalance-v0:
   n_timesteps: 3000
   horizon: 15
@@ -23,6 +25,7 @@ SMC/BallBalance-v0:
   exploration_scale: 0.3
   exploration_steps: 200
   smoothness: 1.0
+  disturbance_rate: 0.0
 
 # The camera tasks (added 2026-12-17), default GPMPC settings. GazeForwardModel plans on its
 # state (head angles, the target in the eye's frame): its features carry no cost. HandEyeReach
