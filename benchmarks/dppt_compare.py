@@ -86,30 +86,33 @@ def trials_to(run: dict, level: float) -> tuple[int, bool]:
     return (int(run["steps"][hits[0]]), True) if len(hits) else (int(run["budget"]), False)
 
 
-def plot(results: dict[str, list[dict]], rng: np.random.Generator) -> None:
+def plot(results: dict[str, list[dict]], rng: np.random.Generator, path: str = PLOT, title: str | None = None,
+         ylabel: str = "throws in the red bin (20 evaluation throws)", marks: tuple[int, ...] = CHECKPOINTS, log_x: bool = True) -> None:
+    """Success against trials, one curve per algorithm: the mean over seeds and its 95% bootstrap band."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     figure, axis = plt.subplots(figsize=(7, 4))
-    colours = {"dppt": "tab:blue", "ppo": "tab:orange", "sac": "tab:green"}
+    colours = dict(zip(results, ["tab:blue", "tab:orange", "tab:green", "tab:red"]))
     for algo, runs in results.items():
         steps = runs[0]["steps"]
         success = np.array([r["success"][: len(steps)] for r in runs])
         bands = np.array([bootstrap_mean(success[:, column], rng) for column in range(success.shape[1])])
         axis.plot(steps, bands[:, 0], color=colours[algo], label=f"{algo} ({len(runs)} seeds)")
         axis.fill_between(steps, bands[:, 1], bands[:, 2], color=colours[algo], alpha=0.15)
-    for trials in CHECKPOINTS:
+    for trials in marks:
         axis.axvline(trials, color="grey", linestyle=":", linewidth=0.8)
-    axis.set_xscale("log")
-    axis.set_xlabel("bandit trials (log scale)")
-    axis.set_ylabel("throws in the red bin (20 evaluation throws)")
+    if log_x:
+        axis.set_xscale("log")
+    axis.set_xlabel("bandit trials" + (" (log scale)" if log_x else ""))
+    axis.set_ylabel(ylabel)
     axis.set_ylim(0, 1)
-    axis.set_title("ThrowBandit: DPPT from pixels against PPO and SAC from the state (95% bootstrap bands)", fontsize=9)
+    axis.set_title(title or "ThrowBandit: DPPT from pixels against PPO and SAC from the state (95% bootstrap bands)", fontsize=9)
     axis.legend(fontsize=8)
     figure.tight_layout()
-    figure.savefig(PLOT, dpi=80)
+    figure.savefig(path, dpi=80)
     plt.close(figure)
 
 

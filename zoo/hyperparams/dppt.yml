@@ -21,3 +21,12 @@ SMC/ThrowBandit-v0:
 SMC/HandEyeReachBandit-v0:
   n_timesteps: 180
   env_kwargs: {reward_mode: qualitative, obs_mode: pixels}
+
+# Paper F's pouring task from pixels, for the comparison with EM guided RL (benchmarks/em_compare.py):
+# the same 2,000 expert pours and 300 trials on the training mugs as em_grl's entry, the search's
+# spread decaying over those 300 trials. Not tuned.
+SMC/PourBandit-v0:
+  n_timesteps: 300
+  env_kwargs: {reward_mode: qualitative, mugs: train}
+  n_trajectories: 2000
+  std_decay_trials: 300
