@@ -27,6 +27,7 @@ random actions scaled by `exploration_scale`, so the model has data to start fro
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import os
 import sys
@@ -41,7 +42,7 @@ import torch
 from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.type_aliases import MaybeCallback
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController
 
 from smc_agents.gp.data_manager import RULES
 from smc_agents.gp.forward_model import GPForwardModel
@@ -82,6 +83,12 @@ LOG_KEYS = {
 }
 
 
+@functools.lru_cache(maxsize=1)
+def _threadpool_controller() -> ThreadpoolController:
+    """The loaded BLAS libraries, found once: finding them took 8% of a decision when every predict call did it."""
+    return ThreadpoolController()
+
+
 @contextlib.contextmanager
 def single_threaded() -> Iterator[None]:
     """Run BLAS and torch on one thread inside, and restore them after.
@@ -92,7 +99,7 @@ def single_threaded() -> Iterator[None]:
     torch_threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        with threadpool_limits(1, user_api="blas"):
+        with _threadpool_controller().limit(limits=1, user_api="blas"):
             yield
     finally:
         torch.set_num_threads(torch_threads)
