@@ -119,8 +119,8 @@ def test_rule_counts_and_state_round_trip():
     np.testing.assert_allclose(copy.gp.predict(query)[0], data.gp.predict(query)[0], atol=1e-9)  # refactored vs updated
 
 
-def arm_transitions(distractor_dims: int, steps: int = 300, seed: int = 0):
-    env = gym.make("SMC/ArmDynamics-v0", distractor_dims=distractor_dims, distractor_type="drift")
+def arm_transitions(distractor_dims: int, steps: int = 300, seed: int = 0, distractor_type: str = "drift"):
+    env = gym.make("SMC/ArmDynamics-v0", distractor_dims=distractor_dims, distractor_type=distractor_type)
     rng = np.random.default_rng(seed)
     states, actions, next_states = [], [], []
     obs, _ = env.reset(seed=seed)
@@ -146,6 +146,21 @@ def test_relevance_determination_drops_distractors_and_keeps_the_arm():
     error = np.abs(predicted[:, :6] - next_states[200:, :6]).mean()
     baseline = np.abs(states[200:, :6] - next_states[200:, :6]).mean()  # "nothing changes"
     assert error < 0.2 * baseline
+
+
+def test_noise_distractors_are_dropped_from_few_points():
+    """12 i.i.d. noise signals, 100 babbling points (GPMPC's first fit): before the predictability test, an ARD fit
+    kept one noise input by chance, the closure made it an output, and its GP pulled in the other eleven."""
+    env, states, actions, next_states = arm_transitions(distractor_dims=12, steps=100, distractor_type="noise")
+    model = GPForwardModel(states.shape[1], 3)
+    changing = np.ones(states.shape[1], dtype=bool)
+    changing[6:9] = False  # the target stays put
+    predictable = model._predictable(states, actions, next_states, changing)
+    assert list(np.flatnonzero(changing & ~predictable)) == list(range(9, 21))  # every noise signal, and no arm dimension
+    with single_threaded():
+        model.fit(states, actions, next_states, env.task_cost, np.random.default_rng(0), n_restarts=1, max_fit_points=200)
+    assert list(model.output_dims) == [0, 1, 2, 3, 4, 5]
+    assert list(model.input_state_dims) == [0, 1, 2, 3, 4, 5]
 
 
 def test_a_refit_keeps_the_dimensions_chosen_before_even_when_the_data_stops_exciting_them():

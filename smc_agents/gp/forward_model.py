@@ -185,7 +185,11 @@ class GPForwardModel:
             kept_action[self.input_action_dims] = True
             changing |= outputs | kept_state
 
-        inputs_state = np.arange(self.state_dim)[changing]
+        # An input the model cannot predict one step ahead (i.i.d. noise) is held constant in a
+        # planned rollout, which is wrong after one step; and a GP fitted on few points finds
+        # spurious structure in it, which the closure below would then turn into outputs.
+        predictable = self._predictable(states, actions, next_states, changing) | outputs | kept_state
+        inputs_state = np.arange(self.state_dim)[changing & predictable]
         inputs_action = np.arange(self.action_dim)
         for _ in range(self.state_dim + 1):  # grow the set of outputs until it is closed
             self.output_dims, self.input_state_dims, self.input_action_dims = np.flatnonzero(outputs), inputs_state, inputs_action
@@ -220,6 +224,31 @@ class GPForwardModel:
             self.data.counts = counts
         self._transitions = {int(i): (s, a, n) for i, s, a, n in zip(ids, states, actions, next_states)}
         self._drop_forgotten(self.data.forget())
+
+    @staticmethod
+    def _predictable(states: np.ndarray, actions: np.ndarray, next_states: np.ndarray, dims: np.ndarray,
+                     min_r2: float = 0.1) -> np.ndarray:
+        """Mask of the state dims whose next value a linear map of (state[dims], action) predicts.
+
+        Predicts means a leave-one-out R^2 of at least `min_r2`: better than the dim's mean.
+        The leave-one-out residuals of least squares are r_i / (1 - h_ii) (h the hat matrix),
+        so the test is one QR decomposition. Physical states pass easily (the next value is
+        close to the current one); independent noise scores about -p/n. Too few points to
+        tell (n <= 2 p) or a dimension that hardly varies count as predictable.
+        """
+        result = np.ones(states.shape[1], dtype=bool)
+        design = np.concatenate((states[:, dims], actions, np.ones((len(states), 1))), axis=1)
+        if len(states) <= 2 * design.shape[1]:
+            return result
+        q, _ = np.linalg.qr(design)
+        targets = next_states[:, dims]
+        residuals = targets - q @ (q.T @ targets)
+        leverage = np.minimum(np.sum(q**2, axis=1), 1.0 - 1e-9)
+        loo = residuals / (1.0 - leverage)[:, None]
+        spread = np.sum((targets - targets.mean(axis=0)) ** 2, axis=0)
+        r2 = 1.0 - np.sum(loo**2, axis=0) / np.maximum(spread, 1e-300)
+        result[np.flatnonzero(dims)] = (r2 >= min_r2) | (spread <= 1e-12 * len(states))
+        return result
 
     def _linearly_relevant(self, inputs: np.ndarray, targets: np.ndarray, min_share: float = 0.02) -> np.ndarray:
         """Inputs the linear mean needs: leaving one out raises some output's residual variance by min_share."""
