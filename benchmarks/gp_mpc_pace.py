@@ -12,7 +12,20 @@ benchmarks/results/gp_mpc_pace.json). Each seed is a separate, single-threaded p
   developing (development used 5000-5009). Also a `disturbance_rate=0` run, the ablation.
 - `distractors`: the same with `distractor_dims=12` (noise signals): 21 state and 3 action
   dimensions, 24 model inputs before relevance determination, which should drop the 12.
-Reported per checkpoint: the success rate (mean over seeds, 95% bootstrap interval, per seed),
+- `adaptation`: the agent trained for 300 steps meets a 0.5 kg payload at the hand, or the weak
+  motor (`motor_gain=0.5`), from step 50 of an episode, and keeps it in the next two episodes
+  (episode seeds 8000 + seed, fresh). Four variants from the same saved agent on the same
+  episodes: *online* (GP-MPC as it is: it learns while it acts), *no adapt rule* (the same,
+  the adapt rule switched off), *frozen* (`predict`, no learning; the disturbance estimate
+  still runs, it is part of the controller) and *frozen, no estimate*. Goal (issue 16):
+  success again within one episode of the change (at the end of the next episode), on every seed.
+- `ratio`: steps to 80% success of GP-MPC and of SAC + HER, the best baseline of the headline
+  (benchmarks/fair_headline.py: on its 500-step grid SAC+HER needed 7,400 steps, tuned SAC, TD3
+  and PPO at least 17,900, 20,000 and 48,200), through the zoo's `compare` runs on one 100-step
+  grid (10 episodes a checkpoint, every run stopping at its first checkpoint at 80%), seeds
+  200-204 (evaluation seeds 10200-10204). Run numbers in benchmarks/results/gp_mpc_pace_ratio/
+  (committed: a fresh checkout restores them instead of rerunning). Goal (issue 16): 20x.
+Reported per checkpoint (reach, distractors): the success rate (mean over seeds, 95% bootstrap interval, per seed),
 the median final error, the model's points and inputs, the median decision time of the
 evaluation decisions, and the training's compute time. Goals (issue 16): at least 80% success
 after at most 300 steps on every seed (240 as the stretch), median decision under 25 ms.
@@ -27,6 +40,7 @@ import json
 import multiprocessing
 import os
 import sys
+import tempfile
 import time
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -34,6 +48,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
+from stable_baselines3.common.callbacks import BaseCallback  # noqa: E402
 from stable_baselines3.common.logger import configure  # noqa: E402
 
 import smc_envs  # noqa: E402, F401
@@ -42,7 +57,7 @@ from smc_agents import GPMPC  # noqa: E402
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_envs import REPORT, write_section  # noqa: E402
-from fair_headline import bootstrap_mean  # noqa: E402
+from fair_headline import bootstrap_mean, bootstrap_ratio, run_compare, steps_to_threshold  # noqa: E402
 
 START, END = "<!-- bench-gp-mpc-pace:start -->", "<!-- bench-gp-mpc-pace:end -->"
 RESULTS = os.path.join(ROOT, "benchmarks", "results", "gp_mpc_pace.json")
@@ -50,10 +65,24 @@ ARM = "SMC/ArmDynamics-v0"
 EVAL_SEEDS = range(9000, 9010)
 CHECKPOINTS = (100, 200, 240, 300, 500)
 GOAL_STEPS, STRETCH_STEPS, GOAL_RATE, LATENCY_GOAL_MS = 300, 240, 0.8, 25.0
-# part -> (env kwargs, GPMPC arguments) per variant
+# the adaptation part: a perturbation from CHANGE_STEP of the first of ADAPT_EPISODES episodes, then from their start
+PERTURBATIONS = {"payload 0.5 kg": {"payload_mass": 0.5}, "weak motor (gain 0.5)": {"motor_gain": 0.5}}
+ADAPT_STEPS, CHANGE_STEP, ADAPT_EPISODES, ADAPT_SEED = 300, 50, 3, 8000
+# variant -> (GPMPC arguments, learns while it acts)
+ADAPT_VARIANTS = {"online": ({}, True), "no adapt rule": ({"adapt_threshold": float("inf")}, True),
+                  "frozen": ({}, False), "frozen, no estimate": ({"disturbance_rate": 0.0}, False)}
+ADAPT_PLOT = os.path.join(ROOT, "docs", "images", "bench_gp_mpc_adaptation.png")
+# the ratio part: algo -> budget (steps), through the zoo's compare on one grid
+RATIO_ALGOS, RATIO_SEEDS, RATIO_GRID = {"gp_mpc": 1000, "her": 20000}, list(range(200, 205)), 100
+RATIO_RESULTS = os.path.join(ROOT, "benchmarks", "results", "gp_mpc_pace_ratio")
+RATIO_LOGS = os.path.join("logs", "gp_mpc_pace_ratio")
+RATIO_GOAL = 20.0
+# part -> (env kwargs, GPMPC arguments) per variant; the adaptation part's variants are its perturbations
 PARTS = {
     "reach": {"default": ({}, {}), "no disturbance estimate": ({}, {"disturbance_rate": 0.0})},
     "distractors": {"default, 12 distractors": ({"distractor_dims": 12}, {})},
+    "adaptation": {name: ({}, {}) for name in PERTURBATIONS},
+    "ratio": {},
 }
 
 
@@ -76,10 +105,87 @@ def evaluate(agent: GPMPC, env_kwargs: dict) -> dict:
     return {"successes": successes, "errors": errors, "decision_ms": 1e3 * float(np.median(decisions))}
 
 
+class ChangeFromStep(gym.Wrapper):
+    """The perturbation from CHANGE_STEP of the first episode, then from the start of every later one."""
+
+    def __init__(self, env: gym.Env, perturbation: dict) -> None:
+        super().__init__(env)
+        self.perturbation, self.resets = perturbation, 0
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        start = CHANGE_STEP if self.resets == 0 else 0
+        self.resets += 1
+        return self.env.reset(seed=seed, options={name: {"value": value, "start_step": start} for name, value in self.perturbation.items()})
+
+
+class Trace(BaseCallback):
+    """Per training step: the task error and the adapt rule's firings so far; stops after ADAPT_EPISODES episodes."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.errors, self.adapts, self.successes, self.ends = [], [], [], []
+
+    def _on_step(self) -> bool:
+        info = self.locals["infos"][0]
+        self.errors.append(float(info["task_error"]))
+        self.adapts.append(int(self.model.total_rules["adapt"]))
+        if self.locals["dones"][0]:
+            self.successes.append(bool(info["is_success"]))
+            self.ends.append(len(self.errors))
+        return len(self.successes) < ADAPT_EPISODES
+
+
+def adapt_variant(path: str, perturbation: dict, seed: int, variant: str) -> dict:
+    """ADAPT_EPISODES episodes across the change from the saved agent: per step errors and adapt firings."""
+    overrides, learns = ADAPT_VARIANTS[variant]
+    env = ChangeFromStep(gym.make(ARM), perturbation)
+    agent = GPMPC.load(path, env=env, **overrides)
+    agent.set_logger(configure(None, []))
+    with contextlib.closing(agent.env):
+        if learns:
+            trace, before = Trace(), agent.total_rules["adapt"]
+            agent.env.seed(ADAPT_SEED + seed)
+            agent.learn(10**6, callback=trace, reset_num_timesteps=False)
+            errors, successes, ends = trace.errors, trace.successes, trace.ends
+            adapts = np.diff([before] + trace.adapts)
+        else:
+            errors, successes, ends = [], [], []
+            obs, _ = env.reset(seed=ADAPT_SEED + seed)
+            for _ in range(ADAPT_EPISODES):
+                start, done = True, False
+                while not done:
+                    action, _ = agent.predict(obs, episode_start=np.array([start]), deterministic=True)
+                    start = False
+                    obs, _, terminated, truncated, info = env.step(action)
+                    errors.append(float(info["task_error"]))
+                    done = terminated or truncated
+                successes.append(bool(info["is_success"]))
+                ends.append(len(errors))
+                obs, _ = env.reset()
+            adapts = [0] * len(errors)
+    print(f"adaptation / {next(n for n, p in PERTURBATIONS.items() if p == perturbation)} / seed {seed} / {variant}: "
+          f"successes {successes}, adapt rule {sum(adapts)}", flush=True)
+    return {"errors": errors, "adapt_firings": [int(a) for a in adapts], "successes": successes, "episode_ends": ends}
+
+
+def adapt_seed(variant: str, seed: int) -> dict:
+    """Train ADAPT_STEPS steps (as the reach part's default), then every adaptation variant from that agent."""
+    agent = GPMPC(gym.make(ARM), seed=seed)
+    agent.set_logger(configure(None, []))
+    agent.learn(ADAPT_STEPS)
+    with tempfile.TemporaryDirectory() as folder:
+        path = os.path.join(folder, "agent")
+        agent.save(path)
+        runs = {name: adapt_variant(path, PERTURBATIONS[variant], seed, name) for name in ADAPT_VARIANTS}
+    return {"part": "adaptation", "variant": variant, "seed": seed, "variants": runs}
+
+
 def run_seed(arguments: tuple) -> dict:
-    """One variant on one seed: train to each checkpoint, evaluate there."""
+    """One variant on one seed: train to each checkpoint, evaluate there (the adaptation part: `adapt_seed`)."""
     part, variant, seed = arguments
     torch.set_num_threads(1)
+    if part == "adaptation":
+        return adapt_seed(variant, seed)
     env_kwargs, agent_kwargs = PARTS[part][variant]
     agent = GPMPC(gym.make(ARM, **env_kwargs), seed=seed, **agent_kwargs)
     agent.set_logger(configure(None, []))
@@ -98,7 +204,7 @@ def run_seed(arguments: tuple) -> dict:
     return {"part": part, "variant": variant, "seed": seed, "checkpoints": checkpoints}
 
 
-def section(results: list[dict], seeds: list[int]) -> str:
+def section(results: list[dict], seeds: list[int], ratio: dict[str, list[dict]] | None = None) -> str:
     rng = np.random.default_rng(0)
     lines = []
     goal_met = stretch_met = False
@@ -106,7 +212,7 @@ def section(results: list[dict], seeds: list[int]) -> str:
     for part, variants in PARTS.items():
         for variant in variants:
             runs = sorted((r for r in results if r["part"] == part and r["variant"] == variant), key=lambda r: r["seed"])
-            if not runs:
+            if not runs or part == "adaptation":
                 continue
             lines += [f"### {variant} (seeds {', '.join(str(r['seed']) for r in runs)})", "",
                       "| training steps | interaction (s) | success: mean [95% interval] | per seed | median final error (rad) | "
@@ -145,8 +251,112 @@ def section(results: list[dict], seeds: list[int]) -> str:
         "disturbance estimate off and changes nothing else.",
         "",
         *lines,
+        *adaptation_lines(results),
+        *(ratio_lines(ratio) if ratio else []),
         END,
     ])
+
+
+def adaptation_lines(results: list[dict]) -> list[str]:
+    """Per perturbation: successes per episode and variant, the adapt rule's firings, the goal's verdict."""
+    lines = []
+    for perturbation in PERTURBATIONS:
+        runs = sorted((r for r in results if r["part"] == "adaptation" and r["variant"] == perturbation), key=lambda r: r["seed"])
+        if not runs:
+            continue
+        lines += [f"### Adaptation within one episode: {perturbation} (seeds {', '.join(str(r['seed']) for r in runs)})", "",
+                  f"The agent after {ADAPT_STEPS} training steps (the default above) meets the change at step {CHANGE_STEP} of "
+                  f"episode 1 (of 100 steps); episodes 2 and {ADAPT_EPISODES} have it from their start (episode seeds "
+                  f"{ADAPT_SEED} + seed). *online* learns while it acts (GP-MPC as it is), *no adapt rule* is the same with "
+                  "the adapt rule off (`adapt_threshold=inf`: surprising points are only added), *frozen* does not learn (its "
+                  "disturbance estimate still runs), *frozen, no estimate* neither. Cells: success at the end of episodes "
+                  "1, 2, 3 (1/0) and, in brackets, the adapt rule's firings in each.", "",
+                  f"| seed | {' | '.join(ADAPT_VARIANTS)} |", "|---:|" + ":---|" * len(ADAPT_VARIANTS)]
+        for run in runs:
+            cells = []
+            for variant, (_, learns) in ADAPT_VARIANTS.items():
+                result = run["variants"][variant]
+                firings = [sum(result["adapt_firings"][a:b]) for a, b in zip([0] + result["episode_ends"][:-1], result["episode_ends"])]
+                cells.append(" ".join(f"{int(s)}({f})" if learns else f"{int(s)}" for s, f in zip(result["successes"], firings)))
+            lines.append(f"| {run['seed']} | {' | '.join(cells)} |")
+        lines.append("")
+        summary = []
+        for variant in ADAPT_VARIANTS:
+            per_episode = np.array([run["variants"][variant]["successes"] for run in runs], dtype=float)
+            after_change = [np.mean(run["variants"][variant]["errors"][CHANGE_STEP:100]) for run in runs]
+            summary.append(f"*{variant}* {', '.join(f'{int(per_episode[:, e].sum())}/{len(runs)}' for e in range(ADAPT_EPISODES))} "
+                           f"(mean error after the change in episode 1: {np.mean(after_change):.3f} rad)")
+        recovered = all(run["variants"]["online"]["successes"][1] for run in runs)
+        lines += [f"Successes in episodes 1, 2, 3 over the seeds: {'; '.join(summary)}. Goal: success again at the end of "
+                  f"the episode after the change on every seed (online): {'met' if recovered else '**missed**'}.", ""]
+    if lines:
+        lines += [f"![GP-MPC adaptation](images/{os.path.basename(ADAPT_PLOT)})", ""]
+    return lines
+
+
+def ratio_runs(jobs: int) -> dict[str, list[dict]]:
+    """The ratio part's compare runs (finished ones restored from RATIO_RESULTS, the rest run)."""
+    return {algo: run_compare(RATIO_LOGS, algo, ARM, RATIO_SEEDS, budget, RATIO_GRID, {}, {}, jobs, GOAL_RATE, RATIO_RESULTS)
+            for algo, budget in RATIO_ALGOS.items()}
+
+
+def ratio_lines(runs: dict[str, list[dict]]) -> list[str]:
+    """Steps to 80% per algorithm and seed, and the ratio of the means with its bootstrap interval."""
+    rng = np.random.default_rng(0)
+    lines = [f"### Steps to {100 * GOAL_RATE:.0f}% success against the best baseline (seeds {RATIO_SEEDS[0]}-{RATIO_SEEDS[-1]})", "",
+             f"Through the zoo's `compare` runs (`smc-zoo compare --algos gp_mpc her --envs {ARM} --eval-freq {RATIO_GRID} "
+             f"--eval-episodes 10 --stop-at-success {GOAL_RATE}`, budgets as below; settings: zoo/hyperparams/gp_mpc.yml and "
+             "her.yml), evaluation seeds 10200-10204. SAC + HER is the best baseline of the headline section below (on its "
+             "500-step grid: 7,400 steps to 80%, 5 of 5 seeds; tuned SAC, TD3 and PPO at least 17,900, 20,000 and 48,200): "
+             "they are not rerun here. A seed that never reaches 80% counts at its budget.", "",
+             "| algorithm | budget | steps to 80% per seed | reached | mean steps [95% interval] | wall time per run (min) |",
+             "|---|---:|---|---:|---|---:|"]
+    steps = {}
+    for algo, budget in RATIO_ALGOS.items():
+        hits = [steps_to_threshold(run) for run in runs[algo]]
+        steps[algo] = np.array([budget if h is None else h for h in hits], dtype=float)
+        mean, low, high = bootstrap_mean(steps[algo], rng)
+        lines.append(f"| {algo} | {budget:,} | {', '.join('>' + f'{budget:,}' if h is None else f'{h:,}' for h in hits)} | "
+                     f"{sum(h is not None for h in hits)}/{len(hits)} | {mean:,.0f} [{low:,.0f}, {high:,.0f}] | "
+                     f"{np.mean([(r['wall_s'] or 0.0) / 60 for r in runs[algo]]):.1f} |")
+    ratio, low, high = bootstrap_ratio(steps["her"], steps["gp_mpc"], rng)
+    lines += ["", f"**GP-MPC needs {ratio:.0f}x fewer environment steps than SAC + HER to reach 80% success** (95% interval "
+              f"[{low:.0f}, {high:.0f}]; {steps['her'].mean():,.0f} against {steps['gp_mpc'].mean():,.0f} steps, mean over "
+              f"{len(RATIO_SEEDS)} seeds, checkpoints every {RATIO_GRID} steps). Goal (issue 16): at least {RATIO_GOAL:.0f}x: "
+              f"{'met' if ratio >= RATIO_GOAL else '**missed**'}.", ""]
+    return lines
+
+
+def plot_adaptation(results: list[dict], path: str) -> None:
+    """Median task error over the seeds against the step, across the change, one panel per perturbation."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, axes = plt.subplots(1, len(PERTURBATIONS), figsize=(11, 3.8), sharey=True)
+    for axis, perturbation in zip(np.atleast_1d(axes), PERTURBATIONS):
+        runs = [r for r in results if r["part"] == "adaptation" and r["variant"] == perturbation]
+        if not runs:
+            continue
+        length = min(len(r["variants"][v]["errors"]) for r in runs for v in ADAPT_VARIANTS)  # an unstable episode ends early
+        for variant in ADAPT_VARIANTS:
+            errors = np.array([r["variants"][variant]["errors"][:length] for r in runs])
+            axis.plot(np.arange(errors.shape[1]), np.median(errors, axis=0), label=variant, linewidth=1.2)
+        firings = np.array([r["variants"]["online"]["adapt_firings"][:length] for r in runs]).sum(axis=0)
+        steps = np.flatnonzero(firings)
+        axis.plot(steps, np.full(len(steps), 1.5), "|", color="black", markersize=6, label="adapt rule fires (online, any seed)")
+        axis.axvline(CHANGE_STEP, color="red", linestyle=":", linewidth=1.0)
+        for start in range(100, 100 * ADAPT_EPISODES, 100):
+            axis.axvline(start, color="grey", linestyle="--", linewidth=0.8)
+        axis.axhline(0.05, color="black", linestyle=":", linewidth=0.8)
+        axis.set(yscale="log", xlabel="step (episodes of 100; red: the change)", title=f"{perturbation}, {len(runs)} seeds")
+    np.atleast_1d(axes)[0].set_ylabel("median task error (rad)")
+    np.atleast_1d(axes)[0].legend(fontsize=7, loc="lower left")
+    figure.tight_layout()
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    figure.savefig(path, dpi=100)
+    plt.close(figure)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -175,9 +385,14 @@ def main(argv: list[str] | None = None) -> int:
         os.makedirs(os.path.dirname(RESULTS), exist_ok=True)
         with open(RESULTS, "w") as handle:
             json.dump({"runs": results, "seeds": seeds}, handle, indent=1)
-    text = section(results, seeds)
+    # the ratio part: run (what is missing) when asked; otherwise restored from its committed run numbers, if any
+    asked = "ratio" in args.parts and not args.from_results
+    ratio = ratio_runs(args.jobs) if asked or os.path.isdir(RATIO_RESULTS) else None
+    text = section(results, seeds, ratio)
     print(text)
     if not args.no_write:
+        if any(r["part"] == "adaptation" for r in results):
+            plot_adaptation(results, ADAPT_PLOT)
         write_section(text, START, END)
         print(f"wrote {REPORT}")
     return 0

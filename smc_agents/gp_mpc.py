@@ -18,7 +18,9 @@ The loop, per environment step:
    model, clears its region while a lone outlier cannot wipe a well-learnt one);
 3. at episode ends, every `refit_every` steps, refit hyperparameters and relevance (a
    refit may add model inputs and outputs, never drop ones chosen before: well-controlled
-   data stops exciting the dimensions recovery depends on).
+   data stops exciting the dimensions recovery depends on). A state input must also be
+   predictable one step ahead (a linear map of state and action beats its mean out of
+   sample): i.i.d. noise signals are never inputs, however a fit on few points scores them.
 
 The first `exploration_episodes` episodes (and at least `exploration_steps` steps) babble:
 random actions scaled by `exploration_scale`, so the model has data to start from.

@@ -122,15 +122,22 @@ def optimise_actions(
     previous = None if previous_action is None else np.asarray(previous_action, dtype=np.float64)
     options = (variance_bound, trust_penalty, variance_steps, previous, smoothness, disturbance)
 
+    evaluated: dict[bytes, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}  # x -> (loss, cost, ratios), to skip a re-evaluation
+
     def loss_and_grad(flat: np.ndarray) -> tuple[float, np.ndarray]:
-        loss, gradient, _, _ = rollout_with_gradient(model, cost_fn, state, flat.reshape(shape), *options)
+        loss, gradient, cost, ratios = rollout_with_gradient(model, cost_fn, state, flat.reshape(shape), *options)
+        evaluated[flat.tobytes()] = (loss, cost, ratios)
         return float(loss.sum()), gradient.ravel()
 
     start = np.clip(np.asarray(initial, dtype=np.float64), -1.0, 1.0).ravel()
     result = scipy.optimize.minimize(loss_and_grad, start, jac=True, method="L-BFGS-B", bounds=[(-1.0, 1.0)] * start.size,
                                      options={"maxfun": max(int(iterations), 1), "maxiter": max(int(iterations), 1)})
-    actions = np.clip(result.x, -1.0, 1.0).reshape(shape)
-    loss, _, cost, ratios = rollout_with_gradient(model, cost_fn, state, actions, *options)
+    flat = np.clip(result.x, -1.0, 1.0)
+    actions = flat.reshape(shape)
+    if flat.tobytes() in evaluated:  # L-BFGS-B returns a point it evaluated (clipping changes nothing in the bounds)
+        loss, cost, ratios = evaluated[flat.tobytes()]
+    else:
+        loss, _, cost, ratios = rollout_with_gradient(model, cost_fn, state, actions, *options)
     best = int(np.argmin(loss))
     return LocalPlan(actions[best].copy(), float(cost[best]), ratios[best])
 
