@@ -57,11 +57,14 @@ PLOT = os.path.join(ROOT, "docs", "images", "bench_dppt_compare.png")
 def run(log_folder: str, jobs: int) -> dict[str, list[dict]]:
     """Every run of the comparison (made, resumed or restored), loaded: algo -> per-seed checkpoints."""
     from zoo import compare
+    from zoo.train import read_run
 
     runs = [spec for algo in reversed(ALGOS) if algo != "dppt" for spec in compare.plan([algo], [ENV], SEEDS, BUDGETS[algo], EVAL_FREQ, EVAL_EPISODES)]
     for seed in SEEDS:  # DPPT starts from the pretraining the DPPT benchmark keeps for the same seed, where it is there
         pretrained = os.path.relpath(pretrained_path(ENV, "dppt", seed), ROOT)  # relative: main() works in ROOT
-        hyperparams = {"pretrained": pretrained} if os.path.isfile(pretrained) else {}
+        stored = read_run(os.path.join(RESULTS, "dppt", f"{ENV.replace('/', '-')}_seed{seed}")) or {}
+        used = os.path.isfile(pretrained) or (stored.get("run") or {}).get("hyperparams", {}).get("pretrained") == pretrained
+        hyperparams = {"pretrained": pretrained} if used else {}  # a committed run keeps its settings in a fresh checkout
         runs += compare.plan(["dppt"], [ENV], [seed], BUDGETS["dppt"], EVAL_FREQ, EVAL_EPISODES, hyperparams)
     copy_results(RESULTS, log_folder, runs, only_missing=True)
     compare.run_all(runs, log_folder, "local", jobs, None, True, False, 1)
