@@ -283,14 +283,17 @@ class DeepPredictivePolicy(BaseAlgorithm):
                                                batch_trials=self.batch_trials, entropy_coef=self.entropy_coef,
                                                seed=self._base_seed, target_kl=self.target_kl)
 
+    def _task(self) -> Any:
+        """The SMC task behind the training env (a bandit env's `task`, else the env itself)."""
+        env = self.env.envs[0] if hasattr(self.env, "envs") else self.env
+        return getattr(env.unwrapped, "task", env.unwrapped)
+
     def _state_index(self) -> np.ndarray:
         """perception="state": the state observation's entries the policy sees (`state_parts` of `observation_structure`)."""
         size = int(self.observation_space.shape[0])
         if self.state_parts is None:
             return np.arange(size)
-        env = self.env.envs[0] if hasattr(self.env, "envs") else self.env
-        task = getattr(env.unwrapped, "task", env.unwrapped)
-        slices = task.observation_slices
+        slices = self._task().observation_slices
         unknown = [part for part in self.state_parts if part not in slices]
         if unknown:
             raise ValueError(f"state_parts {unknown} are not parts of the observation; accepted values: {tuple(slices)}")

@@ -391,10 +391,6 @@ class EMGuidedRL(DeepPredictivePolicy):
         """Whether the auxiliary vision losses are on (then the perception is also pretrained on the labeled images)."""
         return self.det_weight > 0 or self.loc_weight > 0
 
-    def _task(self) -> Any:
-        env = self.env.envs[0] if hasattr(self.env, "envs") else self.env
-        return getattr(env.unwrapped, "task", env.unwrapped)
-
     def _object_state_index(self) -> np.ndarray:
         """The entries of `info["task_state"]` that make z (`state_parts` of the task's observation_structure)."""
         task = self._task()
