@@ -270,7 +270,7 @@ trajectory, _ = agent.predict(env.reset(seed=1)[0], deterministic=True)  # the i
 """
 # key -> (module, class, benchmark markers, usage code, what log_interval counts)
 AGENTS = {
-    "gp_mpc": ("smc_agents.gp_mpc", "GPMPC", ("bench-headline", "bench-gp-mpc-learning", "bench-gp-mpc-ball", "bench-gp-mpc-rrt", "bench-gp"),
+    "gp_mpc": ("smc_agents.gp_mpc", "GPMPC", ("bench-headline", "bench-gp-mpc-pace", "bench-gp-mpc-learning", "bench-gp-mpc-ball", "bench-gp-mpc-rrt", "bench-gp"),
                GP_USAGE.format(name="GPMPC"), "episodes"),
     "gp_q": ("smc_agents.gp_q", "GPQ", ("bench-gp-q-learning",), GP_USAGE.format(name="GPQ"), "episodes"),
     "dppt": ("smc_agents.dppt", "DeepPredictivePolicy", ("bench-dppt", "bench-experts"), DPPT_USAGE, "trials"),
