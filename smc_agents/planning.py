@@ -60,9 +60,9 @@ def rollout_with_gradient(
             step["next"] = step["next"] + disturbance
         steps.append(step)
         states.append(step["next"])
-    current = torch.tensor(np.stack(states[:-1]), requires_grad=True)
-    taken = torch.tensor(actions.transpose(1, 0, 2).copy(), requires_grad=True)
-    following = torch.tensor(np.stack(states[1:]), requires_grad=True)
+    current = torch.from_numpy(np.stack(states[:-1])).requires_grad_()
+    taken = torch.from_numpy(np.ascontiguousarray(actions.transpose(1, 0, 2), dtype=np.float64)).requires_grad_()
+    following = torch.from_numpy(np.stack(states[1:])).requires_grad_()
     costs = cost_fn(current, taken, following)  # (H, B)
     grads = torch.autograd.grad(costs.sum(), (current, taken, following), allow_unused=True)
     d_current, d_taken, d_following = (np.zeros(x.shape) if g is None else g.numpy() for g, x in zip(grads, (current, taken, following)))

@@ -113,6 +113,7 @@ class GPForwardModel:
         self.linear_weights = np.zeros((self.state_dim + self.action_dim + 1, self.state_dim))
         self.data: IncrementalGPDataset | None = None
         self._transitions: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._layout: tuple[np.ndarray, ...] | None = None  # see _jacobian_layout
 
     def configure(self, relevance_threshold: float | None = None, **manager_settings: Any) -> None:
         """Change settings after construction: the relevance threshold (used at the next fit) and
@@ -347,13 +348,13 @@ class GPForwardModel:
         next_states = states.copy()
         next_states[:, outputs] += self._linear(inputs) + mean
         d_delta = dmean + self.linear_weights[:-1].T[None]  # (B, O, X)
-        d_state = np.zeros((batch, self.state_dim, self.state_dim))
-        diagonal = np.arange(self.state_dim)
-        d_state[:, diagonal, diagonal] = 1.0
-        d_state[:, outputs[:, None], self.input_state_dims[None, :]] += d_delta[:, :, :n_state]
-        d_action = np.zeros((batch, self.state_dim, self.action_dim))
-        d_action[:, outputs[:, None], self.input_action_dims[None, :]] = d_delta[:, :, n_state:]
-        result = {"next": next_states, "d_next_d_state": d_state, "d_next_d_action": d_action}
+        identity, state_pairs, action_pairs = self._jacobian_layout()
+        d_state = np.tile(identity, (batch, 1))
+        d_state[:, state_pairs] += d_delta[:, :, :n_state].reshape(batch, -1)
+        d_action = np.zeros((batch, self.state_dim * self.action_dim))
+        d_action[:, action_pairs] = d_delta[:, :, n_state:].reshape(batch, -1)
+        result = {"next": next_states, "d_next_d_state": d_state.reshape(batch, self.state_dim, self.state_dim),
+                  "d_next_d_action": d_action.reshape(batch, self.state_dim, self.action_dim)}
         if with_variance:
             scale = 1.0 / (gp.signal_var * len(outputs))
             d_ratio = np.einsum("box,o->bx", dvar, scale)
@@ -365,6 +366,17 @@ class GPForwardModel:
         else:
             result["ratio"] = np.full(batch, np.nan)
         return result
+
+    def _jacobian_layout(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The flat identity (S*S,) and the flat positions of the (output, input) pairs in the (S, S) and (S, A)
+        Jacobians: fixed between fits, so built once for the current dims (the planner asks for them every step)."""
+        dims = (self.output_dims, self.input_state_dims, self.input_action_dims)
+        if self._layout is None or any(held is not current for held, current in zip(self._layout[:3], dims)):
+            outputs, state_inputs, action_inputs = dims
+            state_pairs = (outputs[:, None] * self.state_dim + state_inputs[None, :]).ravel()
+            action_pairs = (outputs[:, None] * self.action_dim + action_inputs[None, :]).ravel()
+            self._layout = (*dims, np.eye(self.state_dim).ravel(), state_pairs, action_pairs)
+        return self._layout[3], self._layout[4], self._layout[5]
 
     def predict_distribution(self, states: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The predictive distribution of the next state: mean (B, S), per-dimension variance (B, S), and
