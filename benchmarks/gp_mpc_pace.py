@@ -7,7 +7,7 @@ In one run, on one machine, written into docs/benchmarks.md (section bench-gp-mp
 benchmarks/results/gp_mpc_pace.json). Each seed is a separate, single-threaded process.
 - `reach`: SMC/ArmDynamics-v0 with its default random targets and GPMPC's default settings
   (the first 100 steps babble; the disturbance estimate on, `disturbance_rate=0.3`). After 100,
-  200, 240, 300 and 500 training steps (5 to 25 s of interaction at 20 Hz), 10 evaluation
+  200, 240, 300, 500 and 1,000 training steps (5 to 50 s of interaction at 20 Hz), 10 evaluation
   episodes with `predict` (no learning) on seeds 9000-9009, never used in training or while
   developing (development used 5000-5009). Also a `disturbance_rate=0` run, the ablation.
 - `distractors`: the same with `distractor_dims=12` (noise signals): 21 state and 3 action
@@ -63,7 +63,7 @@ START, END = "<!-- bench-gp-mpc-pace:start -->", "<!-- bench-gp-mpc-pace:end -->
 RESULTS = os.path.join(ROOT, "benchmarks", "results", "gp_mpc_pace.json")
 ARM = "SMC/ArmDynamics-v0"
 EVAL_SEEDS = range(9000, 9010)
-CHECKPOINTS = (100, 200, 240, 300, 500)
+CHECKPOINTS = (100, 200, 240, 300, 500, 1000)  # runs made before 2026-12-20 stop at 500
 GOAL_STEPS, STRETCH_STEPS, GOAL_RATE, LATENCY_GOAL_MS = 300, 240, 0.8, 25.0
 # the adaptation part: a perturbation from CHANGE_STEP of the first of ADAPT_EPISODES episodes, then from their start
 PERTURBATIONS = {"payload 0.5 kg": {"payload_mass": 0.5}, "weak motor (gain 0.5)": {"motor_gain": 0.5}}
@@ -218,8 +218,10 @@ def section(results: list[dict], seeds: list[int], ratio: dict[str, list[dict]] 
                       "| training steps | interaction (s) | success: mean [95% interval] | per seed | median final error (rad) | "
                       "model points | model inputs | median decision (ms) | training CPU time (s) |",
                       "|---:|---:|---|---|---:|---:|---:|---:|---:|"]
-            for index, steps in enumerate(CHECKPOINTS):
-                cells = [r["checkpoints"][index] for r in runs]
+            for steps in CHECKPOINTS:
+                cells = [c for r in runs for c in r["checkpoints"] if c["steps"] == steps]
+                if len(cells) < len(runs):  # a checkpoint added after these runs were made
+                    continue
                 rates = np.array([np.mean(c["successes"]) for c in cells])
                 mean, low, high = bootstrap_mean(rates, rng)
                 if variant == "default" and steps == GOAL_STEPS:
@@ -232,7 +234,7 @@ def section(results: list[dict], seeds: list[int], ratio: dict[str, list[dict]] 
                              f"{np.mean([c['points'] for c in cells]):.0f} | {np.mean([c['inputs'] for c in cells]):.0f} | "
                              f"{np.median([c['decision_ms'] for c in cells]):.1f} | {np.mean([c['train_cpu_s'] for c in cells]):.1f} |")
             if part == "distractors":
-                kept = [r["checkpoints"][CHECKPOINTS.index(GOAL_STEPS)]["distractors_kept"] for r in runs]
+                kept = [c["distractors_kept"] for r in runs for c in r["checkpoints"] if c["steps"] == GOAL_STEPS]
                 lines.append(f"\nDistractor inputs the model kept at {GOAL_STEPS} steps, per seed: {', '.join(map(str, kept))} of 12.")
             lines.append("")
     return "\n".join([
