@@ -289,8 +289,17 @@ def adaptation_lines(results: list[dict]) -> list[str]:
             summary.append(f"*{variant}* {', '.join(f'{int(per_episode[:, e].sum())}/{len(runs)}' for e in range(ADAPT_EPISODES))} "
                            f"(mean error after the change in episode 1: {np.mean(after_change):.3f} rad)")
         recovered = all(run["variants"]["online"]["successes"][1] for run in runs)
+        near = []  # failed episodes that ended within the 0.05 rad: the arm was there, but still moving (speed >= 0.1 rad/s)
+        for run in runs:
+            result = run["variants"]["online"]
+            near += [result["errors"][end - 1] for success, end in zip(result["successes"], result["episode_ends"])
+                     if not success and result["errors"][end - 1] < 0.05]
+        failed = sum(not s for run in runs for s in run["variants"]["online"]["successes"])
         lines += [f"Successes in episodes 1, 2, 3 over the seeds: {'; '.join(summary)}. Goal: success again at the end of "
-                  f"the episode after the change on every seed (online): {'met' if recovered else '**missed**'}.", ""]
+                  f"the episode after the change on every seed (online): {'met' if recovered else '**missed**'}. "
+                  f"Of online's {failed} failed episodes, {len(near)} ended within 0.05 rad of the target "
+                  f"({', '.join(f'{e:.3f}' for e in near) or 'none'} rad): there the arm was still moving (success also "
+                  "needs a speed under 0.1 rad/s).", ""]
     if lines:
         lines += [f"![GP-MPC adaptation](images/{os.path.basename(ADAPT_PLOT)})", ""]
     return lines
@@ -321,11 +330,17 @@ def ratio_lines(runs: dict[str, list[dict]]) -> list[str]:
         lines.append(f"| {algo} | {budget:,} | {', '.join('>' + f'{budget:,}' if h is None else f'{h:,}' for h in hits)} | "
                      f"{sum(h is not None for h in hits)}/{len(hits)} | {mean:,.0f} [{low:,.0f}, {high:,.0f}] | "
                      f"{np.mean([(r['wall_s'] or 0.0) / 60 for r in runs[algo]]):.1f} |")
+    first = [float(run["success"][run["steps"] == RATIO_GRID][0]) for run in runs["gp_mpc"] if (run["steps"] == RATIO_GRID).any()]
     ratio, low, high = bootstrap_ratio(steps["her"], steps["gp_mpc"], rng)
     lines += ["", f"**GP-MPC needs {ratio:.0f}x fewer environment steps than SAC + HER to reach 80% success** (95% interval "
               f"[{low:.0f}, {high:.0f}]; {steps['her'].mean():,.0f} against {steps['gp_mpc'].mean():,.0f} steps, mean over "
               f"{len(RATIO_SEEDS)} seeds, checkpoints every {RATIO_GRID} steps). Goal (issue 16): at least {RATIO_GOAL:.0f}x: "
-              f"{'met' if ratio >= RATIO_GOAL else '**missed**'}.", ""]
+              f"{'met' if ratio >= RATIO_GOAL else '**missed**'}.", "",
+              f"GP-MPC's success at the {RATIO_GRID}-step checkpoint, per seed: {', '.join(f'{100 * r:.0f}%' for r in first)}. "
+              "The zoo's evaluation callback runs after a step and before the learning that step triggers (as SB3's "
+              "off-policy algorithms train after their callbacks), and GP-MPC fits its first model when the babbling "
+              f"episode ends, at step {RATIO_GRID}: it is evaluated there without one. The pace table above evaluates "
+              "after the fit.", ""]
     return lines
 
 
