@@ -177,7 +177,7 @@ def adapt_seed(variant: str, seed: int) -> dict:
         path = os.path.join(folder, "agent")
         agent.save(path)
         runs = {name: adapt_variant(path, PERTURBATIONS[variant], seed, name) for name in ADAPT_VARIANTS}
-    return {"part": "adaptation", "variant": variant, "seed": seed, "variants": runs}
+    return {"part": "adaptation", "variant": variant, "seed": seed, "date": datetime.date.today().isoformat(), "variants": runs}
 
 
 def run_seed(arguments: tuple) -> dict:
@@ -201,7 +201,7 @@ def run_seed(arguments: tuple) -> dict:
         checkpoints.append(result)
         print(f"{part} / {variant} / seed {seed}: {steps} steps, success {np.mean(result['successes']):.0%}, "
               f"median decision {result['decision_ms']:.1f} ms, {result['points']} points", flush=True)
-    return {"part": part, "variant": variant, "seed": seed, "checkpoints": checkpoints}
+    return {"part": part, "variant": variant, "seed": seed, "date": datetime.date.today().isoformat(), "checkpoints": checkpoints}
 
 
 def section(results: list[dict], seeds: list[int], ratio: dict[str, list[dict]] | None = None) -> str:
@@ -214,7 +214,7 @@ def section(results: list[dict], seeds: list[int], ratio: dict[str, list[dict]] 
             runs = sorted((r for r in results if r["part"] == part and r["variant"] == variant), key=lambda r: r["seed"])
             if not runs or part == "adaptation":
                 continue
-            lines += [f"### {variant} (seeds {', '.join(str(r['seed']) for r in runs)})", "",
+            lines += [f"### {variant} (seeds {', '.join(str(r['seed']) for r in runs)}; {measured_on(runs)})", "",
                       "| training steps | interaction (s) | success: mean [95% interval] | per seed | median final error (rad) | "
                       "model points | model inputs | median decision (ms) | training CPU time (s) |",
                       "|---:|---:|---|---|---:|---:|---:|---:|---:|"]
@@ -241,7 +241,7 @@ def section(results: list[dict], seeds: list[int], ratio: dict[str, list[dict]] 
         START,
         "## GP-MPC at the thesis's pace: ArmDynamics in a few hundred steps",
         "",
-        f"Measured {datetime.date.today().isoformat()} by `python benchmarks/gp_mpc_pace.py` (each variant and seed a "
+        f"Written {datetime.date.today().isoformat()} by `python benchmarks/gp_mpc_pace.py` (each variant and seed a "
         "single-threaded process, at most 2 at a time, on 2 CPU cores; results in benchmarks/results/gp_mpc_pace.json). SMC/ArmDynamics-v0 with its default random targets, "
         "GPMPC's default settings (100 steps of babbling, then planning; the disturbance estimate `disturbance_rate=0.3`). "
         f"Evaluation after each checkpoint: {len(EVAL_SEEDS)} episodes with `predict`, no learning, seeds 9000-9009 (never used in "
@@ -259,6 +259,12 @@ def section(results: list[dict], seeds: list[int], ratio: dict[str, list[dict]] 
     ])
 
 
+def measured_on(runs: list[dict]) -> str:
+    """When a variant's runs were made (the results file keeps runs a later invocation did not redo)."""
+    dates = sorted({r.get("date", "2026-12-19") for r in runs})  # the first runs, made 2026-12-19, carry no date
+    return f"measured {', '.join(dates)}"
+
+
 def adaptation_lines(results: list[dict]) -> list[str]:
     """Per perturbation: successes per episode and variant, the adapt rule's firings, the goal's verdict."""
     lines = []
@@ -266,7 +272,8 @@ def adaptation_lines(results: list[dict]) -> list[str]:
         runs = sorted((r for r in results if r["part"] == "adaptation" and r["variant"] == perturbation), key=lambda r: r["seed"])
         if not runs:
             continue
-        lines += [f"### Adaptation within one episode: {perturbation} (seeds {', '.join(str(r['seed']) for r in runs)})", "",
+        lines += [f"### Adaptation within one episode: {perturbation} (seeds {', '.join(str(r['seed']) for r in runs)}; "
+                  f"{measured_on(runs)})", "",
                   f"The agent after {ADAPT_STEPS} training steps (the default above) meets the change at step {CHANGE_STEP} of "
                   f"episode 1 (of 100 steps); episodes 2 and {ADAPT_EPISODES} have it from their start (episode seeds "
                   f"{ADAPT_SEED} + seed). *online* learns while it acts (GP-MPC as it is), *no adapt rule* is the same with "
