@@ -58,6 +58,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_envs import REPORT, write_section  # noqa: E402
 from fair_headline import bootstrap_mean, bootstrap_ratio, run_compare, steps_to_threshold  # noqa: E402
+from gp_mpc_learning import run_episode  # noqa: E402
 
 START, END = "<!-- bench-gp-mpc-pace:start -->", "<!-- bench-gp-mpc-pace:end -->"
 RESULTS = os.path.join(ROOT, "benchmarks", "results", "gp_mpc_pace.json")
@@ -148,20 +149,13 @@ def adapt_variant(path: str, perturbation: dict, seed: int, variant: str) -> dic
             agent.learn(10**6, callback=trace, reset_num_timesteps=False)
             errors, successes, ends = trace.errors, trace.successes, trace.ends
             adapts = np.diff([before] + trace.adapts)
-        else:
+        else:  # the same episodes: the first reset seeded, the next ones following the env's generator
             errors, successes, ends = [], [], []
-            obs, _ = env.reset(seed=ADAPT_SEED + seed)
-            for _ in range(ADAPT_EPISODES):
-                start, done = True, False
-                while not done:
-                    action, _ = agent.predict(obs, episode_start=np.array([start]), deterministic=True)
-                    start = False
-                    obs, _, terminated, truncated, info = env.step(action)
-                    errors.append(float(info["task_error"]))
-                    done = terminated or truncated
-                successes.append(bool(info["is_success"]))
+            for episode in range(ADAPT_EPISODES):
+                result = run_episode(agent, env, ADAPT_SEED + seed if episode == 0 else None)
+                errors += [float(error) for error in result["errors"]]
+                successes.append(result["success"])
                 ends.append(len(errors))
-                obs, _ = env.reset()
             adapts = [0] * len(errors)
     print(f"adaptation / {next(n for n, p in PERTURBATIONS.items() if p == perturbation)} / seed {seed} / {variant}: "
           f"successes {successes}, adapt rule {sum(adapts)}", flush=True)
