@@ -290,7 +290,7 @@ def adaptation_lines(results: list[dict]) -> list[str]:
             summary.append(f"*{variant}* {', '.join(f'{int(per_episode[:, e].sum())}/{len(runs)}' for e in range(ADAPT_EPISODES))} "
                            f"(mean error after the change in episode 1: {np.mean(after_change):.3f} rad)")
         recovered = all(run["variants"]["online"]["successes"][1] for run in runs)
-        near = []  # failed episodes that ended within the 0.05 rad: the arm was there, but still moving (speed >= 0.1 rad/s)
+        near = []  # failed episodes that ended within 0.05 rad: the arm was there, but not still for the last 5 steps
         for run in runs:
             result = run["variants"]["online"]
             near += [result["errors"][end - 1] for success, end in zip(result["successes"], result["episode_ends"])
@@ -299,8 +299,8 @@ def adaptation_lines(results: list[dict]) -> list[str]:
         lines += [f"Successes in episodes 1, 2, 3 over the seeds: {'; '.join(summary)}. Goal: success again at the end of "
                   f"the episode after the change on every seed (online): {'met' if recovered else '**missed**'}. "
                   f"Of online's {failed} failed episodes, {len(near)} ended within 0.05 rad of the target "
-                  f"({', '.join(f'{e:.3f}' for e in near) or 'none'} rad): there the arm was still moving (success also "
-                  "needs a speed under 0.1 rad/s).", ""]
+                  f"({', '.join(f'{e:.3f}' for e in near) or 'none'} rad): there the arm was still moving (success needs "
+                  "the error under 0.05 rad and the speed under 0.1 rad/s for the last 5 steps).", ""]
     if lines:
         lines += [f"![GP-MPC adaptation](images/{os.path.basename(ADAPT_PLOT)})", ""]
     return lines
