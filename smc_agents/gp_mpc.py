@@ -130,8 +130,11 @@ class PlanningCost:
     def __init__(self, task_cost: Callable[..., torch.Tensor], low: np.ndarray, high: np.ndarray) -> None:
         self.task_cost = task_cost
         self.low, self.high = torch.from_numpy(low), torch.from_numpy(high)
+        self.identity = bool(np.all(low == -1.0) and np.all(high == 1.0))  # the box is [-1, 1]: nothing to map (a planner calls this often)
 
     def __call__(self, obs: torch.Tensor, action: torch.Tensor, next_obs: torch.Tensor) -> torch.Tensor:
+        if self.identity:
+            return self.task_cost(obs, action, next_obs)
         return self.task_cost(obs, self.low + (action + 1.0) * 0.5 * (self.high - self.low), next_obs)
 
     def __repr__(self) -> str:
@@ -479,11 +482,10 @@ class GPMPC(BaseAlgorithm):
         previous = state.last_decisions.get(env_index)
         if not self.disturbance_rate or previous is None:
             return
-        with torch.no_grad():
-            predicted, _ = self.model.step(*(torch.as_tensor(x[None], dtype=torch.float64) for x in previous), with_variance=False)
+        predicted = self.model.predict_mean(*previous)[0]
         error = np.zeros(self.state_dim)
         outputs = self.model.output_dims
-        error[outputs] = obs[outputs] - predicted.numpy()[0, outputs]
+        error[outputs] = obs[outputs] - predicted[outputs]
         estimate = state.disturbances.get(env_index, np.zeros(self.state_dim))
         estimate[np.setdiff1d(np.arange(self.state_dim), outputs)] = 0.0  # a refit may have changed the modelled dims
         state.disturbances[env_index] = (1.0 - self.disturbance_rate) * estimate + self.disturbance_rate * error

@@ -9,8 +9,9 @@ the state-action space it has data for, and explores at its edge.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Callable, Protocol
+from typing import Callable, Protocol
 
+import numba
 import numpy as np
 import scipy.optimize
 import torch
@@ -22,6 +23,13 @@ class Model(Protocol):
     def step(self, states: torch.Tensor, actions: torch.Tensor, with_variance: bool = True) -> tuple[torch.Tensor, torch.Tensor]: ...
 
 
+class DifferentiableModel(Protocol):
+    """What `optimise_actions` needs of a model: a mean rollout with its Jacobians (see `GPForwardModel`)."""
+
+    def rollout_with_jacobians(self, state: np.ndarray, actions: np.ndarray, variance_steps: int,
+                               disturbance: np.ndarray | None = None) -> dict[str, np.ndarray]: ...
+
+
 @dataclass
 class LocalPlan:
     actions: np.ndarray  # (horizon, action_dim), the best sequence
@@ -29,8 +37,40 @@ class LocalPlan:
     variance_ratios: np.ndarray  # (horizon,) normalised predictive variance along it (nan: not checked)
 
 
+@numba.njit(cache=True)
+def _chain_rule(d_current, d_taken, d_following, d_next_d_state, d_next_d_action):  # pragma: no cover - compiled
+    """The gradient (B, H, A) of a rollout's loss with respect to its actions, backward through the dynamics.
+
+    `d_current`, `d_taken`, `d_following` are the loss's direct gradients (H, B, .) with respect
+    to each transition's state, action and next state; the Jacobians (H, B, S, S) and (H, B, S, A)
+    those of the model's next state. A loop in compiled code: in numpy its many tiny products
+    cost more than the rest of the backward pass.
+    """
+    horizon, batch, state_dim = d_current.shape
+    action_dim = d_taken.shape[2]
+    gradient = np.empty((batch, horizon, action_dim))
+    later = np.zeros(state_dim)  # dL/d s_{k+1} through the terms after transition k
+    d_next = np.empty(state_dim)
+    for b in range(batch):
+        later[:] = 0.0
+        for k in range(horizon - 1, -1, -1):
+            for s in range(state_dim):
+                d_next[s] = d_following[k, b, s] + later[s]
+            for a in range(action_dim):
+                total = d_taken[k, b, a]
+                for s in range(state_dim):
+                    total += d_next[s] * d_next_d_action[k, b, s, a]
+                gradient[b, k, a] = total
+            for t in range(state_dim):
+                total = d_current[k, b, t]
+                for s in range(state_dim):
+                    total += d_next[s] * d_next_d_state[k, b, s, t]
+                later[t] = total
+    return gradient
+
+
 def rollout_with_gradient(
-    model: Any,
+    model: DifferentiableModel,
     cost_fn: CostFn,
     state: np.ndarray,
     actions: np.ndarray,
@@ -41,46 +81,32 @@ def rollout_with_gradient(
     smoothness: float,
     disturbance: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Loss of action sequences (B, H, A) and its exact gradient, by backpropagation in numpy.
+    """Loss of action sequences (B, H, A) and its exact gradient, by backpropagation.
 
-    The forward pass follows the model's mean with `model.step_with_jacobians`; the task cost
-    of all H x B transitions is one torch call (its gradient one backward pass); the chain
-    rule through the dynamics runs in numpy with the model's Jacobians, so no torch graph is
-    built through the rollout. `disturbance` (S,), when given, is added to every predicted next
+    The forward pass follows the model's mean with `model.rollout_with_jacobians`; the task
+    cost of all H x B transitions is one torch call (its gradient one backward pass); the chain
+    rule through the dynamics runs on the model's Jacobians in compiled code (`_chain_rule`),
+    so no torch graph is built through the rollout. `disturbance` (S,), when given, is added to every predicted next
     state (a constant offset: the Jacobians are unchanged). Returns (loss (B,), gradient,
     cost (B,), variance ratios (B, H)).
     """
     batch, horizon, action_dim = actions.shape
     checked = horizon if variance_steps is None else min(variance_steps, horizon)
-    states = [np.repeat(np.asarray(state, dtype=np.float64)[None], batch, axis=0)]
-    steps = []
-    for k in range(horizon):
-        step = model.step_with_jacobians(states[-1], actions[:, k], with_variance=k < checked)
-        if disturbance is not None:
-            step["next"] = step["next"] + disturbance
-        steps.append(step)
-        states.append(step["next"])
-    current = torch.from_numpy(np.stack(states[:-1])).requires_grad_()
+    rollout = model.rollout_with_jacobians(state, actions, checked, disturbance)
+    states = rollout["states"]  # (H+1, B, S)
+    current = torch.from_numpy(states[:-1]).requires_grad_()
     taken = torch.from_numpy(np.ascontiguousarray(actions.transpose(1, 0, 2), dtype=np.float64)).requires_grad_()
-    following = torch.from_numpy(np.stack(states[1:])).requires_grad_()
+    following = torch.from_numpy(states[1:]).requires_grad_()
     costs = cost_fn(current, taken, following)  # (H, B)
     grads = torch.autograd.grad(costs.sum(), (current, taken, following), allow_unused=True)
     d_current, d_taken, d_following = (np.zeros(x.shape) if g is None else g.numpy() for g, x in zip(grads, (current, taken, following)))
-    ratios = np.stack([step["ratio"] for step in steps], axis=1)
-    excess = np.zeros(batch)
-    gradient = np.zeros_like(actions)
-    later = np.zeros_like(states[0])  # dL/d s_{k+1} through the terms after transition k
-    for k in range(horizon - 1, -1, -1):
-        step = steps[k]
-        d_next = d_following[k] + later
-        gradient[:, k] = d_taken[k] + np.einsum("bs,bsa->ba", d_next, step["d_next_d_action"])
-        d_state = d_current[k] + np.einsum("bs,bst->bt", d_next, step["d_next_d_state"])
-        if k < checked:
-            over = np.maximum(step["ratio"] - variance_bound, 0.0)
-            excess += over**2
-            gradient[:, k] += trust_penalty * 2.0 * over[:, None] * step["d_ratio_d_action"]
-            d_state += trust_penalty * 2.0 * over[:, None] * step["d_ratio_d_state"]
-        later = d_state
+    # the trust region's penalty on the checked steps, and its gradient through the variance ratio
+    over = np.maximum(rollout["ratios"][:, :checked] - variance_bound, 0.0)  # (B, checked)
+    excess = (over**2).sum(axis=1)
+    push = (2.0 * trust_penalty * over.T)[:, :, None]  # (checked, B, 1)
+    d_taken[:checked] += push * rollout["d_ratio_d_action"][:checked]
+    d_current[:checked] += push * rollout["d_ratio_d_state"][:checked]
+    gradient = _chain_rule(d_current, d_taken, d_following, rollout["d_next_d_state"], rollout["d_next_d_action"])
     cost = costs.detach().numpy().sum(axis=0)
     loss = cost + trust_penalty * excess
     if smoothness:
@@ -90,12 +116,12 @@ def rollout_with_gradient(
         on_sequence = np.zeros_like(sequence)
         on_sequence[:, 1:] += 2.0 * smoothness * change
         on_sequence[:, :-1] -= 2.0 * smoothness * change
-        gradient += on_sequence[:, sequence.shape[1] - horizon:]
-    return loss, gradient, cost, ratios
+        gradient = gradient + on_sequence[:, sequence.shape[1] - horizon:]
+    return loss, gradient, cost, rollout["ratios"]
 
 
 def optimise_actions(
-    model: Any,
+    model: DifferentiableModel,
     cost_fn: CostFn,
     state: np.ndarray,
     initial: np.ndarray,

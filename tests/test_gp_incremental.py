@@ -206,3 +206,43 @@ def test_a_cost_with_a_nan_gradient_is_an_error_not_irrelevance():
     next_states = states + 0.1 * np.column_stack((actions, actions, np.zeros(20)))
     with pytest.raises(ValueError, match="unsafe_distance"):
         GPForwardModel(3, 1).fit(states, actions, next_states, unsafe_distance, rng, n_restarts=0)
+
+
+def test_compiled_rollout_matches_the_numpy_gp_and_its_jacobians_match_finite_differences():
+    """`rollout_with_jacobians` (compiled) against `predict_mean` / `predict_distribution` step by step (numpy), on a
+    model that drops inputs (distractors) and keeps dims it does not model (the target), with a disturbance."""
+    env, states, actions, next_states = arm_transitions(distractor_dims=3)
+    model = GPForwardModel(states.shape[1], 3)
+    with single_threaded():
+        model.fit(states[:150], actions[:150], next_states[:150], env.task_cost, np.random.default_rng(0), n_restarts=0)
+    assert len(model.input_state_dims) < model.state_dim  # a partial model: the index maps are exercised
+    rng = np.random.default_rng(1)
+    plans = rng.uniform(-1, 1, (2, 5, 3))
+    start, disturbance = states[160], rng.normal(0.0, 0.01, model.state_dim)
+    rollout = model.rollout_with_jacobians(start, plans, 2, disturbance)
+    expected = np.repeat(start[None], 2, axis=0)
+    for k in range(5):
+        if k < 2:
+            _, _, ratio = model.predict_distribution(expected, plans[:, k])
+            np.testing.assert_allclose(rollout["ratios"][:, k], ratio, rtol=1e-7, atol=1e-10)
+        else:
+            assert np.all(np.isnan(rollout["ratios"][:, k]))
+        expected = model.predict_mean(expected, plans[:, k]) + disturbance
+        np.testing.assert_allclose(rollout["states"][k + 1], expected, rtol=1e-10, atol=1e-12)
+    here, first = np.repeat(start[None], 2, axis=0), plans[:, 0]
+
+    def central(measure, wrt, size):  # d measure(state, action) / d wrt at the first step, by central differences
+        columns = []
+        for j in range(size):
+            bump = np.zeros(size)
+            bump[j] = 1e-6
+            up = measure(here + bump, first) if wrt == "state" else measure(here, first + bump)
+            down = measure(here - bump, first) if wrt == "state" else measure(here, first - bump)
+            columns.append((up - down) / 2e-6)
+        return np.stack(columns, axis=-1)
+
+    ratio_of = lambda s, a: model.predict_distribution(s, a)[2]  # noqa: E731
+    np.testing.assert_allclose(rollout["d_next_d_state"][0], central(model.predict_mean, "state", model.state_dim), rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(rollout["d_next_d_action"][0], central(model.predict_mean, "action", 3), rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(rollout["d_ratio_d_state"][0], central(ratio_of, "state", model.state_dim), rtol=1e-3, atol=1e-6)
+    np.testing.assert_allclose(rollout["d_ratio_d_action"][0], central(ratio_of, "action", 3), rtol=1e-3, atol=1e-6)

@@ -11,8 +11,25 @@ from smc_agents.planning import ModelRRTStar, optimise_actions
 GOAL = torch.tensor([1.0, 0.6], dtype=torch.float64)
 
 
+def rollout_from_steps(step_with_jacobians, state, actions, variance_steps, disturbance=None):
+    """`rollout_with_jacobians`'s arrays from a one-step model: the layout the planner reads."""
+    states, steps = [np.repeat(np.asarray(state, dtype=np.float64)[None], len(actions), axis=0)], []
+    for k in range(actions.shape[1]):
+        step = step_with_jacobians(states[-1], actions[:, k])
+        steps.append(step)
+        states.append(step["next"] + (0.0 if disturbance is None else disturbance))
+    ratios = np.stack([step["ratio"] for step in steps], axis=1)
+    ratios[:, variance_steps:] = np.nan
+    return {"states": np.stack(states), "ratios": ratios,
+            **{name: np.stack([step[name] for step in steps]) for name in
+               ("d_next_d_state", "d_next_d_action", "d_ratio_d_state", "d_ratio_d_action")}}
+
+
 class PointModel:
     """s' = s + 0.1 a; the model 'knows' only the band |y| <= 0.8 (variance 0 inside, 1 outside)."""
+
+    def rollout_with_jacobians(self, state, actions, variance_steps, disturbance=None):
+        return rollout_from_steps(self.step_with_jacobians, state, actions, variance_steps, disturbance)
 
     def step(self, states, actions, with_variance=True):
         next_states = states + 0.1 * actions

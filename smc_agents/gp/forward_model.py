@@ -22,6 +22,7 @@ import numpy as np
 import torch
 
 from smc_agents.gp.data_manager import Decision, IncrementalGPDataset, check_settings
+from smc_agents.gp.compiled import mean_rollout
 from smc_agents.gp.exact import ExactGP
 
 CostFn = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
@@ -113,7 +114,6 @@ class GPForwardModel:
         self.linear_weights = np.zeros((self.state_dim + self.action_dim + 1, self.state_dim))
         self.data: IncrementalGPDataset | None = None
         self._transitions: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
-        self._layout: tuple[np.ndarray, ...] | None = None  # see _jacobian_layout
 
     def configure(self, relevance_threshold: float | None = None, **manager_settings: Any) -> None:
         """Change settings after construction: the relevance threshold (used at the next fit) and
@@ -329,54 +329,25 @@ class GPForwardModel:
         variance_ratio = (var / torch.from_numpy(gp.signal_var)).mean(dim=1)
         return next_states, variance_ratio
 
-    def step_with_jacobians(self, states: np.ndarray, actions: np.ndarray, with_variance: bool = True) -> dict[str, np.ndarray]:
-        """One batched prediction in numpy with the Jacobians a planner backpropagates through.
+    def rollout_with_jacobians(self, state: np.ndarray, actions: np.ndarray, variance_steps: int,
+                               disturbance: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """Follow the predictive mean from `state` (S,) under action sequences (B, H, A), with the
+        Jacobians a planner backpropagates through, in one compiled call (`compiled.mean_rollout`).
 
-        Returns `next` (B, S), `ratio` (B,) (nan without variance), `d_next_d_state` (B, S, S),
-        `d_next_d_action` (B, S, A), `d_ratio_d_state` (B, S), `d_ratio_d_action` (B, A).
+        The first `variance_steps` steps also get the normalised variance `ratio` of `step` and
+        its gradient (nan after). `disturbance` (S,), when given, is added to every next state.
+        Returns `states` (H+1, B, S), `ratios` (B, H), `d_next_d_state` (H, B, S, S),
+        `d_next_d_action` (H, B, S, A), `d_ratio_d_state` (H, B, S), `d_ratio_d_action` (H, B, A).
         """
         self._require_data()
         gp = self.data.gp
-        inputs = self.inputs(states, actions)
-        if with_variance:
-            mean, var, dmean, dvar = gp.predict_with_grad(inputs)
-        else:
-            mean, dmean = gp.predict_mean_with_grad(inputs)
-            var, dvar = None, None
-        batch, n_state = len(states), len(self.input_state_dims)
-        outputs = self.output_dims
-        next_states = states.copy()
-        next_states[:, outputs] += self._linear(inputs) + mean
-        d_delta = dmean + self.linear_weights[:-1].T[None]  # (B, O, X)
-        identity, state_pairs, action_pairs = self._jacobian_layout()
-        d_state = np.tile(identity, (batch, 1))
-        d_state[:, state_pairs] += d_delta[:, :, :n_state].reshape(batch, -1)
-        d_action = np.zeros((batch, self.state_dim * self.action_dim))
-        d_action[:, action_pairs] = d_delta[:, :, n_state:].reshape(batch, -1)
-        result = {"next": next_states, "d_next_d_state": d_state.reshape(batch, self.state_dim, self.state_dim),
-                  "d_next_d_action": d_action.reshape(batch, self.state_dim, self.action_dim)}
-        if with_variance:
-            scale = 1.0 / (gp.signal_var * len(outputs))
-            d_ratio = np.einsum("box,o->bx", dvar, scale)
-            result["ratio"] = var @ scale
-            result["d_ratio_d_state"] = np.zeros((batch, self.state_dim))
-            result["d_ratio_d_state"][:, self.input_state_dims] = d_ratio[:, :n_state]
-            result["d_ratio_d_action"] = np.zeros((batch, self.action_dim))
-            result["d_ratio_d_action"][:, self.input_action_dims] = d_ratio[:, n_state:]
-        else:
-            result["ratio"] = np.full(batch, np.nan)
-        return result
-
-    def _jacobian_layout(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The flat identity (S*S,) and the flat positions of the (output, input) pairs in the (S, S) and (S, A)
-        Jacobians: fixed between fits, so built once for the current dims (the planner asks for them every step)."""
-        dims = (self.output_dims, self.input_state_dims, self.input_action_dims)
-        if self._layout is None or any(held is not current for held, current in zip(self._layout[:3], dims)):
-            outputs, state_inputs, action_inputs = dims
-            state_pairs = (outputs[:, None] * self.state_dim + state_inputs[None, :]).ravel()
-            action_pairs = (outputs[:, None] * self.action_dim + action_inputs[None, :]).ravel()
-            self._layout = (*dims, np.eye(self.state_dim).ravel(), state_pairs, action_pairs)
-        return self._layout[3], self._layout[4], self._layout[5]
+        offset = np.zeros(self.state_dim) if disturbance is None else np.asarray(disturbance, dtype=np.float64)
+        arrays = mean_rollout(np.asarray(state, dtype=np.float64), np.ascontiguousarray(actions, dtype=np.float64),
+                              self.input_state_dims, self.input_action_dims, self.output_dims, gp._center, gp._inv_ls,
+                              gp._log_signal_var, gp.signal_var, gp._Z, gp._Zt, gp._half_z2, gp._alpha, gp.y_mean, gp._Kinv,
+                              np.ascontiguousarray(self.linear_weights[:-1]), self.linear_weights[-1], int(variance_steps), offset)
+        names = ("states", "ratios", "d_next_d_state", "d_next_d_action", "d_ratio_d_state", "d_ratio_d_action")
+        return dict(zip(names, arrays))
 
     def predict_distribution(self, states: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The predictive distribution of the next state: mean (B, S), per-dimension variance (B, S), and
