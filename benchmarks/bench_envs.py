@@ -313,7 +313,7 @@ def run(duration: float, memory_steps: int, memory_resets: int, tasks: list[str]
 
 
 def write_section(section: str, start: str = START, end: str = END) -> None:
-    """Replace the text between the markers `start` and `end` in docs/benchmarks.md (append if absent)."""
+    """Replace the text between the markers `start` and `end` in docs/benchmarks.md (append if absent), and say so."""
     text = open(REPORT).read() if os.path.exists(REPORT) else "# Benchmarks\n\nEvery number here is written by a committed script; rerun it to refresh.\n"
     if start in text and end in text:
         text = text[: text.index(start)] + section + text[text.index(end) + len(end):]
@@ -321,6 +321,7 @@ def write_section(section: str, start: str = START, end: str = END) -> None:
         text = text.rstrip("\n") + "\n\n" + section + "\n"
     with open(REPORT, "w") as handle:
         handle.write(text)
+    print(f"wrote {REPORT}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -347,7 +348,6 @@ def main(argv: list[str] | None = None) -> int:
     section, all_met = run(args.duration, args.memory_steps, args.memory_resets, args.tasks)
     if not args.no_write:
         write_section(section)
-        print(f"wrote {REPORT}")
     return 0 if all_met else 1
 
 

@@ -33,7 +33,7 @@ import torch  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
-from bench_envs import REPORT, write_section  # noqa: E402
+from bench_envs import write_section  # noqa: E402
 
 START, END = "<!-- bench-gp:start -->", "<!-- bench-gp:end -->"
 INPUTS, OUTPUTS = 9, 6
@@ -248,7 +248,6 @@ def main(argv: list[str] | None = None) -> int:
     section = run(args.repeats)
     if not args.no_write:
         write_section(section, START, END)
-        print(f"wrote {REPORT}")
     return 0
 
 

@@ -35,7 +35,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from bench_envs import REPORT, write_section  # noqa: E402
+from bench_envs import write_section  # noqa: E402
 from dppt_throw import pretrained_path  # noqa: E402
 from fair_headline import bootstrap_mean, copy_results, load_run  # noqa: E402
 
@@ -183,7 +183,6 @@ def main(argv: list[str] | None = None) -> int:
     print(text)
     if not args.no_write:
         write_section(text, START, END)
-        print(f"wrote {REPORT}")
     return 0
 
 

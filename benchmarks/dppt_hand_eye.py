@@ -27,7 +27,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from bench_envs import REPORT, write_section  # noqa: E402
+from bench_envs import write_section  # noqa: E402
 from dppt_throw import EVAL_EVERY, EVAL_SEEDS, ROOT, VARIANTS, benchmark_parser, plot_curves, run_variants  # noqa: E402
 
 START, END = "<!-- bench-dppt-hand-eye:start -->", "<!-- bench-dppt-hand-eye:end -->"
@@ -100,7 +100,6 @@ def main(argv: list[str] | None = None) -> int:
     print(text)
     if not args.no_write:
         write_section(text, START, END)
-        print(f"wrote {REPORT}")
     return 0
 
 

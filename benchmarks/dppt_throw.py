@@ -45,7 +45,7 @@ import smc_envs  # noqa: E402, F401
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
-from bench_envs import REPORT, write_section  # noqa: E402
+from bench_envs import write_section  # noqa: E402
 
 START, END = "<!-- bench-dppt:start -->", "<!-- bench-dppt:end -->"
 BANDIT = "SMC/ThrowBandit-v0"
@@ -359,7 +359,6 @@ def main(argv: list[str] | None = None) -> int:
     print(text)
     if not args.no_write:
         write_section(text, START, END)
-        print(f"wrote {REPORT}")
     return 0
 
 

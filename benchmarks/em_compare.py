@@ -35,7 +35,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from bench_envs import REPORT, write_section  # noqa: E402
+from bench_envs import write_section  # noqa: E402
 from dppt_compare import plot, success_at  # noqa: E402
 from em_guided_rl import pretrained_path  # noqa: E402
 from fair_headline import bootstrap_mean, copy_results, load_run  # noqa: E402
@@ -131,7 +131,6 @@ def main(argv: list[str] | None = None) -> int:
         plot(results, np.random.default_rng(0), PLOT, "PourBandit, training mugs: EM guided RL, DPPT and PPO from pixels "
              "(95% bootstrap bands)", "pours good or better (20 evaluation pours)", CHECKPOINTS, log_x=False)
         write_section(text, START, END)
-        print(f"wrote {REPORT}")
     return 0
 
 

@@ -42,7 +42,7 @@ import smc_envs  # noqa: E402, F401
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
-from bench_envs import REPORT, write_section  # noqa: E402
+from bench_envs import write_section  # noqa: E402
 from dppt_throw import DATA_DIR, benchmark_parser  # noqa: E402
 
 START, END = "<!-- bench-em:start -->", "<!-- bench-em:end -->"
@@ -280,7 +280,6 @@ def main(argv: list[str] | None = None) -> int:
     if not args.no_write and not args.dev:
         plot_curves(results)
         write_section(text, START, END)
-        print(f"wrote {REPORT}")
     return 0
 
 

@@ -31,7 +31,7 @@ import smc_envs  # noqa: E402, F401
 from smc_envs.experts import EXPERTS  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from bench_envs import REPORT, write_section  # noqa: E402
+from bench_envs import write_section  # noqa: E402
 
 START, END = "<!-- bench-experts:start -->", "<!-- bench-experts:end -->"
 FIRST_SEED = 20_000
@@ -117,7 +117,6 @@ def main(argv: list[str] | None = None) -> int:
         print("not written: only some of the experts were measured (docs/benchmarks.md keeps its table)")
     elif not args.no_write:
         write_section(text, START, END)
-        print(f"wrote {REPORT}")
     return 0
 
 

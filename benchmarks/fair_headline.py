@@ -51,7 +51,7 @@ import numpy as np  # noqa: E402
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from bench_envs import REPORT, write_section  # noqa: E402
+from bench_envs import write_section  # noqa: E402
 
 START, END = "<!-- bench-headline:start -->", "<!-- bench-headline:end -->"
 THRESHOLD = 0.8
@@ -375,8 +375,6 @@ def main(argv: list[str] | None = None) -> int:
             print(text)
         else:
             write_section(f"{start}\n{text}\n{end}", start, end)
-    if not args.no_write:
-        print(f"wrote {REPORT}")
     return 0
 
 

@@ -47,7 +47,7 @@ from smc_agents import GPMPC  # noqa: E402
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
-from bench_envs import REPORT, write_section  # noqa: E402
+from bench_envs import write_section  # noqa: E402
 
 START, END = "<!-- bench-gp-mpc-hand-eye:start -->", "<!-- bench-gp-mpc-hand-eye:end -->"
 REACH = "SMC/HandEyeReach-v0"
@@ -192,7 +192,7 @@ def compare(log_folder: str, jobs: int, write: bool) -> None:
     if write:
         headline.plot(REACH, setup, results, COMPARE_PLOT)
         write_section(text, COMPARE_START, COMPARE_END)
-        print(f"wrote {REPORT} and {COMPARE_PLOT}")
+        print(f"wrote {COMPARE_PLOT}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -226,7 +226,7 @@ def main(argv: list[str] | None = None) -> int:
                 json.dump(run, handle, indent=1)
         plot(run["results"])
         write_section(text, START, END)
-        print(f"wrote {REPORT}, {PLOT} and {RESULTS}")
+        print(f"wrote {PLOT} and {RESULTS}")
     return 0
 
 

@@ -47,7 +47,7 @@ from smc_agents.gp_mpc import GPMPC  # noqa: E402
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
-from bench_envs import REPORT, write_section  # noqa: E402
+from bench_envs import write_section  # noqa: E402
 
 START, END = "<!-- bench-gp-mpc-learning:start -->", "<!-- bench-gp-mpc-learning:end -->"  # parts 1 and 2
 BALL_START, BALL_END = "<!-- bench-gp-mpc-ball:start -->", "<!-- bench-gp-mpc-ball:end -->"  # part 3
@@ -274,7 +274,6 @@ def main(argv: list[str] | None = None) -> int:
         print(section)
         if not args.no_write:
             write_section(section, start_marker, end_marker)
-            print(f"wrote {REPORT}")
     return 0
 
 

@@ -56,7 +56,7 @@ from smc_agents import GPMPC  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from bench_envs import REPORT, write_section  # noqa: E402
+from bench_envs import write_section  # noqa: E402
 from fair_headline import bootstrap_mean, bootstrap_ratio, run_compare, steps_to_threshold  # noqa: E402
 from gp_mpc_learning import run_episode  # noqa: E402
 
@@ -412,7 +412,6 @@ def main(argv: list[str] | None = None) -> int:
         if any(r["part"] == "adaptation" for r in results):
             plot_adaptation(results, ADAPT_PLOT)
         write_section(text, START, END)
-        print(f"wrote {REPORT}")
     return 0
 
 

@@ -190,7 +190,6 @@ def main(argv: list[str] | None = None) -> int:
     print(section)
     if not args.no_write:
         write_section(section, START, END)
-        print(f"wrote {REPORT}")
     return 0
 
 

@@ -56,7 +56,7 @@ from smc_agents.gp_q import GPQ  # noqa: E402
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
-from bench_envs import REPORT, write_section  # noqa: E402
+from bench_envs import write_section  # noqa: E402
 
 START, END = "<!-- bench-gp-q-learning:start -->", "<!-- bench-gp-q-learning:end -->"
 ARM, BALL = "SMC/ArmDynamics-v0", "SMC/BallBalance-v0"
@@ -294,7 +294,6 @@ def main(argv: list[str] | None = None) -> int:
     print(section)
     if not args.no_write:
         write_section(section, START, END)
-        print(f"wrote {REPORT}")
     return 0
 
 

@@ -52,7 +52,7 @@ from smc_agents.visual_forward_model import VisualForwardModel  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from bench_envs import REPORT, write_section  # noqa: E402
+from bench_envs import write_section  # noqa: E402
 
 START, END = "<!-- bench-visual-forward-model:start -->", "<!-- bench-visual-forward-model:end -->"
 GAZE, GAZE_BANDIT = "SMC/GazeForwardModel-v0", "SMC/GazeForwardModelBandit-v0"
@@ -280,7 +280,6 @@ def main(argv: list[str] | None = None) -> int:
         print(text)
         if not args.no_write:
             write_section(text, MATCH_START, MATCH_END)
-            print(f"wrote {REPORT}")
         return 0
     start = time.perf_counter()
     tasks = [(seed, retina, args.shifts) for retina in (False, True) for seed in args.seeds]
@@ -291,7 +290,7 @@ def main(argv: list[str] | None = None) -> int:
     if not args.no_write:
         plot(results)
         write_section(text, START, END)
-        print(f"wrote {REPORT} and {PLOT}")
+        print(f"wrote {PLOT}")
     return 0
 
 

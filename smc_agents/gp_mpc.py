@@ -158,8 +158,8 @@ def is_stalled(costs: Sequence[float], first_cost: float, floor: float, stall_fr
 
 
 # PlannerState fields that belong to one episode of one env (cleared when it ends).
-EPISODE_MEMORY = ("plans", "last_actions", "queued", "recent_costs", "first_costs", "best_costs", "last_transition_start",
-                  "disturbances", "last_decisions")
+EPISODE_MEMORY = ("plans", "last_actions", "queued", "recent_costs", "first_costs", "best_costs", "disturbances",
+                  "last_decisions")
 
 
 @dataclass
@@ -178,7 +178,6 @@ class PlannerState:
     recent_costs: dict[int, deque] = field(default_factory=dict)  # the stall detector's window of transition costs
     first_costs: dict[int, float] = field(default_factory=dict)  # the episode's first transition cost
     best_costs: dict[int, float] = field(default_factory=dict)  # the episode's lowest transition cost
-    last_transition_start: dict[int, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)  # predict: (obs, action)
     disturbances: dict[int, np.ndarray] = field(default_factory=dict)  # the offset estimate added to the model's predictions
     last_decisions: dict[int, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)  # (obs, action) of the last decision
     latencies: deque = field(default_factory=lambda: deque(maxlen=LATENCY_WINDOW))  # seconds per decision
@@ -207,7 +206,6 @@ class PlannerState:
             "recent_costs": per_env(self.recent_costs, lambda window: {"maxlen": window.maxlen, "costs": list(window)}),
             "first_costs": per_env(self.first_costs, float),
             "best_costs": per_env(self.best_costs, float),
-            "last_transition_start": per_env(self.last_transition_start, lambda start: [start[0].tolist(), start[1].tolist()]),
             "disturbances": per_env(self.disturbances, lambda offset: offset.tolist()),
             "last_decisions": per_env(self.last_decisions, lambda start: [start[0].tolist(), start[1].tolist()]),
             "latencies": list(self.latencies),
@@ -233,9 +231,10 @@ class PlannerState:
             recent_costs=per_env("recent_costs", lambda window: deque(window["costs"], maxlen=window["maxlen"])),
             first_costs=per_env("first_costs", float),
             best_costs=per_env("best_costs", float),
-            last_transition_start=per_env("last_transition_start", lambda start: (array(start[0]), array(start[1]))),
             disturbances=per_env("disturbances", array),
-            last_decisions=per_env("last_decisions", lambda start: (array(start[0]), array(start[1]))),
+            # saves made before last_decisions existed kept predict's last (obs, action) as last_transition_start
+            last_decisions=per_env("last_decisions" if "last_decisions" in data else "last_transition_start",
+                                   lambda start: (array(start[0]), array(start[1]))),
             latencies=deque(data["latencies"], maxlen=LATENCY_WINDOW),
             rrt_plans=int(data["rrt_plans"]),
             rrt_explorations=int(data["rrt_explorations"]),
@@ -317,7 +316,8 @@ class GPMPC(BaseAlgorithm):
             do not depend on the evaluations before it), SB3's global seeds and the env.
         verbose: 0 silent, 1 episode logs.
         device: accepted for SB3 compatibility, "auto" or "cpu", both meaning the CPU: the GP and
-            the planner run in float64 numpy on the CPU and the task cost in torch on the CPU
+            the planner run in float64 on the CPU (numpy, and numba-compiled loops for the planner's
+            rollouts) and the task cost in torch on the CPU
             (there is no GPU path); any other device is refused.
         _init_setup_model: SB3 convention: build the model in the constructor.
     """
@@ -596,12 +596,10 @@ class GPMPC(BaseAlgorithm):
             state.forget_episode(index)
         if self.is_exploring:
             return np.zeros(self.action_dim)
-        previous = state.last_transition_start.get(index)
+        previous = state.last_decisions.get(index)  # the (obs, action) this observation follows
         if self.use_rrt and previous is not None:  # the same global planning as in learn(), on the task cost
             self._maybe_plan_globally(state, obs, self._transition_cost(*previous, obs), index)
-        action = self._decide(state, obs, index)
-        state.last_transition_start[index] = (obs.copy(), action)
-        return action
+        return self._decide(state, obs, index)
 
     # ---- learning --------------------------------------------------------------------------------
     def learn(

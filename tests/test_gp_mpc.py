@@ -430,7 +430,7 @@ def test_learn_save_load_learn_is_learning_without_the_break(settings, tmp_path)
     resumed = GPMPC.load(tmp_path / "agent", env=fixed_start_env())
     assert resumed.smoothness == 5.0 and resumed.hyperparameters == first.hyperparameters
     assert resumed._last_refit == first._last_refit == 20 and resumed._episode_num == 2
-    for name in ("plans", "last_actions", "last_transition_start"):
+    for name in ("plans", "last_actions", "last_decisions"):
         assert getattr(resumed.predict_state, name).keys() == getattr(first.predict_state, name).keys() == {0}
     assert resumed.predict_state.rng.bit_generator.state == first.predict_state.rng.bit_generator.state
     resumed.set_logger(configure(None, []))
@@ -440,6 +440,18 @@ def test_learn_save_load_learn_is_learning_without_the_break(settings, tmp_path)
     head.actions += tail.actions
     assert_same_training(reference, whole, resumed, head)
     assert len(resumed.ep_info_buffer) == 5
+
+
+def test_a_planner_state_saved_before_last_decisions_existed_loads_it_from_last_transition_start():
+    from smc_agents.gp_mpc import PlannerState
+
+    saved = PlannerState(rng=np.random.default_rng(0)).to_json()
+    del saved["last_decisions"]
+    saved["last_transition_start"] = {"0": [[0.5, -0.5], [0.25]]}
+    loaded = PlannerState.from_json(saved, np.random.default_rng(0))
+    assert list(loaded.last_decisions) == [0]
+    np.testing.assert_array_equal(loaded.last_decisions[0][0], [0.5, -0.5])
+    np.testing.assert_array_equal(loaded.last_decisions[0][1], [0.25])
 
 
 def test_save_load_keeps_the_babbling_buffer_and_generator(tmp_path):
