@@ -305,7 +305,11 @@ class GPMPC(BaseAlgorithm):
         variance_steps: the trust region is checked on this many first steps of the horizon.
         smoothness: weight of the planner's penalty on squared action changes (anti-chattering:
             near a goal the distance cost's gradient does not vanish, and a heavy payload held
-            near the torque limit made the arm chatter, moving too fast to count as still).
+            near the torque limit made the arm chatter, moving too fast to count as still). 6.0
+            since 2026-12-20 (3.0 before): at 3.0 the arm still chattered at the target after a
+            payload or a weak motor arrived (the joint speeds jumping between 0.0 and 0.2 rad/s
+            from step to step, the position still), failing the stillness of success on about a
+            quarter of the development runs' episodes; at 6.0 on none.
         disturbance_rate: offset-free MPC: the planner adds a constant disturbance to every
             predicted next state, an exponential moving average of the episode's one-step
             prediction errors (observed minus predicted, on the modelled dimensions) with this
@@ -355,7 +359,7 @@ class GPMPC(BaseAlgorithm):
         stall_steps: int = 15,
         stall_fraction: float = 0.2,
         variance_steps: int = 1,
-        smoothness: float = 3.0,
+        smoothness: float = 6.0,
         disturbance_rate: float = 0.3,
         seed: int | None = None,
         verbose: int = 0,

@@ -13,8 +13,8 @@ SMC/ArmDynamics-v0:
 # plank longer) for at least 200 steps. The data about recovering from large deviations is
 # the oldest, so the dataset cap is raised from the default 500 to 1,500, to keep it longer
 # (a choice made by hand: no committed script compares caps). smoothness stays at 1.0, the
-# value benchmarks/gp_mpc_learning.py measures these settings with (the default became 3.0
-# for ArmDynamics, where it stops the arm chattering under a payload). disturbance_rate stays at
+# value benchmarks/gp_mpc_learning.py measures these settings with (the default became 3.0,
+# then 6.0, for ArmDynamics, where it stops the arm chattering under a payload). disturbance_rate stays at
 # 0 (the estimate off), the value those results were measured with; on ArmDynamics the default
 # 0.3 is measured by benchmarks/gp_mpc_pace.py, and on BallBalance it is not measured yet.
 SMC/BallBalance-v0:
@@ -27,7 +27,7 @@ SMC/BallBalance-v0:
   smoothness: 1.0
   disturbance_rate: 0.0
 
-# The camera tasks (added 2026-12-17), default GPMPC settings. GazeForwardModel plans on its
+# The camera tasks (added 2026-12-17), default GPMPC settings (HandEyeReach keeps the smoothness it was measured with). GazeForwardModel plans on its
 # state (head angles, the target in the eye's frame): its features carry no cost. HandEyeReach
 # plans on its features (task_cost takes them): how the hand moves in the image.
 SMC/GazeForwardModel-v0:
@@ -36,6 +36,7 @@ SMC/GazeForwardModel-v0:
 
 SMC/HandEyeReach-v0:
   n_timesteps: 1000
+  smoothness: 3.0  # the value benchmarks/gp_mpc_hand_eye.py measured (the default became 6.0 on 2026-12-20)
 
 # Throw (added 2026-12-17): the default settings on the state observation (the image has no
 # task_cost); the landing distance is a terminal cost, which GP-MPC's short horizon hardly sees.
