@@ -296,11 +296,11 @@ def adaptation_lines(results: list[dict]) -> list[str]:
             near += [result["errors"][end - 1] for success, end in zip(result["successes"], result["episode_ends"])
                      if not success and result["errors"][end - 1] < 0.05]
         failed = sum(not s for run in runs for s in run["variants"]["online"]["successes"])
-        lines += [f"Successes in episodes 1, 2, 3 over the seeds: {'; '.join(summary)}. Goal: success again at the end of "
-                  f"the episode after the change on every seed (online): {'met' if recovered else '**missed**'}. "
-                  f"Of online's {failed} failed episodes, {len(near)} ended within 0.05 rad of the target "
+        misses = (f" Of online's {failed} failed episodes, {len(near)} ended within 0.05 rad of the target "
                   f"({', '.join(f'{e:.3f}' for e in near) or 'none'} rad): there the arm was still moving (success needs "
-                  "the error under 0.05 rad and the speed under 0.1 rad/s for the last 5 steps).", ""]
+                  "the error under 0.05 rad and the speed under 0.1 rad/s for the last 5 steps).") if failed else ""
+        lines += [f"Successes in episodes 1, 2, 3 over the seeds: {'; '.join(summary)}. Goal: success again at the end of "
+                  f"the episode after the change on every seed (online): {'met' if recovered else '**missed**'}.{misses}", ""]
     if lines:
         lines += [f"![GP-MPC adaptation](images/{os.path.basename(ADAPT_PLOT)})", ""]
     return lines

@@ -308,8 +308,8 @@ class GPMPC(BaseAlgorithm):
             near the torque limit made the arm chatter, moving too fast to count as still). 6.0
             since 2026-12-20 (3.0 before): at 3.0 the arm still chattered at the target after a
             payload or a weak motor arrived (the joint speeds jumping between 0.0 and 0.2 rad/s
-            from step to step, the position still), failing the stillness of success on about a
-            quarter of the development runs' episodes; at 6.0 on none.
+            from step to step, the position still) and failed the stillness of success in 5 of 30
+            development episodes; at 6.0 in none.
         disturbance_rate: offset-free MPC: the planner adds a constant disturbance to every
             predicted next state, an exponential moving average of the episode's one-step
             prediction errors (observed minus predicted, on the modelled dimensions) with this
