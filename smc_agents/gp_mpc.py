@@ -48,7 +48,7 @@ from threadpoolctl import ThreadpoolController
 
 from smc_agents.gp.data_manager import RULES
 from smc_agents.gp.forward_model import GPForwardModel
-from smc_agents.planning import ModelRRTStar, optimise_actions
+from smc_agents.planning import ModelRRTStar, autograd_cost_gradient, optimise_actions
 
 SAVE_FORMAT = "smc_agents.GPMPC/3"
 # Still loaded: the hyperparameters, the model and the counters; /1's generators start afresh from the seed. /2 is
@@ -107,15 +107,19 @@ def single_threaded() -> Iterator[None]:
         torch.set_num_threads(torch_threads)
 
 
-def model_based_contract(env: Any) -> Callable[..., torch.Tensor]:
-    """Return the env's task_cost, or say clearly that it is missing."""
+def _env_attribute(env: Any, name: str) -> Any:
+    """`env.unwrapped.<name>`, also through a VecEnv (its first env); None when there is none."""
     if hasattr(env, "get_attr"):  # a VecEnv
         try:
-            task_cost = env.get_attr("task_cost", indices=[0])[0]
+            return env.get_attr(name, indices=[0])[0]
         except AttributeError:
-            task_cost = None
-    else:
-        task_cost = getattr(env.unwrapped, "task_cost", None)
+            return None
+    return getattr(env.unwrapped, name, None)
+
+
+def model_based_contract(env: Any) -> Callable[..., torch.Tensor]:
+    """Return the env's task_cost, or say clearly that it is missing."""
+    task_cost = _env_attribute(env, "task_cost")
     if not callable(task_cost):
         raise ValueError(
             "GPMPC and GPQ need the model-based contract: env.unwrapped.task_cost(obs, action, next_obs), a batched, "
@@ -125,17 +129,31 @@ def model_based_contract(env: Any) -> Callable[..., torch.Tensor]:
 
 
 class PlanningCost:
-    """The env's task cost on planning-unit actions: [-1, 1] mapped linearly onto the action box."""
+    """The env's task cost on planning-unit actions: [-1, 1] mapped linearly onto the action box.
 
-    def __init__(self, task_cost: Callable[..., torch.Tensor], low: np.ndarray, high: np.ndarray) -> None:
+    `with_gradient` gives the cost and its gradients in numpy for the planner's optimiser: from
+    the env's closed-form `task_cost_gradient` when it has one, else by autograd on `task_cost`.
+    """
+
+    def __init__(self, task_cost: Callable[..., torch.Tensor], low: np.ndarray, high: np.ndarray,
+                 task_cost_gradient: Callable[..., tuple[np.ndarray, ...]] | None = None) -> None:
         self.task_cost = task_cost
         self.low, self.high = torch.from_numpy(low), torch.from_numpy(high)
         self.identity = bool(np.all(low == -1.0) and np.all(high == 1.0))  # the box is [-1, 1]: nothing to map (a planner calls this often)
+        self.half_range = 0.5 * (high - low)
+        self.task_cost_gradient = task_cost_gradient if callable(task_cost_gradient) else autograd_cost_gradient(task_cost)
 
     def __call__(self, obs: torch.Tensor, action: torch.Tensor, next_obs: torch.Tensor) -> torch.Tensor:
         if self.identity:
             return self.task_cost(obs, action, next_obs)
         return self.task_cost(obs, self.low + (action + 1.0) * 0.5 * (self.high - self.low), next_obs)
+
+    def with_gradient(self, obs: np.ndarray, action: np.ndarray, next_obs: np.ndarray) -> tuple[np.ndarray, ...]:
+        """(cost, d_obs, d_action, d_next_obs) in numpy, the action gradient in planning units."""
+        if self.identity:
+            return self.task_cost_gradient(obs, action, next_obs)
+        cost, d_obs, d_action, d_next_obs = self.task_cost_gradient(obs, self.low.numpy() + (action + 1.0) * self.half_range, next_obs)
+        return cost, d_obs, d_action * self.half_range, d_next_obs
 
     def __repr__(self) -> str:
         return f"{getattr(self.task_cost, '__qualname__', repr(self.task_cost))} (on GPMPC's planning-unit actions)"
@@ -423,7 +441,8 @@ class GPMPC(BaseAlgorithm):
         self.action_dim = int(self.action_space.shape[0])
         self.action_low = self.action_space.low.astype(np.float64)
         self.action_high = self.action_space.high.astype(np.float64)
-        self._cost = PlanningCost(self.task_cost, self.action_low, self.action_high)
+        cost_gradient = _env_attribute(self.env, "task_cost_gradient") if self.env is not None else None
+        self._cost = PlanningCost(self.task_cost, self.action_low, self.action_high, cost_gradient)
         self.model = GPForwardModel(self.state_dim, self.action_dim, relevance_threshold=self.relevance_threshold,
                                     **{name: getattr(self, name) for name in MODEL_SETTINGS})
         self._babble: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
@@ -449,8 +468,7 @@ class GPMPC(BaseAlgorithm):
 
     def _transition_cost(self, obs: np.ndarray, action: np.ndarray, next_obs: np.ndarray) -> float:
         """The task cost of one transition (planning-unit action)."""
-        with torch.no_grad():
-            cost = self._cost(*(torch.as_tensor(x[None], dtype=torch.float64) for x in (obs, action, next_obs)))
+        cost = self._cost.with_gradient(*(np.asarray(x, dtype=np.float64)[None] for x in (obs, action, next_obs)))[0]
         return float(cost[0])
 
     @property

@@ -69,6 +69,18 @@ def _chain_rule(d_current, d_taken, d_following, d_next_d_state, d_next_d_action
     return gradient
 
 
+def autograd_cost_gradient(cost_fn: CostFn) -> Callable[..., tuple[np.ndarray, ...]]:
+    """A torch cost as numpy `(obs, action, next_obs) -> (cost, d_obs, d_action, d_next_obs)`, by autograd."""
+
+    def with_gradient(obs: np.ndarray, action: np.ndarray, next_obs: np.ndarray) -> tuple[np.ndarray, ...]:
+        inputs = [torch.from_numpy(np.asarray(x, dtype=np.float64)).requires_grad_() for x in (obs, action, next_obs)]
+        cost = cost_fn(*inputs)
+        grads = torch.autograd.grad(cost.sum(), inputs, allow_unused=True)
+        return (cost.detach().numpy(), *(np.zeros(x.shape) if g is None else g.numpy() for g, x in zip(grads, inputs)))
+
+    return with_gradient
+
+
 def rollout_with_gradient(
     model: DifferentiableModel,
     cost_fn: CostFn,
@@ -84,9 +96,10 @@ def rollout_with_gradient(
     """Loss of action sequences (B, H, A) and its exact gradient, by backpropagation.
 
     The forward pass follows the model's mean with `model.rollout_with_jacobians`; the task
-    cost of all H x B transitions is one torch call (its gradient one backward pass); the chain
-    rule through the dynamics runs on the model's Jacobians in compiled code (`_chain_rule`),
-    so no torch graph is built through the rollout. `disturbance` (S,), when given, is added to every predicted next
+    cost of all H x B transitions and its gradients are one call (`cost_fn.with_gradient` where
+    the cost has it, else torch autograd on `cost_fn`); the chain rule through the dynamics
+    runs on the model's Jacobians in compiled code (`_chain_rule`), so no torch graph is built
+    through the rollout. `disturbance` (S,), when given, is added to every predicted next
     state (a constant offset: the Jacobians are unchanged). Returns (loss (B,), gradient,
     cost (B,), variance ratios (B, H)).
     """
@@ -94,12 +107,9 @@ def rollout_with_gradient(
     checked = horizon if variance_steps is None else min(variance_steps, horizon)
     rollout = model.rollout_with_jacobians(state, actions, checked, disturbance)
     states = rollout["states"]  # (H+1, B, S)
-    current = torch.from_numpy(states[:-1]).requires_grad_()
-    taken = torch.from_numpy(np.ascontiguousarray(actions.transpose(1, 0, 2), dtype=np.float64)).requires_grad_()
-    following = torch.from_numpy(states[1:]).requires_grad_()
-    costs = cost_fn(current, taken, following)  # (H, B)
-    grads = torch.autograd.grad(costs.sum(), (current, taken, following), allow_unused=True)
-    d_current, d_taken, d_following = (np.zeros(x.shape) if g is None else g.numpy() for g, x in zip(grads, (current, taken, following)))
+    taken = np.ascontiguousarray(actions.transpose(1, 0, 2), dtype=np.float64)
+    with_gradient = getattr(cost_fn, "with_gradient", None)
+    costs, d_current, d_taken, d_following = (with_gradient or autograd_cost_gradient(cost_fn))(states[:-1], taken, states[1:])
     # the trust region's penalty on the checked steps, and its gradient through the variance ratio
     over = np.maximum(rollout["ratios"][:, :checked] - variance_bound, 0.0)  # (B, checked)
     excess = (over**2).sum(axis=1)
@@ -107,7 +117,7 @@ def rollout_with_gradient(
     d_taken[:checked] += push * rollout["d_ratio_d_action"][:checked]
     d_current[:checked] += push * rollout["d_ratio_d_state"][:checked]
     gradient = _chain_rule(d_current, d_taken, d_following, rollout["d_next_d_state"], rollout["d_next_d_action"])
-    cost = costs.detach().numpy().sum(axis=0)
+    cost = costs.sum(axis=0)
     loss = cost + trust_penalty * excess
     if smoothness:
         sequence = actions if previous_action is None else np.concatenate((np.repeat(previous_action[None, None], batch, 0), actions), axis=1)

@@ -148,6 +148,8 @@ class ArmDynamicsEnv(SMCMujocoEnv):
     - v0, changed 2026-12-17: `render_mode="depth_array"` (and the depth of `"rgbd_tuple"`)
       returns metric depth in metres along the optical axis, not the raw depth buffer; a
       `camera_name` or `camera_id` the model lacks raises a ValueError at construction.
+    - v0, changed 2026-12-20: `task_cost_gradient` added (task_cost with its gradients in
+      closed form, numpy); rewards, observations and dynamics unchanged.
     """
 
     obs_modes = ("state", "pixels", "dict", "goal")
@@ -308,6 +310,26 @@ class ArmDynamicsEnv(SMCMujocoEnv):
 
     def goal_reward_terms(self, achieved_goal: Any, desired_goal: Any) -> dict[str, Any]:
         return {"dist": -self.reward_dist_weight * safe_norm(achieved_goal - desired_goal)}
+
+    def task_cost_gradient(self, obs: Any, action: Any, next_obs: Any) -> tuple[np.ndarray, ...]:
+        """`task_cost` in numpy with its gradients with respect to obs, action and next_obs, in closed form.
+
+        The model-based contract's fast path: a planner needs the cost and its gradient about ten
+        times a decision, and torch's autograd on these few small terms costs twenty times more.
+        The values equal `task_cost`'s and the gradients its autograd ones (the conformance suite
+        checks both): zero at the goal, and zero for an action element outside [-1, 1] (the clip).
+        """
+        obs, action, next_obs = (np.asarray(x, dtype=np.float64) for x in (obs, action, next_obs))
+        clipped = action.clip(-1.0, 1.0)
+        cost = -sum(self.dense_reward_terms(obs, clipped, next_obs).values())
+        offset = next_obs[..., 0:3] - next_obs[..., 6:9]
+        distance = safe_norm(offset)[..., None]
+        toward = self.reward_dist_weight * offset / np.where(distance > 0.0, distance, 1.0)
+        d_next_obs = np.zeros_like(next_obs)
+        d_next_obs[..., 0:3], d_next_obs[..., 6:9] = toward, -toward
+        d_next_obs[..., 3:6] = 2.0 * self.reward_vel_weight * next_obs[..., 3:6]
+        d_action = 2.0 * self.reward_ctrl_weight * clipped * (np.abs(action) <= 1.0)
+        return cost, np.zeros_like(obs), d_action, d_next_obs
 
     def _task_error(self, state: np.ndarray) -> float:
         offset = state[0:3] - state[6:9]

@@ -162,6 +162,8 @@ class BallBalanceEnv(SMCMujocoEnv):
     - v0, changed 2026-12-17: `render_mode="depth_array"` (and the depth of `"rgbd_tuple"`)
       returns metric depth in metres along the optical axis, not the raw depth buffer; a
       `camera_name` or `camera_id` the model lacks raises a ValueError at construction.
+    - v0, changed 2026-12-20: `task_cost_gradient` added (task_cost with its gradients in
+      closed form, numpy); rewards, observations and dynamics unchanged.
     """
 
     obs_modes = ("state", "pixels", "dict")
@@ -525,6 +527,19 @@ class BallBalanceEnv(SMCMujocoEnv):
             "dist": -self.reward_dist_weight * abs(ball - setpoint),
             "ctrl": -self.reward_ctrl_weight * push**2,  # the one action element: no reduction
         }
+
+    def task_cost_gradient(self, obs: Any, action: Any, next_obs: Any) -> tuple[np.ndarray, ...]:
+        """`task_cost` in numpy with its gradients with respect to obs, action and next_obs, in closed form
+        (the model-based contract's fast path for planners; see ArmDynamics). The alive term is a
+        step function: its gradient is zero, as autograd's is."""
+        obs, action, next_obs = (np.asarray(x, dtype=np.float64) for x in (obs, action, next_obs))
+        clipped = action.clip(-1.0, 1.0)
+        cost = -sum(self.dense_reward_terms(obs, clipped, next_obs).values())
+        toward = self.reward_dist_weight * np.sign(next_obs[..., 0] - next_obs[..., 7])
+        d_next_obs = np.zeros_like(next_obs)
+        d_next_obs[..., 0], d_next_obs[..., 7] = toward, -toward
+        d_action = 2.0 * self.reward_ctrl_weight * clipped * (np.abs(action) <= 1.0)
+        return cost, np.zeros_like(obs), d_action, d_next_obs
 
     def _task_error(self, state: np.ndarray) -> float:
         return abs(state[0] - state[7])

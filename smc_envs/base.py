@@ -688,7 +688,10 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
         to [-1, 1] as `step` does. The gradient is finite everywhere (the goal included).
         With `obs_mode="features"`, a task whose features carry everything its reward reads
         (`features_reward_terms`, HandEyeReach) takes feature observations instead, so a
-        model-based agent can learn and plan on the features alone.
+        model-based agent can learn and plan on the features alone. A task may add
+        `task_cost_gradient(obs, action, next_obs)`: the same cost in numpy with its gradients
+        with respect to the three, in closed form (ArmDynamics and BallBalance have it); planners
+        use it when it is there and torch's autograd on `task_cost` when it is not.
         """
         import torch  # here, not at module level: `import smc_envs` stays light
 

@@ -328,6 +328,32 @@ def test_task_cost_is_minus_dense_reward(env_id):
     assert np.isfinite(unwrapped.goal).all()
 
 
+@pytest.mark.parametrize("env_id", [i for i in EPISODIC_IDS if hasattr(gym.make(i).unwrapped, "task_cost_gradient")])
+def test_closed_form_task_cost_gradient_equals_autograd(env_id):
+    """A task's `task_cost_gradient` (the planners' fast path) gives task_cost and its autograd gradients."""
+    env = gym.make(env_id, obs_mode="state")
+    unwrapped = env.unwrapped
+    env.action_space.seed(1)
+    obs, _ = env.reset(seed=1)
+    obs_list, action_list, next_list = [], [], []
+    for step in range(40):
+        action = env.action_space.sample() * 1.3  # some clipped
+        if step % 5 == 0:
+            action[0] = 1.0  # on the bound: the clip passes the gradient there
+        next_obs, _, terminated, truncated, _ = env.step(action)
+        obs_list.append(obs), action_list.append(action), next_list.append(next_obs)
+        obs = env.reset()[0] if terminated or truncated else next_obs
+    arrays = [np.array(x, dtype=np.float64).reshape(len(obs_list) // 2, 2, -1) for x in (obs_list, action_list, next_list)]  # any batch shape
+    tensors = [torch.tensor(x, requires_grad=True) for x in arrays]
+    cost = unwrapped.task_cost(*tensors)
+    expected = torch.autograd.grad(cost.sum(), tensors, allow_unused=True)
+    closed_form = unwrapped.task_cost_gradient(*arrays)
+    np.testing.assert_allclose(closed_form[0], cost.detach().numpy(), rtol=1e-12, atol=1e-12)
+    for got, grad, array in zip(closed_form[1:], expected, arrays):
+        np.testing.assert_allclose(got, np.zeros(array.shape) if grad is None else grad.numpy(), rtol=1e-12, atol=1e-12)
+    assert np.isfinite(closed_form[3]).all()
+
+
 @pytest.mark.parametrize("env_id", EPISODIC_IDS)
 def test_reset_info_has_the_state_keys(env_id):
     env = gym.make(env_id)

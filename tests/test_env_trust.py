@@ -102,6 +102,9 @@ def test_arm_task_cost_gradient_is_finite_at_the_goal():
     # the value is the plain norm's, bit for bit
     offset = next_obs.detach()[1, 0:3] - next_obs.detach()[1, 6:9]
     assert cost[1].item() == (env.reward_dist_weight * ((offset**2).sum()) ** 0.5 + env.reward_vel_weight * (next_obs[1, 3:6] ** 2).sum()).item()
+    closed_form = env.task_cost_gradient(np.stack([obs, obs]), np.zeros((2, 3)), next_obs.detach().numpy())  # the planners' fast path
+    np.testing.assert_array_equal(closed_form[3][0, 0:3], np.zeros(3))
+    np.testing.assert_allclose(closed_form[3], next_obs.grad.numpy(), rtol=1e-12, atol=1e-15)
 
 
 # ---- reset_noise_scale=0 -----------------------------------------------------------------------------

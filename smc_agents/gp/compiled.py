@@ -20,8 +20,7 @@ def mean_rollout(state, actions, state_inputs, action_inputs, outputs, center, i
                  scaled_inputs_t, half_sq_norms, alpha, y_mean, kinv, weights, bias, checked, disturbance):  # pragma: no cover - compiled
     """Follow the predictive mean from `state` (S,) under `actions` (B, H, A).
 
-    The GP's arrays are those of `ExactGP` (`_center`, `_inv_ls`, `_log_signal_var`, `signal_var`, `_Z`, `_Zt`,
-    `_half_z2`, `_alpha`, `y_mean`, `_Kinv`); `weights` (X, O) and `bias` (O,) the linear mean.
+    The GP's arrays are `ExactGP.prediction_arrays()`; `weights` (X, O) and `bias` (O,) the linear mean.
     The first `checked` steps also get the normalised latent variance (`ratio`, the trust
     region's measure) and its gradient; later ones report nan. `disturbance` (S,) is added to
     every next state. Returns states (H+1, B, S), ratios (B, H), d_next_d_state (H, B, S, S),

@@ -637,6 +637,13 @@ class ExactGP:
         self._half_z2 = 0.5 * self._z2
         self._log_signal_var = np.log(self.signal_var)
 
+    def prediction_arrays(self) -> tuple[np.ndarray, ...]:
+        """The cached arrays prediction reads, for a compiled predictor (`compiled.mean_rollout`), in its
+        argument order: input centre, inverse lengthscales, log signal variance, signal variance,
+        scaled inputs (D, n, d) and their transpose, half their squared norms, alpha, target mean, K^-1."""
+        return (self._center, self._inv_ls, self._log_signal_var, self.signal_var, self._Z, self._Zt, self._half_z2,
+                self._alpha, self.y_mean, self._Kinv)
+
     def _cross_kernel(self, Xq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Scaled queries (D, m, d) and ``k(Xq, X)`` (D, m, n) via the |a|^2+|b|^2-2ab form.
 

@@ -340,11 +340,9 @@ class GPForwardModel:
         `d_next_d_action` (H, B, S, A), `d_ratio_d_state` (H, B, S), `d_ratio_d_action` (H, B, A).
         """
         self._require_data()
-        gp = self.data.gp
         offset = np.zeros(self.state_dim) if disturbance is None else np.asarray(disturbance, dtype=np.float64)
         arrays = mean_rollout(np.asarray(state, dtype=np.float64), np.ascontiguousarray(actions, dtype=np.float64),
-                              self.input_state_dims, self.input_action_dims, self.output_dims, gp._center, gp._inv_ls,
-                              gp._log_signal_var, gp.signal_var, gp._Z, gp._Zt, gp._half_z2, gp._alpha, gp.y_mean, gp._Kinv,
+                              self.input_state_dims, self.input_action_dims, self.output_dims, *self.data.gp.prediction_arrays(),
                               np.ascontiguousarray(self.linear_weights[:-1]), self.linear_weights[-1], int(variance_steps), offset)
         names = ("states", "ratios", "d_next_d_state", "d_next_d_action", "d_ratio_d_state", "d_ratio_d_action")
         return dict(zip(names, arrays))
