@@ -159,7 +159,7 @@ def adapt_variant(path: str, perturbation: dict, seed: int, variant: str) -> dic
             adapts = [0] * len(errors)
     print(f"adaptation / {next(n for n, p in PERTURBATIONS.items() if p == perturbation)} / seed {seed} / {variant}: "
           f"successes {successes}, adapt rule {sum(adapts)}", flush=True)
-    return {"errors": errors, "adapt_firings": [int(a) for a in adapts], "successes": successes, "episode_ends": ends}
+    return {"errors": [round(e, 6) for e in errors], "adapt_firings": [int(a) for a in adapts], "successes": successes, "episode_ends": ends}
 
 
 def adapt_seed(variant: str, seed: int) -> dict:
