@@ -3,7 +3,8 @@
 The loop, per environment step:
 1. plan: optimise an action sequence over a short horizon against the task's own cost
    (`env.unwrapped.task_cost`), by gradient descent through the GP's analytic input
-   gradients, warm-started from the previous plan; transitions the model is unsure of are
+   gradients (the cost's own gradient in closed form where the env gives
+   `task_cost_gradient`, else by torch autograd), warm-started from the previous plan; transitions the model is unsure of are
    penalised, and the first action is only taken where the model's variance is under the
    bound (the trust region). Every predicted next state gets the disturbance estimate
    added (offset-free MPC: an exponential average of the episode's one-step prediction
