@@ -23,7 +23,8 @@ SEATED = 0.02  # turns: the cap counts as seated this close to the seat (7 degre
 BOTTLE_AREA = ((0.45, 0.65), (-0.25, 0.25))  # m: where the bottle may stand (x, y)
 CAP_HALF_HEIGHT = 0.013  # m: the grip point at the centre of the cap's top face holds the cap between the fingers' middles
 GRASP_DISTANCE = 0.015  # m: the fingers close when the grip point comes this near the grasp point
-ALIGN_ANGLE, ALIGN_OFFSET = 0.2, 0.006  # rad, m: the thread engages within these of the cap's axis
+ALIGN_ANGLE, ALIGN_OFFSET = 0.2, 0.015  # rad, m: the thread engages within these of the cap's axis
+NEAR = 0.05  # m: the qualitative reward's "fair": the grip point came this near the grasp point
 OPEN, CLOSED = 0.045, 0.0  # m per finger
 
 
@@ -39,9 +40,9 @@ class ScrewEnv(SMCMujocoEnv):
     The cap is held by a thread, as a real one: a hinge and a slide coupled by a joint equality,
     so that every turn drives it 4 mm down, and the hinge stops at the seat. The thread engages
     only when the gripper is aligned with the cap: its pointing axis within 0.2 rad (11 degrees)
-    of the cap's axis and its grip point within 6 mm of it. Otherwise a second equality locks
-    the hinge (cross-threading), so the fingers slip around a cap that does not turn. Alignment
-    is checked at every control step. The cap is turned by the fingers' friction alone; they
+    of the cap's axis and its grip point within 15 mm of it (the cap's radius is 26 mm).
+    Otherwise a second equality locks the hinge (cross-threading), so the fingers slip around a
+    cap that does not turn. Alignment is checked at every control step. The cap is turned by the fingers' friction alone; they
     close by themselves (a grasp reflex) the first time the grip point comes within 1.5 cm of
     the grasp point, the centre of the cap's top face, and stay closed for the rest of the episode.
 
@@ -87,8 +88,11 @@ class ScrewEnv(SMCMujocoEnv):
     reward_ctrl_weight` (0.001).
     `reward_mode="terminal"` gives, on the last step, the fraction of the needed turns made plus
     1 if the cap is seated (0 to 2); `reward_mode="qualitative"` gives the category on the last
-    step: 3 (excellent) exactly when the cap is seated (at most 0.02 turns left), 2 (good) with
-    at most a quarter turn left, 1 (fair) with at most half a turn, 0 (bad) beyond.
+    step: 3 (excellent) exactly when the cap is seated (at most 0.02 turns left), 2 (good) when
+    the fingers closed on the cap but it is not seated, 1 (fair) when the grip point came within
+    5 cm of the grasp point during the episode but the fingers never closed, 0 (bad) when it
+    never came that near. The steps below "excellent" grade the approach, so that a learner
+    whose first attempts never touch the cap still gets a signal.
     `is_success` is true exactly when the cap is seated.
 
     ## Starting State
@@ -117,6 +121,11 @@ class ScrewEnv(SMCMujocoEnv):
     ## Arguments
     ## Version History
     - v0: first version.
+    - v0, changed 2026-12-20 (unreleased, so the id stays v0): the thread engages within 15 mm
+      of the cap's axis (was 6 mm: a trajectory decoded by a VAE trained on the expert's
+      trajectories came 6 to 12 mm off the axis, so 55% of the expert's own trajectories failed
+      after encoding and decoding); the qualitative categories below "excellent" grade the
+      approach (grasped; within 5 cm) instead of the turns left (a quarter turn; half a turn).
     """
 
     obs_modes = ("pixels", "state", "dict")
@@ -133,7 +142,6 @@ class ScrewEnv(SMCMujocoEnv):
     perturbed_model_fields = ("dof_frictionloss", "dof_damping", "cam_quat")
     observation_camera = "observer"
     task_error_unit = "turns"
-    qualitative_thresholds = (SEATED, 0.25, 0.5)
     label_classes = ("cap", "bottle")  # labeled images (smc_envs.datasets)
     object_state_parts = ("grasp_point", "turns_left")
 
@@ -223,6 +231,7 @@ class ScrewEnv(SMCMujocoEnv):
         self._turn_start = 0.0
         self._turns_needed = 1.0
         self._engaged = self._grasped = False
+        self._closest = math.inf  # the grip point's closest approach to the grasp point this episode (m)
 
     def reset_model(self) -> None:
         rng = self.np_random
@@ -233,6 +242,7 @@ class ScrewEnv(SMCMujocoEnv):
         self._place_bottle(np.array([rng.uniform(x_low, x_high), rng.uniform(y_low, y_high)]))
         self._set_turns(rng.uniform(*TURNS_NEEDED))
         self._arm.place(self.data, START_POSE + rng.uniform(-noise, noise, size=7), OPEN)
+        self._closest = math.inf
 
     def _place_bottle(self, xy: np.ndarray) -> None:
         self.model.body_pos[self._bottle] = (xy[0], xy[1], TABLE_TOP)
@@ -286,6 +296,7 @@ class ScrewEnv(SMCMujocoEnv):
         self._arm.shift(data, action, self._motor_gain)
         mujoco.mj_step(self.model, data, nstep=self.frame_skip)
         mujoco.mj_forward(self.model, data)
+        self._closest = min(self._closest, float(np.linalg.norm(self._arm.grip_position(data) - self._grasp_point())))
 
     def _state_obs(self) -> np.ndarray:
         data = self.data
@@ -307,6 +318,14 @@ class ScrewEnv(SMCMujocoEnv):
 
     def _success_condition(self, state: np.ndarray, task_error: float) -> bool:
         return task_error <= SEATED
+
+    def _qualitative(self, state: np.ndarray, task_error: float) -> int:
+        """3 seated; 2 grasped (the fingers closed on the cap); 1 the grip point came within NEAR of the grasp point; 0 never."""
+        if task_error <= SEATED:
+            return 3
+        if state[23]:
+            return 2
+        return int(self._closest <= NEAR)
 
     def _terminal_reward(self, task_error: float) -> float:
         """The fraction of the needed turns made, plus 1 if the cap is seated."""

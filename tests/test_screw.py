@@ -31,15 +31,18 @@ def expert_episode(env: gym.Env, seed: int, options: dict | None = None) -> tupl
     return (info["task_state"], *run(env, actions))
 
 
-def tilted_approach(env: gym.Env, task_state: np.ndarray, tilt: float) -> np.ndarray:
-    """The expert's motion onto the cap and its turning, with the hand tilted `tilt` rad off the cap's axis."""
+def tilted_approach(env: gym.Env, task_state: np.ndarray, tilt: float, offset: float = 0.0, height: float = 0.0,
+                    turn: bool = True) -> np.ndarray:
+    """The expert's motion onto the cap and its turning, with the hand tilted `tilt` rad off the cap's axis,
+    the grip point `offset` m off the axis (along x) and `height` m above the grasp point; no turn if not `turn`."""
     arm, model = env.unwrapped._arm, env.unwrapped.model
     pointing = {0: np.array([math.sin(tilt), 0.0, -math.cos(tilt)])}
-    above, _ = arm.solve_pose(model, task_state[14:17] + (0.0, 0.0, 0.06), pointing, start=START_POSE)
-    grasp, _ = arm.solve_pose(model, task_state[14:17], pointing, start=above)
+    target = task_state[14:17] + (offset, 0.0, height)
+    above, _ = arm.solve_pose(model, target + (0.0, 0.0, 0.06), pointing, start=START_POSE)
+    grasp, _ = arm.solve_pose(model, target, pointing, start=above)
     above[6] = grasp[6] = -3.0
     turned = grasp.copy()
-    turned[6] = 3.0
+    turned[6] = 3.0 if turn else -3.0
     return joint_path(task_state[0:7], [(above, 8), (grasp, 2), (grasp, 1), (turned, 18)], env.unwrapped.max_step, 40)
 
 
@@ -75,6 +78,28 @@ def test_the_fingers_close_by_themselves_at_the_cap_and_the_thread_engages_when_
     distance = np.linalg.norm(observations[first - 1][17:20] - observations[first - 1][14:17])
     assert distance <= 0.015  # the reflex fired where the grip point was near the cap's top
     assert engaged[first:].all()
+
+
+def test_the_thread_engages_with_the_grip_point_10_mm_off_the_axis():
+    """Within the 15 mm tolerance (a hand tilted off the axis never engages: tests/test_physics.py)."""
+    env = gym.make(SCREW, obs_mode="state")
+    _, info = env.reset(seed=5)
+    observations, _, _ = run(env, tilted_approach(env, info["task_state"], tilt=0.0, offset=0.010))
+    assert observations[-1][23] == 1.0 and any(obs[22] for obs in observations) and observations[-1][20] > 0.2
+
+
+def test_the_qualitative_categories_grade_the_approach():
+    """Seated 3 (the expert's test); grasped 2; within 5 cm of the grasp point 1; never that near 0."""
+    env = gym.make(SCREW, obs_mode="state", reward_mode="qualitative")
+    outcomes = {}
+    for name, kwargs in {"grasped": {"turn": False}, "near": {"height": 0.035, "turn": False}, "far": {"height": 0.09, "turn": False}}.items():
+        _, info = env.reset(seed=6)
+        observations, rewards, infos = run(env, tilted_approach(env, info["task_state"], tilt=0.0, **kwargs))
+        closest = min(np.linalg.norm(obs[17:20] - obs[14:17]) for obs in observations)
+        outcomes[name] = (rewards[-1], infos[-1]["qualitative_reward"], observations[-1][23], closest)
+    assert outcomes["grasped"][:3] == (2.0, 2, 1.0)
+    assert outcomes["near"][:3] == (1.0, 1, 0.0) and 0.015 < outcomes["near"][3] <= 0.05
+    assert outcomes["far"][:3] == (0.0, 0, 0.0) and outcomes["far"][3] > 0.05
 
 
 def test_a_stiff_cap_and_a_weak_motor_leave_it_short_of_the_seat():
