@@ -87,8 +87,10 @@ def arguments_table(cls: type) -> str:
 BANDIT_HISTORY = """\
 - v0, changed 2026-12-18 (unreleased, so the ids stay v0), the bandit `SMC/<Task>Bandit-v0` with image or feature
   observations: the observation is rendered once, after the rollout's last step, not after every step (the same
-  images, 2-3x faster trials). A rollout that goes unstable (`info["sim_unstable"]`) now returns the trial's first
-  image; before, the image of its last stable step."""
+  images, 2-3x faster trials).
+- v0, changed 2026-12-20: a bandit rollout with image or feature observations that goes unstable
+  (`info["sim_unstable"]`) returns the image of its last stable step again, as before 2026-12-18 and as the
+  episodic env does (from 2026-12-18 it returned the trial's first image)."""
 
 
 def env_page(name: str) -> str:

@@ -267,6 +267,7 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
         # Set by BanditEnv during a rollout: step returns None for the observation (images
         # are rendered only once, after the rollout's last step); see `observe`.
         self._defer_observation = False
+        self._stable_data: mujoco.MjData | None = None  # mjData before a deferred step (made at the first)
 
     # ---- task hooks (override in a task) -----------------------------------------------
     action_dim: int = 0
@@ -464,6 +465,10 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
         action = self._check_action(action)
         if self._schedule:
             self._apply_due_perturbations()
+        if self._defer_observation:  # the image of the state before this step is not made yet: keep it, in case this step blows up
+            if self._stable_data is None:
+                self._stable_data = mujoco.MjData(self.model)
+            mujoco.mj_copyData(self._stable_data, self.model, self.data)  # all of it: the image reads mj_step's kinematics
         self._simulate(action)
         self._step_count += 1
 
@@ -473,6 +478,9 @@ class SMCMujocoEnv(MujocoEnv, EzPickle):
         unstable = bool(counts[_BADQACC] or counts[_BADQPOS] or counts[_BADQVEL])
         if unstable:
             state = self._last_state.copy()
+            if self._defer_observation:  # the last stable step's observation was deferred: make it from its state
+                mujoco.mj_copyData(self.data, self.model, self._stable_data)
+                self._last_obs = self._get_obs(state)
             obs = {k: v.copy() for k, v in self._last_obs.items()} if isinstance(self._last_obs, dict) else self._last_obs.copy()
         else:
             self._after_simulation()

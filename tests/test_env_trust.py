@@ -230,6 +230,31 @@ def test_mujoco_warnings_become_python_warnings_and_no_log_file(tmp_path, monkey
     assert not env.step(np.zeros(3))[4]["sim_unstable"]
 
 
+def test_a_pixel_bandit_whose_rollout_blows_up_returns_the_image_of_its_last_stable_step():
+    """The bandit renders only after the rollout; if a step blows up, the image is made from the step before, as the episodic env's."""
+    actions = np.random.default_rng(0).uniform(-1, 1, (20, 3))
+    episodic = gym.make("SMC/ArmDynamics-v0", obs_mode="pixels")
+    episodic.reset(seed=3)
+    for action in actions[:4]:
+        last_stable = episodic.step(action)[0]
+    bandit = gym.make("SMC/ArmDynamicsBandit-v0", obs_mode="pixels", episode_steps=20)
+    bandit.reset(seed=3)
+    task = bandit.unwrapped.task
+    simulate, calls = task._simulate, []
+
+    def explode_on_the_fifth(action):
+        calls.append(1)
+        if len(calls) == 5:
+            task.data.qvel[:] = 1e30
+        simulate(action)
+
+    task._simulate = explode_on_the_fifth
+    with pytest.warns(MujocoWarning, match="unstable"):
+        image, _, _, _, info = bandit.step(actions)
+    assert info["sim_unstable"] and info["rollout_steps"] == 5
+    np.testing.assert_array_equal(image, last_stable)
+
+
 # ---- the goal-conditioned interface -------------------------------------------------------------------
 
 GOAL_TASKS = ["SMC/ArmDynamics-v0", "SMC/HandEyeReach-v0"]
