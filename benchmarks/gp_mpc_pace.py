@@ -73,6 +73,7 @@ ADAPT_STEPS, CHANGE_STEP, ADAPT_EPISODES, ADAPT_SEED = 300, 50, 3, 8000
 ADAPT_VARIANTS = {"online": ({}, True), "no adapt rule": ({"adapt_threshold": float("inf")}, True),
                   "frozen": ({}, False), "frozen, no estimate": ({"disturbance_rate": 0.0}, False)}
 ADAPT_PLOT = os.path.join(ROOT, "docs", "images", "bench_gp_mpc_adaptation.png")
+PACE_PLOT = os.path.join(ROOT, "docs", "images", "bench_gp_mpc_pace.png")
 # the ratio part: algo -> budget (steps), through the zoo's compare on one grid
 RATIO_ALGOS, RATIO_SEEDS, RATIO_GRID = {"gp_mpc": 1000, "her": 20000}, list(range(200, 205)), 100
 RATIO_RESULTS = os.path.join(ROOT, "benchmarks", "results", "gp_mpc_pace_ratio")
@@ -231,6 +232,8 @@ def section(results: list[dict], seeds: list[int], ratio: dict[str, list[dict]] 
                 kept = [c["distractors_kept"] for r in runs for c in r["checkpoints"] if c["steps"] == GOAL_STEPS]
                 lines.append(f"\nDistractor inputs the model kept at {GOAL_STEPS} steps, per seed: {', '.join(map(str, kept))} of 12.")
             lines.append("")
+    if lines:
+        lines += [f"![GP-MPC success against training steps](images/{os.path.basename(PACE_PLOT)})", ""]
     return "\n".join([
         START,
         "## GP-MPC at the thesis's pace: ArmDynamics in a few hundred steps",
@@ -345,6 +348,44 @@ def ratio_lines(runs: dict[str, list[dict]]) -> list[str]:
     return lines
 
 
+def plot_pace(results: list[dict], ratio: dict[str, list[dict]] | None, path: str) -> None:
+    """Success against training steps: the pace parts' variants (mean and range over seeds), and the ratio's compare runs."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, axes = plt.subplots(1, 2 if ratio else 1, figsize=(11 if ratio else 5.5, 3.8), squeeze=False)
+    axis = axes[0, 0]
+    for part, variants in PARTS.items():
+        for variant in variants:
+            runs = [r for r in results if r["part"] == part and r["variant"] == variant and part != "adaptation"]
+            if not runs:
+                continue
+            steps = [s for s in CHECKPOINTS if all(any(c["steps"] == s for c in r["checkpoints"]) for r in runs)]
+            rates = np.array([[np.mean(next(c["successes"] for c in r["checkpoints"] if c["steps"] == s)) for s in steps] for r in runs])
+            line, = axis.plot(steps, 100 * rates.mean(axis=0), marker="o", markersize=3, label=f"{variant} ({len(runs)} seeds)")
+            axis.fill_between(steps, 100 * rates.min(axis=0), 100 * rates.max(axis=0), color=line.get_color(), alpha=0.15)
+    axis.axhline(100 * GOAL_RATE, color="black", linestyle=":", linewidth=0.8)
+    axis.axvline(GOAL_STEPS, color="red", linestyle=":", linewidth=0.8)
+    axis.set(xscale="log", xlabel="training steps (red: the goal's 300)", ylabel="success on 10 evaluation episodes (%)",
+             title="GP-MPC, pace checkpoints (band: range over seeds)", ylim=(-3, 103))
+    axis.legend(fontsize=7, loc="lower right")
+    if ratio:
+        axis = axes[0, 1]
+        for algo, runs in ratio.items():
+            for index, run in enumerate(runs):
+                axis.plot(run["steps"], 100 * np.asarray(run["success"]), color="C0" if algo == "gp_mpc" else "C3",
+                          linewidth=1.0, alpha=0.8, label=f"{algo} ({len(runs)} seeds)" if index == 0 else None)
+        axis.axhline(100 * GOAL_RATE, color="black", linestyle=":", linewidth=0.8)
+        axis.set(xscale="log", xlabel="environment steps", title="through smc-zoo compare (each run stops at 80%)", ylim=(-3, 103))
+        axis.legend(fontsize=7, loc="center")
+    figure.tight_layout()
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    figure.savefig(path, dpi=100)
+    plt.close(figure)
+
+
 def plot_adaptation(results: list[dict], path: str) -> None:
     """Median task error over the seeds against the step, across the change, one panel per perturbation."""
     import matplotlib
@@ -411,6 +452,7 @@ def main(argv: list[str] | None = None) -> int:
     if not args.no_write:
         if any(r["part"] == "adaptation" for r in results):
             plot_adaptation(results, ADAPT_PLOT)
+        plot_pace(results, ratio, PACE_PLOT)
         write_section(text, START, END)
     return 0
 
