@@ -258,7 +258,7 @@ def main(argv: list[str] | None = None) -> int:
     minutes = (time.perf_counter() - start) / 60
     measured = (f"Measured {datetime.date.today().isoformat()} by `python benchmarks/gp_mpc_learning.py --seeds "
                 f"{' '.join(map(str, args.seeds))} --parts {' '.join(args.parts)}` ({minutes:.0f} min for the parts run together, "
-                f"{args.jobs} tasks at once, one thread each).")
+                f"{args.jobs} {'task' if args.jobs == 1 else 'tasks'} at once, one thread each).")
     sections = []
     if "arm" in args.parts:
         arms = [results[("arm", seed)] for seed in args.seeds]
