@@ -21,6 +21,7 @@ except metadata.PackageNotFoundError:  # a source tree that is not installed
     __version__ = "0+unknown"
 
 _EXPORTS = {  # public name -> the module that defines it
+    "SMCAlgorithm": "smc_agents.base",
     "GPMPC": "smc_agents.gp_mpc",
     "GPQ": "smc_agents.gp_q",
     "GPQFunction": "smc_agents.q_function",

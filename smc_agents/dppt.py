@@ -27,18 +27,16 @@ from __future__ import annotations
 
 import json
 import os
-import sys
 import time
-from collections import deque
 from typing import Any, Sequence
 
 import gymnasium as gym
 import numpy as np
 import torch
 from gymnasium import spaces
-from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.type_aliases import MaybeCallback
 
+from smc_agents.base import SMCAlgorithm
 from smc_agents.nets.heads import GaussianHead, PolynomialGaussianHead, count_parameters
 from smc_agents.nets.perception import ConvEncoder, LabeledImageSet, SpatialDecoder
 from smc_agents.nets.vae import TrajectoryVAE, beta_staircase, fit_trajectory_vae
@@ -103,7 +101,7 @@ def task_id_of(env: Any) -> str:
     return spec.id[: -len("Bandit-v0")] + "-v0"
 
 
-class DeepPredictivePolicy(BaseAlgorithm):
+class DeepPredictivePolicy(SMCAlgorithm):
     """DPPT with the Stable-Baselines3 surface (learn / predict / save / load, logger, callbacks).
 
     Args:
@@ -233,11 +231,6 @@ class DeepPredictivePolicy(BaseAlgorithm):
         self.pretrained_path = pretrained
         if _init_setup_model:
             self._setup_model()
-
-    @property
-    def hyperparameters(self) -> dict[str, Any]:
-        """The hyperparameters' values (what `save` records and `load` rebuilds from)."""
-        return {name: getattr(self, name) for name in self.hyperparameter_names}
 
     # ---- set-up ----------------------------------------------------------------------------------
     def _setup_model(self) -> None:
@@ -555,14 +548,8 @@ class DeepPredictivePolicy(BaseAlgorithm):
 
     def _dump_logs(self) -> None:
         """SB3 logger records: see LOG_KEYS."""
-        elapsed = max((time.time_ns() - self.start_time) / 1e9, sys.float_info.epsilon)
-        if self.ep_info_buffer:
-            self.logger.record("rollout/ep_rew_mean", float(np.mean([info["r"] for info in self.ep_info_buffer])))
-        if self.ep_success_buffer:
-            self.logger.record("rollout/success_rate", float(np.mean(self.ep_success_buffer)))
+        self._record_rollout_and_time()
         self.logger.record("time/trials", self._episode_num)
-        self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
-        self.logger.record("time/time_elapsed", int(elapsed), exclude="tensorboard")
         self._log_search_stats()
         self.logger.dump(step=self.num_timesteps)
 
@@ -580,11 +567,8 @@ class DeepPredictivePolicy(BaseAlgorithm):
         generator, kept trials), predict()'s generator, counters and episode statistics. Not saved: the env.
         """
         path = path if str(path).endswith(".pt") else f"{path}.pt"
-        meta = {"hyperparameters": self.hyperparameters, "seed": self.seed, "verbose": self.verbose, "num_timesteps": self.num_timesteps,
-                "episodes": self._episode_num, "is_pretrained": self.is_pretrained, "pretraining_seconds": self.pretraining_seconds,
-                "pretraining_report": self.pretraining_report,
-                "ep_info_buffer": None if self.ep_info_buffer is None else list(self.ep_info_buffer),
-                "ep_success_buffer": None if self.ep_success_buffer is None else [bool(x) for x in self.ep_success_buffer]}
+        meta = {"hyperparameters": self.hyperparameters, **self._statistics(), "is_pretrained": self.is_pretrained,
+                "pretraining_seconds": self.pretraining_seconds, "pretraining_report": self.pretraining_report}
         archive = {"format": self.save_format, "meta": json.dumps(meta), "search": self.searcher.state_dict(),
                    "predict_generator": self._predict_generator.get_state(),
                    "state_mean": self.state_mean.cpu(), "state_std": self.state_std.cpu()}
@@ -608,9 +592,7 @@ class DeepPredictivePolicy(BaseAlgorithm):
         if env is None:
             raise ValueError(f"{cls.__name__}.load needs env= (the bandit env the agent acts on)")
         meta = json.loads(archive["meta"])
-        overrides = dict(kwargs)
-        seed = overrides.pop("seed", meta["seed"])
-        verbose = overrides.pop("verbose", meta["verbose"])
+        seed, verbose, overrides = cls._load_arguments(meta, kwargs)
         saved = dict(meta["hyperparameters"])
         cls._upgrade_hyperparameters(saved)
         agent = cls(env, seed=seed, verbose=verbose, device=device, **{**saved, **overrides})
@@ -623,17 +605,11 @@ class DeepPredictivePolicy(BaseAlgorithm):
             agent._freeze()
         agent.searcher.load_state_dict(archive["search"])
         agent._predict_generator.set_state(archive["predict_generator"])
-        agent.num_timesteps, agent._episode_num = meta["num_timesteps"], meta["episodes"]
+        agent._restore_statistics(meta)
         agent.pretraining_seconds, agent.pretraining_report = meta["pretraining_seconds"], meta["pretraining_report"]
-        if meta["ep_info_buffer"] is not None:
-            agent.ep_info_buffer = deque(meta["ep_info_buffer"], maxlen=agent._stats_window_size)
-            agent.ep_success_buffer = deque(meta["ep_success_buffer"] or [], maxlen=agent._stats_window_size)
         return agent
 
     @staticmethod
     def _upgrade_hyperparameters(saved: dict[str, Any]) -> None:
         """Fill in hyperparameters that files saved by earlier versions lack."""
         saved.setdefault("search", "ppo")  # files saved before `search` existed were trained with the clipped search
-
-    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
-        return [], []

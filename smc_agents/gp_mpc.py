@@ -43,10 +43,10 @@ import gymnasium as gym
 import numpy as np
 import torch
 from gymnasium import spaces
-from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.type_aliases import MaybeCallback
 from threadpoolctl import ThreadpoolController
 
+from smc_agents.base import SMCAlgorithm
 from smc_agents.gp.data_manager import RULES
 from smc_agents.gp.forward_model import GPForwardModel
 from smc_agents.planning import ModelRRTStar, autograd_cost_gradient, optimise_actions
@@ -277,7 +277,7 @@ def _json_value(value: Any) -> Any:
     raise TypeError(f"{type(value).__name__} is not JSON serialisable")
 
 
-class GPMPC(BaseAlgorithm):
+class GPMPC(SMCAlgorithm):
     """GP-MPC agent with the Stable-Baselines3 surface (learn / predict / save / load, logger, callbacks).
 
     Args:
@@ -420,16 +420,11 @@ class GPMPC(BaseAlgorithm):
             stall_steps=stall_steps, stall_fraction=stall_fraction, variance_steps=variance_steps, smoothness=smoothness,
             disturbance_rate=disturbance_rate,
         )
-        self._hyperparameter_names = tuple(hyperparameters)
+        self.hyperparameter_names = tuple(hyperparameters)
         for name, value in hyperparameters.items():
             setattr(self, name, value)
         if _init_setup_model:
             self._setup_model()
-
-    @property
-    def hyperparameters(self) -> dict[str, Any]:
-        """The hyperparameters' current values (attributes may be changed after construction)."""
-        return {name: getattr(self, name) for name in self._hyperparameter_names}
 
     # ---- set-up --------------------------------------------------------------------------------
     def _setup_model(self) -> None:
@@ -705,16 +700,12 @@ class GPMPC(BaseAlgorithm):
 
     def _dump_logs(self) -> None:
         """SB3 logger records (as OffPolicyAlgorithm.dump_logs, plus the model's and planner's): see LOG_KEYS."""
+        self._record_rollout_and_time()
         time_elapsed = max((time.time_ns() - self.start_time) / 1e9, sys.float_info.epsilon)
         if self.ep_info_buffer:
-            self.logger.record("rollout/ep_rew_mean", float(np.mean([info["r"] for info in self.ep_info_buffer])))
             self.logger.record("rollout/ep_len_mean", float(np.mean([info["l"] for info in self.ep_info_buffer])))
-        if self.ep_success_buffer:
-            self.logger.record("rollout/success_rate", float(np.mean(self.ep_success_buffer)))
         self.logger.record("time/episodes", self._episode_num, exclude="tensorboard")
         self.logger.record("time/fps", int((self.num_timesteps - self._num_timesteps_at_start) / time_elapsed))
-        self.logger.record("time/time_elapsed", int(time_elapsed), exclude="tensorboard")
-        self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
         self.logger.record("gp/dataset_size", self.model.n_points)
         for rule in RULES:
             self.logger.record(f"gp/rule_{rule}", self.episode_rules[rule])
@@ -750,17 +741,14 @@ class GPMPC(BaseAlgorithm):
         """
         path = path if str(path).endswith(".npz") else f"{path}.npz"
         meta = {
-            "format": self.save_format, "hyperparameters": self.hyperparameters, "seed": self.seed, "verbose": self.verbose,
+            "format": self.save_format, "hyperparameters": self.hyperparameters, **self._statistics(),
             "state_dim": self.state_dim, "action_dim": self.action_dim,
-            "action_low": self.action_low.tolist(), "action_high": self.action_high.tolist(),
-            "num_timesteps": self.num_timesteps, "episodes": self._episode_num, "total_rules": self.total_rules,
+            "action_low": self.action_low.tolist(), "action_high": self.action_high.tolist(), "total_rules": self.total_rules,
             "episode_rules": self.episode_rules, "prediction_errors": self.prediction_errors, "last_refit": self._last_refit,
             "lowest_training_cost": self._lowest_training_cost, "has_model": self.model.data is not None,
             "rng": self.rng.bit_generator.state, "predict_entropy": self._predict_entropy,
             "predict_rng": self.predict_state.rng.bit_generator.state,
             "learn_state": self.learn_state.to_json(), "predict_state": self.predict_state.to_json(),
-            "ep_info_buffer": None if self.ep_info_buffer is None else list(self.ep_info_buffer),
-            "ep_success_buffer": None if self.ep_success_buffer is None else list(self.ep_success_buffer),
         }
         arrays = {}
         if self.model.data is not None:
@@ -792,10 +780,8 @@ class GPMPC(BaseAlgorithm):
             raise ValueError(f"{path} has format {meta.get('format')!r}; {cls.__name__} reads {formats}")
         if env is None:
             raise ValueError(f"{cls.__name__}.load needs env= (the agent acts through the env's task_cost)")
-        overrides = dict(kwargs)
-        reseed = "seed" in overrides
-        seed = overrides.pop("seed", meta["seed"])
-        verbose = overrides.pop("verbose", meta.get("verbose", 0))
+        reseed = "seed" in kwargs
+        seed, verbose, overrides = cls._load_arguments(meta, kwargs)
         saved = dict(meta["hyperparameters"])
         if meta["format"] in OLD_SAVE_FORMATS:  # GPMPC's own old formats (a subclass has its own)
             saved.setdefault("disturbance_rate", 0.0)  # saved before the disturbance estimate existed: it ran without
@@ -809,7 +795,7 @@ class GPMPC(BaseAlgorithm):
             agent._load_extra(meta, arrays)
         except (KeyError, ValueError, IndexError) as error:
             raise ValueError(f"{path}: the saved forward model or agent state is corrupt: {error}") from error
-        agent.num_timesteps, agent._episode_num = meta["num_timesteps"], meta["episodes"]
+        agent.num_timesteps, agent._episode_num = meta["num_timesteps"], meta["episodes"]  # every format; the rest in _restore
         agent.total_rules = meta["total_rules"]
         if meta["format"] == cls.save_format or meta["format"] in RESTORED_OLD_FORMATS:
             agent._restore(meta, arrays, generators=not reseed)
@@ -829,15 +815,10 @@ class GPMPC(BaseAlgorithm):
         self._lowest_training_cost = float(meta["lowest_training_cost"])
         if "babble_states" in arrays:
             self._babble = list(zip(arrays["babble_states"], arrays["babble_actions"], arrays["babble_next_states"]))
-        if meta["ep_info_buffer"] is not None:
-            self.ep_info_buffer = deque(meta["ep_info_buffer"], maxlen=self._stats_window_size)
-            self.ep_success_buffer = deque(meta["ep_success_buffer"] or [], maxlen=self._stats_window_size)
+        self._restore_statistics(meta)
         if generators:
             self.rng.bit_generator.state = meta["rng"]
             self._predict_entropy = meta["predict_entropy"]
         self.learn_state = PlannerState.from_json(meta["learn_state"], rng=self.rng)
         predict_rng = generator_from_state(meta["predict_rng"]) if generators else self._predict_generator()
         self.predict_state = PlannerState.from_json(meta["predict_state"], rng=predict_rng)
-
-    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
-        return [], []

@@ -240,7 +240,7 @@ class GPQ(GPMPC):
                                 goal_offsets=bool(goal_offsets),
                                 max_action_change=None if max_action_change is None else float(max_action_change)).items():
             setattr(self, name, value)
-        self._hyperparameter_names = Q_HYPERPARAMETERS + MODEL_HYPERPARAMETERS
+        self.hyperparameter_names = Q_HYPERPARAMETERS + MODEL_HYPERPARAMETERS
         if _init_setup_model:
             self._setup_model()
 

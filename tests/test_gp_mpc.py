@@ -570,6 +570,17 @@ def test_the_documented_imports_work_and_import_smc_agents_stays_light():
     assert result.stdout.strip() == "[]"
 
 
+def test_the_agents_share_one_base_class_for_the_sb3_surface():
+    from stable_baselines3.common.base_class import BaseAlgorithm
+
+    from smc_agents import GPQ, DeepPredictivePolicy, EMGuidedRL, SMCAlgorithm
+
+    assert issubclass(SMCAlgorithm, BaseAlgorithm)
+    for agent in (GPMPC, GPQ, DeepPredictivePolicy, EMGuidedRL):
+        assert issubclass(agent, SMCAlgorithm) and agent.hyperparameters is SMCAlgorithm.hyperparameters
+        assert agent._get_torch_save_params is SMCAlgorithm._get_torch_save_params
+
+
 def test_device_is_validated_and_means_the_cpu():
     env = gym.make("SMC/ArmDynamics-v0")
     for device in ("auto", "cpu"):
