@@ -42,9 +42,10 @@ class ScrewEnv(SMCMujocoEnv):
     only when the gripper is aligned with the cap: its pointing axis within 0.2 rad (11 degrees)
     of the cap's axis and its grip point within 15 mm of it (the cap's radius is 26 mm).
     Otherwise a second equality locks the hinge (cross-threading), so the fingers slip around a
-    cap that does not turn. Alignment is checked at every control step. The cap is turned by the fingers' friction alone; they
-    close by themselves (a grasp reflex) the first time the grip point comes within 1.5 cm of
-    the grasp point, the centre of the cap's top face, and stay closed for the rest of the episode.
+    cap that does not turn. Alignment is checked at every control step. The cap is turned by
+    the fingers' friction alone; they close by themselves (a grasp reflex) the first time the
+    grip point comes within 1.5 cm of the grasp point, the centre of the cap's top face, and
+    stay closed for the rest of the episode.
 
     A scripted expert, `smc_envs.experts.ScrewExpert`, fastens the cap from the true task state
     (`info["task_state"]`), its approach and turning speed drawn at random: the data a
