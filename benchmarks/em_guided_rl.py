@@ -56,7 +56,7 @@ GOAL = 0.8
 TASKS = {
     "pour": ("SMC/PourBandit-v0", {"n_trajectories": 2000, "target_category": 2},
              {"train mugs": ({"mugs": "train"}, 40), "unseen mugs": ({"mugs": "test"}, 40)}, 2, 100),
-    "screw": ("SMC/ScrewBandit-v0", {}, {"bottles": ({}, 50)}, 3, 50),
+    "screw": ("SMC/ScrewBandit-v0", {"reward_state_degree": 2}, {"bottles": ({}, 50)}, 3, 50),
 }
 VARIANTS = {"em": {}, "no_aux": {"det_weight": 0.0, "loc_weight": 0.0}}
 
@@ -183,6 +183,18 @@ def plot_curves(results: list[dict], path: str = CURVES_PLOT) -> None:
     plt.close(figure)
 
 
+def measured_by(results: list[dict], seeds: list[int], trials: int) -> str:
+    """When and by which command each task's runs were made (runs stored before 2026-12-20 have neither: Pour's of 2026-12-19)."""
+    parts = []
+    for task in TASKS:
+        runs = [r for r in results if r["task"] == task]
+        if runs:
+            when = runs[0].get("measured", "2026-12-19")
+            command = runs[0].get("command", f"python benchmarks/em_guided_rl.py --tasks {task} --seeds {' '.join(map(str, seeds))} --trials {trials}")
+            parts.append(f"{TASKS[task][0].split('/')[1]} {when} by `{command}`")
+    return "; ".join(parts)
+
+
 def section(results: list[dict], seeds: list[int], trials: int) -> str:
     rows, gaps = [], []
     for task in TASKS:
@@ -217,9 +229,8 @@ def section(results: list[dict], seeds: list[int], trials: int) -> str:
         START,
         f"## EM guided RL on {' and '.join(measured)} (paper F)",
         "",
-        f"Measured {datetime.date.today().isoformat()} by `python benchmarks/em_guided_rl.py"
-        f"{' --tasks ' + ' '.join(t for t in TASKS if TASKS[t][0] not in missing) if missing else ''} --seeds {' '.join(map(str, seeds))} "
-        f"--trials {trials}` on 2 CPU cores, each run a single-threaded process, 2 at a time. Each run: pretraining (not counted as "
+        f"Measured {measured_by(results, seeds, trials)}, on 2 CPU cores, each run a single-threaded process, 2 at a time. "
+        "Each run: pretraining (not counted as "
         f"trials), then {trials} bandit trials from 64x64 pixels with the qualitative reward, an EM iteration every 10; evaluation "
         "with the image policy's mean latent on held-out placements (seeds 720000-; PourBandit: 40 with the training mugs, the "
         "same 40 with the two unseen mugs; ScrewBandit: 50). `em`: the defaults, with the auxiliary detection and localisation "
@@ -271,7 +282,15 @@ def main(argv: list[str] | None = None) -> int:
                 _, _, splits, category, _ = TASKS[result["task"]]
                 print(f"{result['task']} {result['variant']} seed {result['seed']}: "
                       + "; ".join(f"{split} {success_rates(result, split, category)}" for split in splits), flush=True)
+        command = "python benchmarks/em_guided_rl.py " + " ".join(argv if argv is not None else sys.argv[1:])
+        for result in results:
+            result.update(measured=datetime.date.today().isoformat(), command=command)
         seeds, trials = args.seeds, args.trials
+        if os.path.isfile(results_path):  # the stored runs of the tasks not rerun stay
+            with open(results_path) as handle:
+                stored = json.load(handle)
+            results = [r for r in stored["runs"] if r["task"] not in args.tasks] + results
+            seeds = sorted(set(seeds) | set(stored["seeds"])) if stored["trials"] == trials else seeds
         os.makedirs(os.path.dirname(results_path), exist_ok=True)
         with open(results_path, "w") as handle:
             json.dump({"runs": results, "seeds": seeds, "trials": trials}, handle, indent=1)

@@ -51,8 +51,11 @@ class SMCAlgorithm(BaseAlgorithm):
         verbose = overrides.pop("verbose", meta.get("verbose", 0))
         return seed, verbose, overrides
 
-    def _record_rollout_and_time(self) -> None:
-        """The records every SB3 algorithm writes: rollout/ep_rew_mean, rollout/success_rate, time/time_elapsed, time/total_timesteps."""
+    def _record_rollout_and_time(self) -> float:
+        """The records every SB3 algorithm writes: rollout/ep_rew_mean, rollout/success_rate, time/time_elapsed, time/total_timesteps.
+
+        Returns the seconds since learn() started (for the agent's own rates).
+        """
         elapsed = max((time.time_ns() - self.start_time) / 1e9, sys.float_info.epsilon)
         if self.ep_info_buffer:
             self.logger.record("rollout/ep_rew_mean", float(np.mean([info["r"] for info in self.ep_info_buffer])))
@@ -60,6 +63,7 @@ class SMCAlgorithm(BaseAlgorithm):
             self.logger.record("rollout/success_rate", float(np.mean(self.ep_success_buffer)))
         self.logger.record("time/time_elapsed", int(elapsed), exclude="tensorboard")
         self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
+        return elapsed
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         return [], []  # save/load are the agent's own: nothing for SB3's pickling save

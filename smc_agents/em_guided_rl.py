@@ -12,7 +12,8 @@ this agent reuses. The loop of figure 4.3, after every `batch_trials` trials sam
    reward, or success), refitted to every trial so far. By default an ordinal one
    (`smc_agents.nets.reward.OrdinalClassifier`: the categories share one score, quadratic in alpha and
    z), which on development runs (ThrowBandit) learnt where a plain softmax MLP over the categories,
-   fitted to a hundred trials, memorised them and guided q nowhere.
+   fitted to a hundred trials, memorised them and guided q nowhere. A quadratic score puts the best
+   alpha linear in z; `reward_state_degree=2` lets it bend with z (Screw's zoo entry).
 2. **E-step** (equation 4.7): q minimises
    L_E = -E_q[log p(r >= target | alpha, z)] + kl_weight * KL(q(alpha | z) || pi_theta(alpha | o)),
    the expectation estimated with `e_samples` reparameterised samples through the reward model, the
@@ -58,8 +59,8 @@ PRETRAINING_NAMES = (
 )
 EM_NAMES = (
     "state_parts", "outcome", "num_categories", "target_category", "kl_weight", "det_weight", "loc_weight", "batch_trials",
-    "e_steps", "e_samples", "e_lr", "m_steps", "m_batch_size", "m_lr", "reward_kind", "reward_hidden", "reward_steps", "reward_lr",
-    "reward_weight_decay", "variational_hidden", "policy_hidden", "policy_points", "log_std_init", "min_log_std",
+    "e_steps", "e_samples", "e_lr", "m_steps", "m_batch_size", "m_lr", "reward_kind", "reward_hidden", "reward_state_degree",
+    "reward_steps", "reward_lr", "reward_weight_decay", "variational_hidden", "policy_hidden", "policy_points", "log_std_init", "min_log_std",
 )
 
 # What each logger record means (the docs page is generated from this).
@@ -298,6 +299,9 @@ class EMGuidedRL(DeepPredictivePolicy):
             (`CategoryClassifier`, one logit per category).
         reward_hidden, reward_steps, reward_lr, reward_weight_decay: the reward model's hidden layers (none: the
             score is quadratic in (alpha, z)) and its refit every iteration (full-batch Adam steps, step size, weight decay).
+        reward_state_degree: with the ordinal quadratic score, 1: quadratic in (alpha, z), so the best alpha is
+            linear in z; 2: quadratic in alpha with coefficients quadratic in z, so the best alpha can bend with z
+            (`OrdinalClassifier`'s `state_degree`; Screw needs it).
         variational_hidden: q's hidden layers (tanh); q's spread is one learned vector.
         policy_hidden: pi_theta's head's hidden layers on the feature points.
         policy_points: the feature points pi_theta sees: the first `policy_points` (None: all). With the
@@ -334,6 +338,7 @@ class EMGuidedRL(DeepPredictivePolicy):
         m_lr: float = 1e-3,
         reward_kind: str = "ordinal",
         reward_hidden: Sequence[int] = (),
+        reward_state_degree: int = 1,
         reward_steps: int = 200,
         reward_lr: float = 3e-3,
         reward_weight_decay: float = 1e-3,
@@ -362,6 +367,10 @@ class EMGuidedRL(DeepPredictivePolicy):
         target = num_categories - 1 if target_category is None else int(target_category)
         if not 1 <= target < num_categories:
             raise ValueError(f"target_category must be from 1 to num_categories - 1 ({num_categories - 1}), got {target_category!r}")
+        bends = reward_state_degree == 2
+        if reward_state_degree not in OrdinalClassifier.STATE_DEGREES or (bends and (reward_kind != "ordinal" or reward_hidden)):
+            raise ValueError(f"reward_state_degree must be one of {OrdinalClassifier.STATE_DEGREES} (2 only with reward_kind='ordinal' "
+                             f"and reward_hidden=()), got {reward_state_degree!r}")
         for name, value in (("kl_weight", kl_weight), ("det_weight", det_weight), ("loc_weight", loc_weight)):
             if not value >= 0:
                 raise ValueError(f"{name} must be >= 0, got {value!r}")
@@ -375,8 +384,9 @@ class EMGuidedRL(DeepPredictivePolicy):
             state_parts=None if state_parts is None else tuple(state_parts), outcome=outcome, num_categories=num_categories,
             target_category=target_category, kl_weight=float(kl_weight), det_weight=float(det_weight), loc_weight=float(loc_weight),
             e_steps=int(e_steps), e_samples=int(e_samples), e_lr=float(e_lr), m_steps=int(m_steps), m_batch_size=int(m_batch_size),
-            m_lr=float(m_lr), reward_hidden=tuple(reward_hidden), reward_steps=int(reward_steps), reward_lr=float(reward_lr),
-            reward_weight_decay=float(reward_weight_decay), reward_kind=reward_kind, variational_hidden=tuple(variational_hidden), min_log_std=float(min_log_std),
+            m_lr=float(m_lr), reward_hidden=tuple(reward_hidden), reward_state_degree=int(reward_state_degree), reward_steps=int(reward_steps),
+            reward_lr=float(reward_lr), reward_weight_decay=float(reward_weight_decay), reward_kind=reward_kind,
+            variational_hidden=tuple(variational_hidden), min_log_std=float(min_log_std),
         )
         for name, value in values.items():
             setattr(self, name, value)
@@ -412,8 +422,11 @@ class EMGuidedRL(DeepPredictivePolicy):
                                         min_log_std=self.min_log_std).to(self.device)
         self.variational_policy = GaussianHead(state_dim, search_dim, hidden=self.variational_hidden, log_std_init=self.log_std_init,
                                                min_log_std=self.min_log_std).to(self.device)
-        classifier = OrdinalClassifier if self.reward_kind == "ordinal" else CategoryClassifier
-        self.reward_model = classifier(search_dim + state_dim, self.num_categories, self.reward_hidden).to(self.device)
+        if self.reward_kind == "ordinal":
+            self.reward_model = OrdinalClassifier(search_dim + state_dim, self.num_categories, self.reward_hidden, state_features=state_dim,
+                                                  state_degree=self.reward_state_degree).to(self.device)
+        else:
+            self.reward_model = CategoryClassifier(search_dim + state_dim, self.num_categories, self.reward_hidden).to(self.device)
         num_classes = max(len(getattr(self._task(), "label_classes", ())), 1)
         self.detection_decoder = SpatialDecoder(self.num_points, out_shape=(num_classes, MASK_SIZE, MASK_SIZE)).to(self.device)
         target = self.num_categories - 1 if self.target_category is None else self.target_category

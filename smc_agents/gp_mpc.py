@@ -4,8 +4,8 @@ The loop, per environment step:
 1. plan: optimise an action sequence over a short horizon against the task's own cost
    (`env.unwrapped.task_cost`), by gradient descent through the GP's analytic input
    gradients (the cost's own gradient in closed form where the env gives
-   `task_cost_gradient`, else by torch autograd), warm-started from the previous plan; transitions the model is unsure of are
-   penalised, and the first action is only taken where the model's variance is under the
+   `task_cost_gradient`, else by torch autograd), warm-started from the previous plan;
+   transitions the model is unsure of are penalised, and the first action is only taken where the model's variance is under the
    bound (the trust region). Every predicted next state gets the disturbance estimate
    added (offset-free MPC: an exponential average of the episode's one-step prediction
    errors, `disturbance_rate`), so a small model error near the goal, or a payload the
@@ -33,7 +33,6 @@ import contextlib
 import functools
 import json
 import os
-import sys
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -140,6 +139,7 @@ class PlanningCost:
                  task_cost_gradient: Callable[..., tuple[np.ndarray, ...]] | None = None) -> None:
         self.task_cost = task_cost
         self.low, self.high = torch.from_numpy(low), torch.from_numpy(high)
+        self.low_array = np.asarray(low, dtype=np.float64)  # the numpy path's copy (with_gradient runs per optimiser step)
         self.identity = bool(np.all(low == -1.0) and np.all(high == 1.0))  # the box is [-1, 1]: nothing to map (a planner calls this often)
         self.half_range = 0.5 * (high - low)
         self.task_cost_gradient = task_cost_gradient if callable(task_cost_gradient) else autograd_cost_gradient(task_cost)
@@ -153,7 +153,7 @@ class PlanningCost:
         """(cost, d_obs, d_action, d_next_obs) in numpy, the action gradient in planning units."""
         if self.identity:
             return self.task_cost_gradient(obs, action, next_obs)
-        cost, d_obs, d_action, d_next_obs = self.task_cost_gradient(obs, self.low.numpy() + (action + 1.0) * self.half_range, next_obs)
+        cost, d_obs, d_action, d_next_obs = self.task_cost_gradient(obs, self.low_array + (action + 1.0) * self.half_range, next_obs)
         return cost, d_obs, d_action * self.half_range, d_next_obs
 
     def __repr__(self) -> str:
@@ -700,8 +700,7 @@ class GPMPC(SMCAlgorithm):
 
     def _dump_logs(self) -> None:
         """SB3 logger records (as OffPolicyAlgorithm.dump_logs, plus the model's and planner's): see LOG_KEYS."""
-        self._record_rollout_and_time()
-        time_elapsed = max((time.time_ns() - self.start_time) / 1e9, sys.float_info.epsilon)
+        time_elapsed = self._record_rollout_and_time()
         if self.ep_info_buffer:
             self.logger.record("rollout/ep_len_mean", float(np.mean([info["l"] for info in self.ep_info_buffer])))
         self.logger.record("time/episodes", self._episode_num, exclude="tensorboard")

@@ -24,7 +24,7 @@ BOTTLE_AREA = ((0.45, 0.65), (-0.25, 0.25))  # m: where the bottle may stand (x,
 CAP_HALF_HEIGHT = 0.013  # m: the grip point at the centre of the cap's top face holds the cap between the fingers' middles
 GRASP_DISTANCE = 0.015  # m: the fingers close when the grip point comes this near the grasp point
 ALIGN_ANGLE, ALIGN_OFFSET = 0.2, 0.015  # rad, m: the thread engages within these of the cap's axis
-NEAR = 0.05  # m: the qualitative reward's "fair": the grip point came this near the grasp point
+NEAR, CLOSE = 0.08, 0.03  # m: the qualitative reward's "fair" and "good": the grip point came this near the grasp point
 OPEN, CLOSED = 0.045, 0.0  # m per finger
 
 
@@ -90,10 +90,10 @@ class ScrewEnv(SMCMujocoEnv):
     `reward_mode="terminal"` gives, on the last step, the fraction of the needed turns made plus
     1 if the cap is seated (0 to 2); `reward_mode="qualitative"` gives the category on the last
     step: 3 (excellent) exactly when the cap is seated (at most 0.02 turns left), 2 (good) when
-    the fingers closed on the cap but it is not seated, 1 (fair) when the grip point came within
-    5 cm of the grasp point during the episode but the fingers never closed, 0 (bad) when it
-    never came that near. The steps below "excellent" grade the approach, so that a learner
-    whose first attempts never touch the cap still gets a signal.
+    the fingers closed on the cap, or the grip point came within 3 cm of the grasp point, but
+    the cap is not seated, 1 (fair) when the grip point came within 8 cm of the grasp point
+    during the episode, 0 (bad) when it never came that near. The steps below "excellent" grade
+    the approach, so that a learner whose first attempts never touch the cap still gets a signal.
     `is_success` is true exactly when the cap is seated.
 
     ## Starting State
@@ -127,6 +127,11 @@ class ScrewEnv(SMCMujocoEnv):
       trajectories came 6 to 12 mm off the axis, so 55% of the expert's own trajectories failed
       after encoding and decoding); the qualitative categories below "excellent" grade the
       approach (grasped; within 5 cm) instead of the turns left (a quarter turn; half a turn).
+    - v0, changed 2026-12-20 (unreleased): "good" also when the grip point came within 3 cm of
+      the grasp point, "fair" within 8 cm (was: good only grasped, fair within 5 cm). Latents
+      drawn from the VAE prior: 17% fair or better (was 9%); on a development run of EM guided
+      RL the approach was graded where it had been all "fair", and 300 trials seated the cap
+      in 14% of the evaluation screws (was 8%).
     """
 
     obs_modes = ("pixels", "state", "dict")
@@ -321,10 +326,10 @@ class ScrewEnv(SMCMujocoEnv):
         return task_error <= SEATED
 
     def _qualitative(self, state: np.ndarray, task_error: float) -> int:
-        """3 seated; 2 grasped (the fingers closed on the cap); 1 the grip point came within NEAR of the grasp point; 0 never."""
+        """3 seated; 2 grasped, or the grip point came within CLOSE of the grasp point; 1 within NEAR; 0 never."""
         if task_error <= SEATED:
             return 3
-        if state[23]:
+        if state[23] or self._closest <= CLOSE:
             return 2
         return int(self._closest <= NEAR)
 

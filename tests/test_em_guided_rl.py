@@ -176,6 +176,29 @@ def test_without_auxiliary_losses_no_labeled_image_is_used(data_dir, tmp_path):
     assert any(not torch.equal(a, b) for a, b in zip(initial, ablation.encoder.parameters()))  # the trials train the perception
 
 
+def test_the_state_quadratic_reward_model_bends_its_best_action_with_the_state():
+    """Two outcomes, P(r = 1) = sigmoid(2 - 4 (alpha - z^2)^2): the best alpha is z^2. With state_degree=2 the fitted
+    score's best alpha follows z^2; the plain quadratic score's best alpha is linear in z and misses it."""
+    generator = torch.Generator().manual_seed(2)
+    inputs = torch.rand(1000, 2, generator=generator) * torch.tensor([3.0, 2.0]) - torch.tensor([0.5, 1.0])  # alpha, z
+    truth = torch.sigmoid(2 - 4 * (inputs[:, 0] - inputs[:, 1] ** 2) ** 2)
+    labels = (torch.rand(1000, generator=generator) < truth).long()
+    grid = torch.linspace(-0.5, 2.5, 301)
+    errors = {}
+    for degree in (1, 2):
+        torch.manual_seed(0)
+        model = OrdinalClassifier(2, 2, state_features=1, state_degree=degree)
+        fit_classifier(model, inputs, labels, torch.optim.Adam(model.parameters(), lr=0.05), steps=300)
+        with torch.no_grad():
+            best = [float(grid[model.score(torch.stack([grid, torch.full_like(grid, z)], dim=1)).argmax()]) for z in (-0.9, 0.0, 0.9)]
+        errors[degree] = max(abs(b - z**2) for b, z in zip(best, (-0.9, 0.0, 0.9)))
+    assert errors[2] < 0.15 < 0.4 < errors[1]
+    with pytest.raises(ValueError, match="state_degree"):
+        OrdinalClassifier(3, 4, state_degree=3)
+    with pytest.raises(ValueError, match="state_features"):
+        OrdinalClassifier(3, 4, state_features=0, state_degree=2)
+
+
 def test_bad_arguments_are_refused(data_dir):
     env = gym.make("SMC/ThrowBandit-v0")
     with pytest.raises(ValueError, match="outcome="):
@@ -186,6 +209,8 @@ def test_bad_arguments_are_refused(data_dir):
         EMGuidedRL(env, target_category=4)
     with pytest.raises(ValueError, match="kl_weight"):
         EMGuidedRL(env, kl_weight=-1.0)
+    with pytest.raises(ValueError, match="reward_state_degree"):
+        EMGuidedRL(env, reward_state_degree=2, reward_kind="softmax")
     with pytest.raises(ValueError, match="state_parts"):
         EMGuidedRL(env, state_parts=("bins",))
     with pytest.raises(TypeError, match="search"):

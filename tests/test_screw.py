@@ -89,17 +89,19 @@ def test_the_thread_engages_with_the_grip_point_10_mm_off_the_axis():
 
 
 def test_the_qualitative_categories_grade_the_approach():
-    """Seated 3 (the expert's test); grasped 2; within 5 cm of the grasp point 1; never that near 0."""
+    """Seated 3 (the expert's test); grasped, or within 3 cm of the grasp point, 2; within 8 cm 1; never that near 0."""
     env = gym.make(SCREW, obs_mode="state", reward_mode="qualitative")
     outcomes = {}
-    for name, kwargs in {"grasped": {"turn": False}, "near": {"height": 0.035, "turn": False}, "far": {"height": 0.09, "turn": False}}.items():
+    approaches = {"grasped": {}, "close": {"height": 0.022}, "near": {"height": 0.05}, "far": {"height": 0.12}}
+    for name, kwargs in approaches.items():
         _, info = env.reset(seed=6)
-        observations, rewards, infos = run(env, tilted_approach(env, info["task_state"], tilt=0.0, **kwargs))
+        observations, rewards, infos = run(env, tilted_approach(env, info["task_state"], tilt=0.0, turn=False, **kwargs))
         closest = min(np.linalg.norm(obs[17:20] - obs[14:17]) for obs in observations)
         outcomes[name] = (rewards[-1], infos[-1]["qualitative_reward"], observations[-1][23], closest)
     assert outcomes["grasped"][:3] == (2.0, 2, 1.0)
-    assert outcomes["near"][:3] == (1.0, 1, 0.0) and 0.015 < outcomes["near"][3] <= 0.05
-    assert outcomes["far"][:3] == (0.0, 0, 0.0) and outcomes["far"][3] > 0.05
+    assert outcomes["close"][:3] == (2.0, 2, 0.0) and 0.015 < outcomes["close"][3] <= 0.03
+    assert outcomes["near"][:3] == (1.0, 1, 0.0) and 0.03 < outcomes["near"][3] <= 0.08
+    assert outcomes["far"][:3] == (0.0, 0, 0.0) and outcomes["far"][3] > 0.08
 
 
 def test_a_stiff_cap_and_a_weak_motor_leave_it_short_of_the_seat():

@@ -14,6 +14,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from smc_agents.nets.heads import polynomial_design
+
 
 class CategoryClassifier(nn.Module):
     """Inputs (N, in_features) -> logits (N, num_categories): an MLP (`hidden` layers, tanh)."""
@@ -66,14 +68,33 @@ class OrdinalClassifier(nn.Module):
     region shaped like an ellipsoid around the best action for each state, with few parameters to fit
     from a few hundred trials) or an MLP (`hidden` layers, tanh). Every category shares the score, so
     trials of any outcome teach where the better ones lie.
+
+    A quadratic score puts the best action a linear function of the state. With `state_degree=2` the
+    last `state_features` inputs are the state z, and the score is quadratic in the action with
+    coefficients quadratic in z: s = c(z) + b(z) . a + a' P a, so the best action -P^-1 b(z) / 2 bends
+    with the state (Screw's best latent is quadratic in the cap's place: a linear map of it, fitted
+    to the expert's latents, seats 8 of 60 held-out caps, a quadratic one 55).
     """
 
-    def __init__(self, in_features: int, num_categories: int, hidden: Sequence[int] = ()) -> None:
+    STATE_DEGREES = (1, 2)
+
+    def __init__(self, in_features: int, num_categories: int, hidden: Sequence[int] = (), state_features: int = 0,
+                 state_degree: int = 1) -> None:
         super().__init__()
         if num_categories < 2:
             raise ValueError(f"num_categories must be >= 2, got {num_categories!r}")
+        if state_degree not in self.STATE_DEGREES:
+            raise ValueError(f"state_degree must be one of {self.STATE_DEGREES}, got {state_degree!r}")
+        if state_degree == 2 and (hidden or not 0 < state_features < in_features):
+            raise ValueError("state_degree=2 needs the quadratic score (hidden=()) and 0 < state_features < in_features, "
+                             f"got hidden={tuple(hidden)!r}, state_features={state_features!r}, in_features={in_features!r}")
         self.in_features, self.num_categories, self.hidden = int(in_features), int(num_categories), tuple(hidden)
-        if self.hidden:
+        self.state_features, self.state_degree = int(state_features), int(state_degree)
+        if self.state_degree == 2:
+            actions, states = self.in_features - self.state_features, self.state_features
+            state_terms = states + states * (states + 1) // 2 + 1  # polynomial_design(z, 2), its constant last
+            self.score_net = nn.Linear(state_terms - 1 + actions * state_terms + actions * (actions + 1) // 2, 1)
+        elif self.hidden:
             sizes = [self.in_features, *self.hidden]
             layers: list[nn.Module] = []
             for index in range(len(sizes) - 1):
@@ -90,9 +111,17 @@ class OrdinalClassifier(nn.Module):
         """(N,) the score s(x): the higher, the better the predicted outcome."""
         if self.hidden:
             return self.score_net(inputs).squeeze(-1)
-        from smc_agents.nets.heads import polynomial_design
-
+        if self.state_degree == 2:
+            return self.score_net(self._state_quadratic_design(inputs)).squeeze(-1)
         return self.score_net(polynomial_design(inputs, 2)[..., :-1]).squeeze(-1)
+
+    def _state_quadratic_design(self, inputs: torch.Tensor) -> torch.Tensor:
+        """(N, F) -> the terms of s = c(z) + b(z) . a + a' P a: z's monomials to degree 2, a times each of them and 1, a_i a_j."""
+        actions, states = inputs[:, : -self.state_features], inputs[:, -self.state_features:]
+        state_terms = polynomial_design(states, 2)
+        rows, cols = torch.triu_indices(actions.shape[-1], actions.shape[-1])
+        mixed = (actions[:, :, None] * state_terms[:, None, :]).reshape(inputs.shape[0], -1)
+        return torch.cat([state_terms[:, :-1], mixed, actions[:, rows] * actions[:, cols]], dim=-1)
 
     def thresholds(self) -> torch.Tensor:
         """(K-1,) c_1 <= .. <= c_{K-1}."""
