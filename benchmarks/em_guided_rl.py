@@ -233,8 +233,9 @@ def section(results: list[dict], seeds: list[int], trials: int) -> str:
         "Each run: pretraining (not counted as "
         f"trials), then {trials} bandit trials from 64x64 pixels with the qualitative reward, an EM iteration every 10; evaluation "
         "with the image policy's mean latent on held-out placements (seeds 720000-; PourBandit: 40 with the training mugs, the "
-        "same 40 with the two unseen mugs; ScrewBandit: 50). `em`: the defaults, with the auxiliary detection and localisation "
-        "losses on 2,000 labeled images of the training mugs; `no_aux`: the same without them (no labeled image, the perception "
+        "same 40 with the two unseen mugs; ScrewBandit: 50). `em`: the task's zoo entry (Pour: the defaults with target_category 2; "
+        "Screw: `reward_state_degree=2`), with the auxiliary detection and localisation losses on the task's 2,000 labeled "
+        "images (Pour: of the training mugs); `no_aux`: the same without them (no labeled image, the perception "
         "from its random start). Success: good or better for Pour, the cap seated for Screw; brackets: 95% bootstrap interval "
         "over seeds and episodes. Goals: Pour, at least 80% on the unseen mugs after at most 300 trials and at least 0.8 of the "
         "training mugs' rate; Screw, at least 80% seated." + (f" Not measured in this run: {', '.join(missing)}." if missing else ""),

@@ -5,12 +5,12 @@ The loop, per environment step:
    (`env.unwrapped.task_cost`), by gradient descent through the GP's analytic input
    gradients (the cost's own gradient in closed form where the env gives
    `task_cost_gradient`, else by torch autograd), warm-started from the previous plan;
-   transitions the model is unsure of are penalised, and the first action is only taken where the model's variance is under the
-   bound (the trust region). Every predicted next state gets the disturbance estimate
-   added (offset-free MPC: an exponential average of the episode's one-step prediction
-   errors, `disturbance_rate`), so a small model error near the goal, or a payload the
-   model has not learnt yet, leaves no steady offset. When the local optimiser stalls far from the goal, an RRT*
-   over the model plans a longer path, which is executed and refines the model; when the
+   transitions the model is unsure of are penalised, and the first action is only taken
+   where the model's variance is under the bound (the trust region). Every predicted next
+   state gets the disturbance estimate added (offset-free MPC: an exponential average of
+   the episode's one-step prediction errors, `disturbance_rate`), so a small model error
+   near the goal, or a payload the model has not learnt yet, leaves no steady offset. When
+   the local optimiser stalls far from the goal, an RRT* over the model plans a longer path, which is executed and refines the model; when the
    tree knows nothing cheaper than the stall, its path to the edge of the known region is
    executed instead, so the next tree reaches further;
 2. act, observe the transition, and let the data manager decide what the model keeps
