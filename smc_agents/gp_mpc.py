@@ -10,9 +10,10 @@ The loop, per environment step:
    state gets the disturbance estimate added (offset-free MPC: an exponential average of
    the episode's one-step prediction errors, `disturbance_rate`), so a small model error
    near the goal, or a payload the model has not learnt yet, leaves no steady offset. When
-   the local optimiser stalls far from the goal, an RRT* over the model plans a longer path, which is executed and refines the model; when the
-   tree knows nothing cheaper than the stall, its path to the edge of the known region is
-   executed instead, so the next tree reaches further;
+   the local optimiser stalls far from the goal, an RRT* over the model plans a longer path,
+   which is executed and refines the model; when the tree knows nothing cheaper than the
+   stall, its path to the edge of the known region is executed instead, so the next tree
+   reaches further;
 2. act, observe the transition, and let the data manager decide what the model keeps
    (add / replace / adapt / forget; one surprising point removes at most
    `adapt_max_remove` interfering neighbours, so a real change, which keeps surprising the

@@ -130,8 +130,8 @@ class ScrewEnv(SMCMujocoEnv):
     - v0, changed 2026-12-20 (unreleased): "good" also when the grip point came within 3 cm of
       the grasp point, "fair" within 8 cm (was: good only grasped, fair within 5 cm). Latents
       drawn from the VAE prior: 17% fair or better (was 9%); on a development run of EM guided
-      RL the approach was graded where it had been all "fair", and 300 trials seated the cap
-      in 14% of the evaluation screws (was 8%).
+      RL (seed 0, its reward model of that day), 300 trials seated the cap in 14% of the
+      development screws (was 8%).
     """
 
     obs_modes = ("pixels", "state", "dict")
