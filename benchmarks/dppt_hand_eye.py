@@ -1,23 +1,25 @@
 """The deep predictive policy on SMC/HandEyeReachBandit-v0 from the head camera's image: issue 13's second task.
 
-    python benchmarks/dppt_hand_eye.py [--seeds 0 1 2] [--trials 180] [--jobs 2] [--no-write] [--from-results]
+    python benchmarks/dppt_hand_eye.py [--seeds 0 1 2] [--trials 180] [--variants dppt ppo reps state raw] [--jobs 2]
+                                       [--no-write] [--from-results]
 
 The same protocol as benchmarks/dppt_throw.py (its run_variant does the work), on the reaching
 task of thesis paper B turned into a bandit: one image of the scene, then the whole open-loop
 50 x 4 trajectory of joint increments; the qualitative category of the final image-plane distance
-between the hand's marker and the target (3: within 3 px, 2: within 9 px, 1: within 24 px, else 0). Pretraining: 5,000 reaches of `HandEyeReachExpert` and 2,000 labeled
-images (`smc-envs dataset --env SMC/HandEyeReach-v0 -n 5000 --labeled 2000 --seed 0`), made once.
-Per seed and variant (`dppt`, `ppo`, `state`: the target's true 3-D position, `raw`: no VAE),
+between the hand's marker and the target (3: within 3 px, 2: within 9 px, 1: within 24 px, else 0).
+Pretraining: 5,000 reaches of `HandEyeReachExpert` and 2,000 labeled images (`smc-envs dataset
+--env SMC/HandEyeReach-v0 -n 5000 --labeled 2000 --seed 0`), made once. Per seed and variant
+(`dppt`, `ppo`, `reps`, `state`: the target's true 3-D position, `raw`: no VAE),
 every 30 trials, 50 reaches at held-out targets (seeds 710000-710049) with the mean latent.
 
 Goal (set here, before the first measurement, 2026-12-18): at least 80% of the reaches "good" or
 better (within 9 px of the target in the 64x64 image) after at most 180 trials on every seed; the
-fraction "excellent" (within 3 px) is reported beside it. Numbers: benchmarks/results/dppt_hand_eye.json.
+fraction "excellent" (within 3 px) is reported beside it. Numbers: benchmarks/results/dppt_hand_eye.json,
+each run dated; a run of some `--variants` replaces only their runs.
 """
 
 from __future__ import annotations
 
-import datetime
 import json
 import os
 import sys
@@ -28,7 +30,7 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_envs import write_section  # noqa: E402
-from dppt_throw import EVAL_EVERY, EVAL_SEEDS, ROOT, VARIANTS, benchmark_parser, plot_curves, run_variants  # noqa: E402
+from dppt_throw import EVAL_EVERY, EVAL_SEEDS, ROOT, VARIANTS, benchmark_parser, measured_dates, plot_curves, run_variants, store_runs  # noqa: E402
 
 START, END = "<!-- bench-dppt-hand-eye:start -->", "<!-- bench-dppt-hand-eye:end -->"
 BANDIT = "SMC/HandEyeReachBandit-v0"
@@ -49,15 +51,15 @@ def section(results: list[dict], seeds: list[int], trials: int, conditions: str 
         rows.append(f"| {variant} | {', '.join(f'{100 * g:.0f}%' for g in good)} | {100 * np.mean(good):.0f}% | "
                     f"{', '.join(f'{100 * e:.0f}%' for e in excellent)} | {np.mean([r['category'][-1] for r in runs]):.2f} | "
                     f"{100 * np.mean([r['good'][0] for r in runs]):.0f}% | {np.mean([r['pretraining_s'] for r in runs]) / 60:.1f} | "
-                    f"{np.mean([r['search_s'] for r in runs]) / 60:.1f} | {met if variant == 'dppt' else '-'} |")
+                    f"{np.mean([r['search_s'] for r in runs]) / 60:.1f} | {met if variant in ('dppt', 'reps') else '-'} |")
     dppt = [r for r in results if r["variant"] == "dppt"]
     report = dppt[0]["report"] if dppt else {}
     return "\n".join([
         START,
         "## Deep predictive policy on HandEyeReachBandit (the second task)",
         "",
-        f"Measured {datetime.date.today().isoformat()} by `python benchmarks/dppt_hand_eye.py --seeds {' '.join(map(str, seeds))} "
-        f"--trials {trials}`, with the protocol of the ThrowBandit benchmark above: 5,000 expert reaches (`HandEyeReachExpert`, "
+        f"Measured {measured_dates(results)} by `python benchmarks/dppt_hand_eye.py --seeds {' '.join(map(str, seeds))} "
+        f"--trials {trials} [--variants ...]`, with the protocol of the ThrowBandit benchmark above: 5,000 expert reaches (`HandEyeReachExpert`, "
         "200/200 successful) and 2,000 labeled images pretrain the VAE (50 x 4 trajectories, 5-D latent) and the perception; "
         f"then bandit trials with the qualitative terminal reward; every {EVAL_EVERY} trials, 50 reaches at held-out targets "
         f"(seeds {EVAL_SEEDS.start}-{EVAL_SEEDS.stop - 1}) with the mean latent. `state`: the target's true 3-D position instead "
@@ -90,11 +92,11 @@ def main(argv: list[str] | None = None) -> int:
             with open(RESULTS, "w") as handle:
                 json.dump(stored, handle, indent=1)
     else:
-        results = run_variants(BANDIT, args.seeds, args.variants, args.trials, args.jobs)
-        stored = {"runs": results, "seeds": args.seeds, "trials": args.trials, "conditions": args.conditions}
-        os.makedirs(os.path.dirname(RESULTS), exist_ok=True)
-        with open(RESULTS, "w") as handle:
-            json.dump(stored, handle, indent=1)
+        stored = store_runs(RESULTS, run_variants(BANDIT, args.seeds, args.variants, args.trials, args.jobs), args.seeds, args.trials)
+        if args.conditions:
+            stored["conditions"] = args.conditions
+            with open(RESULTS, "w") as handle:
+                json.dump(stored, handle, indent=1)
     plot_curves(stored["runs"], CURVES_PLOT, "reaches within 9 px (50 held-out targets)", key="good")
     text = section(stored["runs"], stored["seeds"], stored["trials"], stored.get("conditions", ""))
     print(text)

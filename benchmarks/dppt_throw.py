@@ -1,6 +1,7 @@
 """The deep predictive policy on SMC/ThrowBandit-v0 from pixels (thesis paper E), over seeds, with its ablations.
 
-    python benchmarks/dppt_throw.py [--seeds 0 1 2] [--trials 180] [--jobs 2] [--no-write] [--from-results]
+    python benchmarks/dppt_throw.py [--seeds 0 1 2] [--trials 180] [--variants dppt ppo reps state raw] [--jobs 2]
+                                    [--no-write] [--from-results]
 
 In one run, on one machine, written into docs/benchmarks.md with plots (docs/images/bench_dppt_*.png):
 1. The pretraining data, made once: 5,000 expert throws and 2,000 labeled images
@@ -8,9 +9,10 @@ In one run, on one machine, written into docs/benchmarks.md with plots (docs/ima
    throws (seed 1) held out for the VAE's reconstruction error.
 2. Per seed, one single-threaded process per variant: DPPT with its defaults (`dppt`: image,
    VAE latent, reward-weighted regression); `ppo`: the same with the clipped policy search
-   (search="ppo"); `state`: the target bin's true position (x, y) in place of the perception
-   (the upper bound); `raw`: policy search over the whole 20x7 trajectory, no VAE. Each pretrains
-   (timed, not counted as trials; kept in benchmarks/data per seed, so `ppo` reuses `dppt`'s),
+   (search="ppo"); `reps`: the same with contextual REPS (search="reps"); `state`: the target
+   bin's true position (x, y) in place of the perception (the upper bound); `raw`: policy search
+   over the whole 20x7 trajectory, no VAE. Each pretrains (timed, not counted as trials; kept in
+   benchmarks/data per seed, so `ppo` and `reps` reuse `dppt`'s),
    then runs `--trials` bandit trials with the qualitative reward; every 30 trials, 50
    evaluation throws (seeds 710000-710049: target placements never used in training or while
    developing; 700000-700099 were, in diagnostics on 2026-12-18), the mean latent, no
@@ -21,7 +23,8 @@ In one run, on one machine, written into docs/benchmarks.md with plots (docs/ima
    throw lands in a bin placed where it first touches down); a plot of trajectories decoded
    along each latent axis. And the feature points of seed 0's perception drawn on images.
 Goal (issue 13): at least 80% excellent after at most 180 trials on every seed. The numbers are
-kept in benchmarks/results/dppt_throw.json; `--from-results` rewrites the section from them.
+kept in benchmarks/results/dppt_throw.json, each run with the date it was measured; a run of some
+`--variants` replaces only their runs. `--from-results` rewrites the section from the file.
 """
 
 from __future__ import annotations
@@ -59,10 +62,11 @@ POINTS_PLOT = os.path.join(ROOT, "docs", "images", "bench_dppt_feature_points.pn
 VARIANTS = {  # name -> (DeepPredictivePolicy arguments, bandit obs_mode)
     "dppt": ({}, "pixels"),
     "ppo": ({"search": "ppo"}, "pixels"),
+    "reps": ({"search": "reps"}, "pixels"),
     "state": ({"perception": "state", "state_parts": ("target",)}, "state"),
     "raw": ({"behaviour": "raw"}, "pixels"),
 }
-PRETRAINING = {"dppt": "image-vae", "ppo": "image-vae", "state": "state-vae", "raw": "image-raw"}  # variants that share a pretraining
+PRETRAINING = {"dppt": "image-vae", "ppo": "image-vae", "reps": "image-vae", "state": "state-vae", "raw": "image-raw"}  # variants that share a pretraining
 GOAL = 0.8
 LIMIT_TOLERANCE = 0.05  # rad: a decoded trajectory's commanded angles may pass a joint's range by this much (the servo clips them)
 
@@ -227,7 +231,7 @@ def plot_curves(results: list[dict], path: str = CURVES_PLOT, ylabel: str = "thr
     import matplotlib.pyplot as plt
 
     figure, axis = plt.subplots(figsize=(7, 4))
-    colours = {"dppt": "tab:blue", "ppo": "tab:purple", "state": "tab:green", "raw": "tab:red"}
+    colours = {"dppt": "tab:blue", "ppo": "tab:purple", "reps": "tab:orange", "state": "tab:green", "raw": "tab:red"}
     for variant in VARIANTS:
         runs = [r for r in results if r["variant"] == variant]
         if not runs:
@@ -259,7 +263,7 @@ def section(results: list[dict], behaviour: dict, seeds: list[int], trials: int)
         met = "yes" if min(finals) >= GOAL else "**no**"
         rows.append(f"| {variant} | {', '.join(f'{100 * f:.0f}%' for f in finals)} | {100 * np.mean(finals):.0f}% | "
                     f"{np.mean(categories):.2f} | {100 * runs[0]['excellent'][0]:.0f}% | {pretraining:.1f} | {search:.1f} | "
-                    f"{met if variant == 'dppt' else '-'} |")
+                    f"{met if variant in ('dppt', 'reps') else '-'} |")
     dppt = [r for r in results if r["variant"] == "dppt"]
     parts = dppt[0]["pretraining_parts_s"] if dppt else {}
     counts = dppt[0]["parameters"] if dppt else {}
@@ -268,12 +272,13 @@ def section(results: list[dict], behaviour: dict, seeds: list[int], trials: int)
         START,
         "## Deep predictive policy on ThrowBandit (paper E)",
         "",
-        f"Measured {datetime.date.today().isoformat()} by `python benchmarks/dppt_throw.py --seeds {' '.join(map(str, seeds))} "
-        f"--trials {trials}`: each seed and variant a single-threaded process, 2 at a time on 2 cores. Pretraining: 5,000 expert "
+        f"Measured {measured_dates(results)} by `python benchmarks/dppt_throw.py --seeds {' '.join(map(str, seeds))} "
+        f"--trials {trials} [--variants ...]`: each seed and variant a single-threaded process, 2 at a time on 2 cores. Pretraining: 5,000 expert "
         "throws and 2,000 labeled images (made once, not counted as trials); then bandit trials with the qualitative terminal "
         f"reward; every {EVAL_EVERY} trials, 50 throws at held-out target placements (seeds {EVAL_SEEDS.start}-{EVAL_SEEDS.stop - 1}) "
         "with the mean latent. `dppt`: the image through the perception super-layer (the policy sees the target's feature point), "
         "reward-weighted regression over the 5-D VAE latent (the default); `ppo`: the same with the clipped policy search; "
+        "`reps`: the same with contextual REPS's weights (search=\"reps\": a baseline per context, a KL bound); "
         "`state`: the target bin's true position instead of the perception (upper bound); `raw`: policy search over the whole "
         "20x7 trajectory, no VAE. Pretraining times exclude making the data set (once for all). "
         f"Goal: at least {GOAL:.0%} excellent (in the red bin) after at most 180 trials on every seed.",
@@ -301,6 +306,39 @@ def section(results: list[dict], behaviour: dict, seeds: list[int], trials: int)
     ])
 
 
+def store_runs(path: str, fresh: list[dict], seeds: list[int], trials: int) -> dict:
+    """Write the fresh runs (dated today) into the results file at `path`, keeping its runs of other variants; returns what it holds.
+
+    Stored runs of the same variant and seed are replaced; a file of another protocol (seeds, trials) is started afresh.
+    """
+    for run in fresh:
+        run["measured"] = datetime.date.today().isoformat()
+    stored: dict = {}
+    if os.path.isfile(path):
+        with open(path) as handle:
+            stored = json.load(handle)
+    if stored.get("seeds") != seeds or stored.get("trials") != trials:
+        stored = {"seeds": seeds, "trials": trials}
+    replaced = {(run["variant"], run["seed"]) for run in fresh}
+    stored["runs"] = [run for run in stored.get("runs", []) if (run["variant"], run["seed"]) not in replaced] + fresh
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    with open(path, "w") as handle:
+        json.dump(stored, handle, indent=1)
+    return stored
+
+
+def measured_dates(results: list[dict]) -> str:
+    """When each variant was measured ("2026-12-18" if all on one day, else "dppt, ppo on 2026-12-18; reps on 2026-12-22")."""
+    dates: dict[str, list[str]] = {}
+    for variant in VARIANTS:
+        days = sorted({run["measured"] for run in results if run["variant"] == variant})
+        if days:
+            dates.setdefault(", ".join(days), []).append(variant)
+    if len(dates) == 1:
+        return next(iter(dates))
+    return "; ".join(f"{', '.join(f'`{v}`' for v in variants)} on {day}" for day, variants in dates.items())
+
+
 def benchmark_parser(description: str) -> argparse.ArgumentParser:
     """The options the DPPT benchmarks share."""
     parser = argparse.ArgumentParser(description=description, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -321,8 +359,8 @@ def run_variants(bandit: str, seeds: list[int], variants: list[str], trials: int
     os.makedirs(DATA_DIR, exist_ok=True)
     probe = DeepPredictivePolicy(gym.make(bandit, obs_mode="pixels"), data_dir=DATA_DIR, data_jobs=jobs)
     probe.load_dataset(progress=True)  # made once, before the workers read it
-    # `ppo` last: it reuses the pretraining `dppt` saves.
-    work = sorted(((variant, seed, trials, bandit) for seed in seeds for variant in variants), key=lambda item: item[0] == "ppo")
+    # `ppo` and `reps` last: they reuse the pretraining `dppt` saves.
+    work = sorted(((variant, seed, trials, bandit) for seed in seeds for variant in variants), key=lambda item: item[0] in ("ppo", "reps"))
     results = []
     with multiprocessing.get_context("spawn").Pool(jobs) as pool:
         for result in tqdm(pool.imap_unordered(run_variant, work), total=len(work), desc="DPPT runs"):
@@ -345,13 +383,12 @@ def main(argv: list[str] | None = None) -> int:
                 json.dump(stored, handle, indent=1)
         results, behaviour, seeds, trials = stored["runs"], stored["behaviour"], stored["seeds"], stored["trials"]
     else:
-        results = run_variants(BANDIT, args.seeds, args.variants, args.trials, args.jobs)
-        seeds, trials = args.seeds, args.trials
-        os.makedirs(os.path.dirname(RESULTS), exist_ok=True)
-        stored = {"runs": results, "behaviour": {}, "seeds": seeds, "trials": trials}
-        with open(RESULTS, "w") as handle:  # kept before the behaviour report, which may fail on its own
-            json.dump(stored, handle, indent=1)
-        behaviour = stored["behaviour"] = behaviour_report() if "dppt" in args.variants and 0 in args.seeds else {}
+        stored = store_runs(RESULTS, run_variants(BANDIT, args.seeds, args.variants, args.trials, args.jobs), args.seeds, args.trials)
+        stored.setdefault("behaviour", {})
+        results, seeds, trials = stored["runs"], args.seeds, args.trials
+        if "dppt" in args.variants and 0 in args.seeds:
+            stored["behaviour"] = behaviour_report()
+        behaviour = stored["behaviour"]
         with open(RESULTS, "w") as handle:
             json.dump(stored, handle, indent=1)
     plot_curves(results)

@@ -10,7 +10,8 @@ simulated data (the task's scripted expert, `smc_envs.experts`, and its labeled 
 search on the task's terminal reward (the qualitative category with `reward_mode="qualitative"`):
 by default reward-weighted regression over every trial so far
 (`smc_agents.policy_search.RewardWeightedRegression`, a policy quadratic in the target's feature
-point), or PPO-style clipped updates (`search="ppo"`, `BanditPolicySearch`). The latent turns a
+point), the same fit with contextual REPS's weights (`search="reps"`, `ContextualREPS`), or
+PPO-style clipped updates (`search="ppo"`, `BanditPolicySearch`). The latent turns a
 search over 140 numbers into a search over 5: paper E's 180 trials rest on that
 (docs/benchmarks.md says what this implementation reaches).
 
@@ -40,13 +41,13 @@ from smc_agents.base import SMCAlgorithm
 from smc_agents.nets.heads import GaussianHead, PolynomialGaussianHead, count_parameters
 from smc_agents.nets.perception import ConvEncoder, LabeledImageSet, SpatialDecoder
 from smc_agents.nets.vae import TrajectoryVAE, beta_staircase, fit_trajectory_vae
-from smc_agents.policy_search import BanditPolicySearch, RewardWeightedRegression
+from smc_agents.policy_search import BanditPolicySearch, ContextualREPS, RewardWeightedRegression
 
 SAVE_FORMAT = "smc_agents.DeepPredictivePolicy/1"
 PRETRAINED_FORMAT = "smc_agents.DeepPredictivePolicy.pretrained/1"
 PERCEPTIONS = ("image", "state")
 BEHAVIOURS = ("vae", "raw")
-SEARCHES = ("rwr", "ppo")
+SEARCHES = ("rwr", "reps", "ppo")
 DEVICES = ("auto", "cpu", "cuda")
 STATE_SCALE_FLOOR = 0.05  # perception="state": the smallest spread a state part is divided by (its units: rad, m, ...)
 DEFAULT_DATA_DIR = os.path.join(os.path.expanduser("~"), ".cache", "smc_gym", "datasets")
@@ -60,8 +61,9 @@ LOG_KEYS = {
     "time/time_elapsed": "seconds since this learn() call started",
     "search/reward_mean": "mean reward of the last policy-search batch",
     "search/approx_kl": "approximate KL between the policy before and after the last update (search='ppo')",
-    "search/best_reward": "the best trial reward so far (search='rwr')",
-    "search/effective_trials": "effective number of trials the last reward-weighted fit rested on (search='rwr')",
+    "search/best_reward": "the best trial reward so far (search='rwr' or 'reps')",
+    "search/effective_trials": "effective number of trials the last reward-weighted fit rested on (search='rwr' or 'reps')",
+    "search/temperature": "REPS's temperature of the last update: the weights are exp((r - V(features)) / temperature) (search='reps')",
     "search/std_mean": "mean standard deviation of the latent-action Gaussian after the last update",
     "search/updates": "policy updates so far",
 }
@@ -69,7 +71,7 @@ HYPERPARAMETERS = (
     "perception", "behaviour", "task_id", "n_trajectories", "n_labeled", "data_seed", "data_dir", "data_jobs",
     "latent_dim", "vae_hidden", "vae_epochs", "vae_batch_size", "vae_lr", "vae_beta",
     "num_points", "policy_points", "state_parts", "perception_channels", "perception_epochs", "perception_batch_size", "perception_lr",
-    "search", "policy_degree", "rwr_beta", "rwr_ridge", "std_end", "std_decay_trials",
+    "search", "policy_degree", "rwr_beta", "rwr_ridge", "reps_epsilon", "std_end", "std_decay_trials",
     "policy_hidden", "log_std_init", "learning_rate", "clip", "n_epochs", "batch_trials", "target_kl", "entropy_coef",
 )
 
@@ -130,15 +132,18 @@ class DeepPredictivePolicy(SMCAlgorithm):
         perception_channels: the encoder's conv channels.
         perception_epochs, perception_batch_size, perception_lr: perception training.
         search: "rwr" (`RewardWeightedRegression`: every trial so far refits a `PolynomialGaussianHead`,
-            the exploration spread on a schedule) or "ppo" (`BanditPolicySearch`, PPO's clipped update of a
-            `GaussianHead`). On ThrowBandit from pixels after 180 trials (benchmarks/dppt_throw.py, 3 seeds):
-            33% excellent with "rwr", 31% with "ppo".
-        policy_degree, rwr_beta, rwr_ridge, std_end, std_decay_trials: search="rwr": the head's polynomial
-            degree (1 or 2), the reward weights' exp(beta (r - r_max)), the ridge towards the previous
-            weights, and the spread's schedule from exp(log_std_init) to `std_end` over `std_decay_trials` trials.
+            the exploration spread on a schedule), "reps" (`ContextualREPS`: the same fit and schedule, each
+            trial weighted by contextual REPS against a baseline for its context, within a KL bound) or "ppo"
+            (`BanditPolicySearch`, PPO's clipped update of a `GaussianHead`). On ThrowBandit from pixels after
+            180 trials (benchmarks/dppt_throw.py, 3 seeds): 33% excellent with "rwr", 61% with "reps", 31% with "ppo".
+        policy_degree, rwr_ridge, std_end, std_decay_trials: search="rwr" or "reps": the head's polynomial
+            degree (1 or 2), the ridge towards the previous weights, and the spread's schedule from
+            exp(log_std_init) to `std_end` over `std_decay_trials` trials.
+        rwr_beta: search="rwr": the reward weights' exp(beta (r - r_max)).
+        reps_epsilon: search="reps": the KL bound (nats) between the reweighted and the sampled trials.
         policy_hidden: search="ppo": the policy head's hidden layers.
         log_std_init: the latent Gaussian's initial log standard deviation (0: the VAE prior's spread).
-        batch_trials: trials per policy update (both searches).
+        batch_trials: trials per policy update (every search).
         learning_rate, clip, n_epochs, target_kl, entropy_coef: search="ppo" (`BanditPolicySearch`: Adam
             step size, PPO clip range, epochs per batch, early stop of a batch's epochs, entropy bonus).
         pretrained: a `save_pretrained` file to start from instead of pretraining.
@@ -180,6 +185,7 @@ class DeepPredictivePolicy(SMCAlgorithm):
         policy_degree: int = 2,
         rwr_beta: float = 4.0,
         rwr_ridge: float = 0.1,
+        reps_epsilon: float = 2.0,
         std_end: float = 0.1,
         std_decay_trials: int = 180,
         policy_hidden: Sequence[int] = (),
@@ -202,6 +208,8 @@ class DeepPredictivePolicy(SMCAlgorithm):
             raise ValueError(f"behaviour={behaviour!r} is not accepted; accepted values: {BEHAVIOURS}")
         if search not in SEARCHES:
             raise ValueError(f"search={search!r} is not accepted; accepted values: {SEARCHES}")
+        if not reps_epsilon > 0:
+            raise ValueError(f"reps_epsilon must be > 0 (a KL bound in nats), got {reps_epsilon!r}")
         torch_device = resolve_device(device)
         super().__init__(policy=None, env=env, learning_rate=learning_rate, verbose=verbose, device=torch_device,  # type: ignore[arg-type]
                          seed=seed, support_multi_env=False, supported_action_spaces=(spaces.Box,))
@@ -219,7 +227,7 @@ class DeepPredictivePolicy(SMCAlgorithm):
             vae_hidden=tuple(vae_hidden), vae_epochs=int(vae_epochs), vae_batch_size=int(vae_batch_size), vae_lr=float(vae_lr),
             vae_beta=float(vae_beta), num_points=int(num_points), policy_points=None if policy_points is None else int(policy_points),
             state_parts=None if state_parts is None else tuple(state_parts), search=search, policy_degree=int(policy_degree),
-            rwr_beta=float(rwr_beta), rwr_ridge=float(rwr_ridge), std_end=float(std_end), std_decay_trials=int(std_decay_trials),
+            rwr_beta=float(rwr_beta), rwr_ridge=float(rwr_ridge), reps_epsilon=float(reps_epsilon), std_end=float(std_end), std_decay_trials=int(std_decay_trials),
             perception_channels=tuple(perception_channels),
             perception_epochs=int(perception_epochs), perception_batch_size=int(perception_batch_size),
             perception_lr=float(perception_lr), policy_hidden=tuple(policy_hidden), log_std_init=float(log_std_init),
@@ -264,12 +272,14 @@ class DeepPredictivePolicy(SMCAlgorithm):
 
     def _setup_policy(self, feature_dim: int, search_dim: int) -> None:
         """The policy super-layer and what trains it (`self.searcher`: sample / act / state_dict)."""
-        if self.search == "rwr":
+        if self.search in ("rwr", "reps"):
             self.policy_head: torch.nn.Module = PolynomialGaussianHead(feature_dim, search_dim, degree=self.policy_degree,
                                                                        log_std_init=self.log_std_init).to(self.device)
-            self.searcher: BanditPolicySearch | RewardWeightedRegression = RewardWeightedRegression(
-                self.policy_head, batch_trials=self.batch_trials, beta=self.rwr_beta, ridge=self.rwr_ridge,
-                std_start=float(np.exp(self.log_std_init)), std_end=self.std_end, decay_trials=self.std_decay_trials, seed=self._base_seed)
+            schedule = dict(batch_trials=self.batch_trials, ridge=self.rwr_ridge, std_start=float(np.exp(self.log_std_init)),
+                            std_end=self.std_end, decay_trials=self.std_decay_trials, seed=self._base_seed)
+            self.searcher: BanditPolicySearch | RewardWeightedRegression = (
+                RewardWeightedRegression(self.policy_head, beta=self.rwr_beta, **schedule) if self.search == "rwr"
+                else ContextualREPS(self.policy_head, epsilon=self.reps_epsilon, **schedule))
         else:
             self.policy_head = GaussianHead(feature_dim, search_dim, hidden=self.policy_hidden, log_std_init=self.log_std_init).to(self.device)
             self.searcher = BanditPolicySearch(self.policy_head, lr=self.learning_rate, clip=self.clip, epochs=self.n_epochs,
@@ -555,7 +565,7 @@ class DeepPredictivePolicy(SMCAlgorithm):
 
     def _log_search_stats(self) -> None:
         """The last policy-search update's records (search/...)."""
-        for key in ("reward_mean", "approx_kl", "best_reward", "effective_trials", "std_mean", "updates"):
+        for key in ("reward_mean", "approx_kl", "best_reward", "effective_trials", "temperature", "std_mean", "updates"):
             if key in self._last_search_stats:
                 self.logger.record(f"search/{key}", self._last_search_stats[key])
 

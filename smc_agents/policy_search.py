@@ -26,6 +26,10 @@ on the benchmark's held-out targets, each seed with its own pretraining, the two
 and 31% mean: docs/benchmarks.md). Fitting the spread too (plain RWR) collapsed it within a few
 batches and stalled.
 
+`ContextualREPS` (`search="reps"` of the deep predictive policy) is the same fit and schedule with
+the weights of contextual REPS: exp((r - V(f)) / eta), V a baseline in the features and eta set by a
+KL bound, so that each context's trials compete with what that context usually gets.
+
 The policy is any module whose `forward(features)` returns a distribution with batch shape (N,) and
 event shape (latent_dim,) (the heads of `smc_agents.nets`); a `Normal` with batch shape (N, D) is
 treated as independent over D. Sampling draws from the search's own generator (seeded by `seed`), and
@@ -36,6 +40,8 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+import scipy.optimize
 import torch
 from torch import nn
 from torch.distributions import Distribution, Independent, Normal
@@ -67,6 +73,12 @@ RWR_STATS = {
     "std_mean": "mean exploration standard deviation after the update (the schedule's value)",
     "updates": "updates so far",
     "trials": "trials learnt from so far",
+}
+# What each key of ContextualREPS's stats means (RWR_STATS and these).
+REPS_STATS = {
+    **RWR_STATS,
+    "temperature": "REPS's temperature eta: the weights are exp((r - V(f)) / eta)",
+    "kl": "KL divergence of the reweighted trials from the trials as sampled (at most epsilon)",
 }
 
 
@@ -282,6 +294,7 @@ class RewardWeightedRegression(LatentSearch):
         self._latents: list[torch.Tensor] = []
         self._rewards: list[torch.Tensor] = []
         self._new = 0
+        self._extra_stats: dict[str, float] = {}  # what a subclass's weights add to an update's stats
 
     def std_at(self, trials: int) -> float:
         """The exploration spread the schedule gives after `trials` trials."""
@@ -312,7 +325,7 @@ class RewardWeightedRegression(LatentSearch):
         features, latents = torch.stack(self._features[:count]), torch.stack(self._latents[:count])
         rewards = torch.stack(self._rewards[:count])
         design = self.policy.design(features)
-        weights = torch.exp(self.beta * (rewards - rewards.max()))
+        weights = self._weights(design, rewards)
         old = self.policy.weight.detach().cpu().to(torch.float64)
         eye = torch.eye(design.shape[1], dtype=torch.float64)
         gram = design.T @ (weights[:, None] * design) + self.ridge * eye
@@ -325,7 +338,11 @@ class RewardWeightedRegression(LatentSearch):
         batch = rewards[-self.batch_trials:]
         return {"reward_mean": float(batch.mean()), "reward_std": float(batch.std(unbiased=False)), "best_reward": float(rewards.max()),
                 "effective_trials": float(weights.sum() ** 2 / (weights ** 2).sum()), "std_mean": std,
-                "updates": float(self.updates), "trials": float(self.trials)}
+                "updates": float(self.updates), "trials": float(self.trials), **self._extra_stats}
+
+    def _weights(self, design: torch.Tensor, rewards: torch.Tensor) -> torch.Tensor:
+        """Each trial's weight in the fit (`design` (N, P) of its features, `rewards` (N,)): exp(beta (r - max r))."""
+        return torch.exp(self.beta * (rewards - rewards.max()))
 
     def state_dict(self) -> dict[str, Any]:
         """Everything to resume exactly: the policy, the generator, every kept trial, the counters."""
@@ -340,3 +357,58 @@ class RewardWeightedRegression(LatentSearch):
         kept = state.get("kept") or []
         self._features, self._latents, self._rewards = ([list(column) for column in kept] if kept else ([], [], []))
         self._new, self.updates, self.trials = int(state["new"]), int(state["updates"]), int(state["trials"])
+
+
+class ContextualREPS(RewardWeightedRegression):
+    """Contextual relative entropy policy search (episodic C-REPS, Kupcsik et al. 2013) over a `PolynomialGaussianHead`.
+
+    As `RewardWeightedRegression` (every trial so far refits the mean; the spread on the same schedule),
+    but the weights come from REPS's dual: w_i = exp((r_i - V(f_i)) / eta), with a baseline V linear in
+    the policy's polynomial design of the features (what the context alone is worth) and the
+    temperature eta set so that the reweighted trials stay within a KL bound `epsilon` (nats) of the
+    trials as sampled. A fixed beta weighs every trial against the best reward anywhere, so contexts
+    that are easy to serve dominate the fit; here each context's trials compete with what that context
+    usually gets, and a batch of ties cannot make the fit greedy.
+
+    On ThrowBandit from pixels after 180 trials: 72%, 36% and 74% excellent on held-out targets (3
+    seeds, docs/benchmarks.md), against 34%, 26% and 38% for reward-weighted regression; epsilon 2 was
+    chosen on development seeds (12 search seeds on each of two pretrainings: 66% and 43% against 48% and 35%).
+    Tried there and not kept: epsilon 0.5-1.5 and 3-4 (lower), the spread fitted to the weighted
+    trials (it shrank too early), a window of the last 100 trials, and the fit pulled towards the old
+    policy's or the VAE prior's means (no better, or worse).
+    """
+
+    def __init__(self, policy: PolynomialGaussianHead, batch_trials: int = 10, epsilon: float = 2.0, ridge: float = 0.1,
+                 std_start: float = 1.0, std_end: float = 0.1, decay_trials: int = 180, seed: int = 0) -> None:
+        if not epsilon > 0:
+            raise ValueError(f"need epsilon > 0, got {epsilon!r}")
+        super().__init__(policy, batch_trials=batch_trials, beta=1.0, ridge=ridge, std_start=std_start, std_end=std_end,
+                         decay_trials=decay_trials, seed=seed)
+        self.epsilon = float(epsilon)
+
+    def _weights(self, design: torch.Tensor, rewards: torch.Tensor) -> torch.Tensor:
+        """exp((r - V) / eta) at the minimum of REPS's dual g(eta, theta) = eta epsilon + mean(phi) theta + eta log mean exp((r - phi theta) / eta)."""
+        phi, reward = design.numpy(), rewards.numpy()
+        phi_mean = phi.mean(axis=0)
+
+        def dual(x: np.ndarray) -> tuple[float, np.ndarray]:
+            eta, theta = x[0], x[1:]
+            advantage = reward - phi @ theta
+            top = advantage.max()
+            scaled = np.exp((advantage - top) / eta)
+            mean = scaled.mean()
+            p = scaled / scaled.sum()
+            value = eta * self.epsilon + phi_mean @ theta + top + eta * np.log(mean)
+            d_eta = self.epsilon + np.log(mean) - p @ (advantage - top) / eta
+            return float(value), np.concatenate(([d_eta], phi_mean - p @ phi))
+
+        start = np.concatenate(([max(float(reward.std()), 1.0)], np.zeros(phi.shape[1])))
+        bounds = [(1e-3, 1e3)] + [(None, None)] * phi.shape[1]
+        result = scipy.optimize.minimize(dual, start, jac=True, method="L-BFGS-B", bounds=bounds)
+        eta, theta = float(result.x[0]), result.x[1:]
+        advantage = reward - phi @ theta
+        weights = np.exp((advantage - advantage.max()) / eta)
+        p = weights / weights.sum()
+        kl = float(np.log(len(p)) + np.sum(p * np.log(np.maximum(p, 1e-300))))
+        self._extra_stats = {"temperature": eta, "kl": kl}
+        return torch.as_tensor(weights, dtype=torch.float64)

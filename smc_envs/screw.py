@@ -280,6 +280,10 @@ class ScrewEnv(SMCMujocoEnv):
         """The centre of the cap's top face (world, m): where the grip point holds the cap."""
         return self.data.xpos[self._cap] + (0.0, 0.0, CAP_HALF_HEIGHT)
 
+    def _grip_offset(self) -> np.ndarray:
+        """The grip point minus the grasp point (world, m): the grasp reflex and the closest approach both read it."""
+        return self._arm.grip_position(self.data) - self._grasp_point()
+
     def _aligned(self) -> bool:
         """Whether the gripper points along the cap's axis (within ALIGN_ANGLE) with its grip point on it (within ALIGN_OFFSET)."""
         pointing = self._arm.hand_axes(self.data)[:, 0]
@@ -295,14 +299,14 @@ class ScrewEnv(SMCMujocoEnv):
             self.model.eq_data[self._lock, 0] = data.qpos[self._turn_qpos]  # hold the cap where it is
             data.eq_active[self._lock] = 1
         if not self._grasped:
-            offset = self._arm.grip_position(data) - self._grasp_point()
+            offset = self._grip_offset()
             if offset @ offset <= GRASP_DISTANCE**2:
                 self._grasped = True
                 self._arm.set_opening(data, CLOSED)
         self._arm.shift(data, action, self._motor_gain)
         mujoco.mj_step(self.model, data, nstep=self.frame_skip)
         mujoco.mj_forward(self.model, data)
-        self._closest = min(self._closest, float(np.linalg.norm(self._arm.grip_position(data) - self._grasp_point())))
+        self._closest = min(self._closest, float(np.linalg.norm(self._grip_offset())))
 
     def _state_obs(self) -> np.ndarray:
         data = self.data

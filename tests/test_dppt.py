@@ -46,11 +46,12 @@ def test_pretraining_freezes_the_super_layers_and_the_policy_is_tiny(data_dir):
     assert full.parameter_counts["policy"] < 0.01 * sum(full.parameter_counts.values())
 
 
-def test_learn_predict_save_load_and_evaluation_leaves_training_alone(data_dir, tmp_path):
+@pytest.mark.parametrize("search", ["rwr", "reps"])
+def test_learn_predict_save_load_and_evaluation_leaves_training_alone(data_dir, tmp_path, search):
     torch.set_num_threads(1)
-    straight = make_agent(data_dir)
+    straight = make_agent(data_dir, search=search)
     straight.learn(30)
-    split = make_agent(data_dir)
+    split = make_agent(data_dir, search=search)
     split.learn(15)
     observation, _ = gym.make("SMC/ThrowBandit-v0").reset(seed=3)
     for _ in range(3):  # evaluation in the middle of training
@@ -62,6 +63,7 @@ def test_learn_predict_save_load_and_evaluation_leaves_training_alone(data_dir, 
         assert torch.equal(a, b)
     straight.save(str(tmp_path / "agent"))
     loaded = DeepPredictivePolicy.load(str(tmp_path / "agent"), env=gym.make("SMC/ThrowBandit-v0", reward_mode="qualitative"))
+    assert loaded.search == search and type(loaded.searcher) is type(straight.searcher)
     np.testing.assert_array_equal(loaded.predict(observation, deterministic=True)[0], straight.predict(observation, deterministic=True)[0])
     np.testing.assert_array_equal(loaded.predict(observation)[0], straight.predict(observation)[0])  # the generators continue alike
     for agent in (loaded, straight):  # the same next episodes for both (the env's state is not the agent's to save)
@@ -97,6 +99,10 @@ def test_bad_arguments_are_refused():
         DeepPredictivePolicy(env, device="tpu")
     with pytest.raises(ValueError, match="policy_points must be None or from 1 to num_points"):
         DeepPredictivePolicy(env, policy_points=17)
+    with pytest.raises(ValueError, match="search='cma' is not accepted; accepted values: \\('rwr', 'reps', 'ppo'\\)"):
+        DeepPredictivePolicy(env, search="cma")
+    with pytest.raises(ValueError, match="reps_epsilon must be > 0"):
+        DeepPredictivePolicy(env, search="reps", reps_epsilon=0.0)
 
 
 def test_policy_search_over_the_latent_improves_the_throws(data_dir):
@@ -147,7 +153,7 @@ def test_a_file_saved_before_the_search_option_loads_as_the_clipped_search(data_
     agent.save(str(tmp_path / "old"))
     archive = torch.load(str(tmp_path / "old.pt"), weights_only=True)
     meta = json.loads(archive["meta"])
-    for key in ("search", "policy_degree", "rwr_beta", "rwr_ridge", "std_end", "std_decay_trials", "state_parts"):
+    for key in ("search", "policy_degree", "rwr_beta", "rwr_ridge", "reps_epsilon", "std_end", "std_decay_trials", "state_parts"):
         del meta["hyperparameters"][key]  # what a file of the first version holds
     archive["meta"] = json.dumps(meta)
     torch.save(archive, str(tmp_path / "old.pt"))

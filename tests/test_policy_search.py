@@ -1,4 +1,4 @@
-"""BanditPolicySearch and RewardWeightedRegression: bandits with known optima (one context, two contexts), determinism, batching, resuming."""
+"""BanditPolicySearch, RewardWeightedRegression and ContextualREPS: bandits with known optima (one context, two contexts), determinism, batching, resuming."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from smc_agents.nets import GaussianHead, PolynomialGaussianHead, UnconditionalGaussian
-from smc_agents.policy_search import RWR_STATS, STATS, BanditPolicySearch, RewardWeightedRegression
+from smc_agents.policy_search import REPS_STATS, RWR_STATS, STATS, BanditPolicySearch, ContextualREPS, RewardWeightedRegression
 
 OPTIMA = torch.tensor([[0.8, -0.5, 0.3, 0.6, -0.4], [-0.6, 0.4, -0.7, -0.2, 0.5]])  # latent dim 5, inside the VAE prior
 
@@ -162,10 +162,11 @@ def test_any_policy_module_returning_a_distribution(multivariate):
 
 # ---- RewardWeightedRegression: the default of the deep predictive policy ------------------------
 
-def run_rwr(trials: int, seed: int, degree: int = 1) -> tuple[PolynomialGaussianHead, RewardWeightedRegression, list[dict]]:
+def run_rwr(trials: int, seed: int, degree: int = 1, search_class: type = RewardWeightedRegression,
+            **search_arguments) -> tuple[PolynomialGaussianHead, RewardWeightedRegression, list[dict]]:
     """A contextual bandit with two contexts (features +-1), each its own optimum; trials in batches of the search's size."""
     policy = PolynomialGaussianHead(2, 5, degree=degree)
-    search = RewardWeightedRegression(policy, decay_trials=trials, seed=seed)
+    search = search_class(policy, decay_trials=trials, seed=seed, **search_arguments)
     contexts, stats = torch.Generator().manual_seed(seed + 1), []
     for _ in range(trials // search.batch_trials):
         context = torch.randint(0, 2, (search.batch_trials,), generator=contexts)
@@ -237,3 +238,47 @@ def test_rwr_resumes_exactly_from_its_state_dict():
     rewards = qualitative_reward(a[0], OPTIMA[0])
     assert first.observe(features, a[0], a[1], rewards) == copy.observe(features, b[0], b[1], rewards)
     assert torch.equal(first.policy.weight, copy.policy.weight)
+
+
+# ---- ContextualREPS: the weights from REPS's dual, with a baseline per context ----------------------
+
+def test_reps_learns_both_optima_of_a_contextual_bandit():
+    """Slower than RWR here (contexts alike in difficulty: at 200 trials 6 of 8 seeds have both), every seed by 300."""
+    policy, search, stats = run_rwr(300, 0, search_class=ContextualREPS)
+    means = search.act(torch.tensor([[1.0, -1.0], [-1.0, 1.0]]))
+    assert qualitative_reward(means, OPTIMA).tolist() == [3.0, 3.0], means
+    assert set(stats[-1]) == set(REPS_STATS) and stats[-1]["trials"] == 300
+    assert all(stat["kl"] <= search.epsilon + 1e-3 for stat in stats)  # the bound holds at every update
+
+
+def test_reps_weights_ignore_what_a_context_alone_is_worth_and_keep_the_kl_bound():
+    """Shifting one context's rewards by a constant leaves REPS's weights as they were (its baseline takes the shift); RWR's move."""
+    generator = torch.Generator().manual_seed(3)
+    features = torch.cat([torch.full((20, 1), 1.0), torch.full((20, 1), -1.0)]).to(torch.float64)
+    rewards = torch.randint(0, 4, (40,), generator=generator).to(torch.float64)
+    shifted = rewards + 2.0 * (features[:, 0] > 0)
+    reps = ContextualREPS(PolynomialGaussianHead(1, 2, degree=1), epsilon=1.0)
+    design = reps.policy.design(features)
+    weights, weights_shifted = reps._weights(design, rewards), reps._weights(design, shifted)
+    assert torch.allclose(weights / weights.sum(), weights_shifted / weights_shifted.sum(), atol=1e-4)
+    assert reps._extra_stats["kl"] == pytest.approx(1.0, abs=1e-3)  # the bound is active: ties are not all greedy
+    rwr = RewardWeightedRegression(PolynomialGaussianHead(1, 2, degree=1))
+    moved = rwr._weights(design, rewards) / rwr._weights(design, rewards).sum() - rwr._weights(design, shifted) / rwr._weights(design, shifted).sum()
+    assert float(moved.abs().max()) > 0.01
+
+
+def test_reps_validation_and_exact_resume():
+    with pytest.raises(ValueError, match="epsilon > 0"):
+        ContextualREPS(PolynomialGaussianHead(1, 2), epsilon=0.0)
+    _, first, _ = run_rwr(60, 5, search_class=ContextualREPS)
+    buffer = io.BytesIO()
+    torch.save(first.state_dict(), buffer)
+    buffer.seek(0)
+    copy = ContextualREPS(PolynomialGaussianHead(2, 5, degree=1), decay_trials=60, seed=99)
+    copy.load_state_dict(torch.load(buffer, weights_only=True))
+    features = torch.tensor([[1.0, -1.0]] * 10)
+    a, b = first.sample(features), copy.sample(features)
+    assert torch.equal(a[0], b[0])
+    rewards = qualitative_reward(a[0], OPTIMA[0])
+    assert first.observe(features, a[0], a[1], rewards) == copy.observe(features, b[0], b[1], rewards)
+    assert torch.equal(first.policy.weight, copy.policy.weight) and torch.equal(first.policy.log_std, copy.policy.log_std)

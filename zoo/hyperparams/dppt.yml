@@ -12,6 +12,8 @@ default:
 # red bin). The settings are the defaults, not tuned by smc-zoo tune: the policy search
 # (reward-weighted regression, a quadratic head, the spread from 1 to 0.1 over 180 trials) was chosen
 # on development seeds (2026-12-18); docs/benchmarks.md has the measured rates (33% excellent, goal 80%).
+# search: reps (contextual REPS, added 2026-12-22) measured 61% there; the entry keeps the default
+# the comparison of benchmarks/dppt_compare.py was run with.
 SMC/ThrowBandit-v0:
   n_timesteps: 180
   env_kwargs: {reward_mode: qualitative}
