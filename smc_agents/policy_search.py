@@ -371,7 +371,8 @@ class ContextualREPS(RewardWeightedRegression):
     usually gets, and a batch of ties cannot make the fit greedy.
 
     On ThrowBandit from pixels after 180 trials: 72%, 36% and 74% excellent on held-out targets (3
-    seeds, docs/benchmarks.md), against 34%, 26% and 38% for reward-weighted regression; epsilon 2 was
+    seeds, docs/benchmarks.md), against 34%, 26% and 38% for reward-weighted regression; on
+    HandEyeReachBandit 68%, 82% and 72% of reaches within 9 px against 48%, 30% and 72%. Epsilon 2 was
     chosen on development seeds (12 search seeds on each of two pretrainings: 66% and 43% against 48% and 35%).
     Tried there and not kept: epsilon 0.5-1.5 and 3-4 (lower), the spread fitted to the weighted
     trials (it shrank too early), a window of the last 100 trials, and the fit pulled towards the old
