@@ -225,19 +225,20 @@ def test_rwr_schedule_weights_and_validation():
         PolynomialGaussianHead(1, 2, degree=3)
 
 
-def test_rwr_resumes_exactly_from_its_state_dict():
-    _, first, _ = run_rwr(60, 5)
+@pytest.mark.parametrize("search_class", [RewardWeightedRegression, ContextualREPS])
+def test_rwr_and_reps_resume_exactly_from_their_state_dict(search_class):
+    _, first, _ = run_rwr(60, 5, search_class=search_class)
     buffer = io.BytesIO()
     torch.save(first.state_dict(), buffer)
     buffer.seek(0)
-    copy = RewardWeightedRegression(PolynomialGaussianHead(2, 5, degree=1), decay_trials=60, seed=99)
+    copy = search_class(PolynomialGaussianHead(2, 5, degree=1), decay_trials=60, seed=99)
     copy.load_state_dict(torch.load(buffer, weights_only=True))
     features = torch.tensor([[1.0, -1.0]] * 10)
     a, b = first.sample(features), copy.sample(features)
     assert torch.equal(a[0], b[0])
     rewards = qualitative_reward(a[0], OPTIMA[0])
     assert first.observe(features, a[0], a[1], rewards) == copy.observe(features, b[0], b[1], rewards)
-    assert torch.equal(first.policy.weight, copy.policy.weight)
+    assert torch.equal(first.policy.weight, copy.policy.weight) and torch.equal(first.policy.log_std, copy.policy.log_std)
 
 
 # ---- ContextualREPS: the weights from REPS's dual, with a baseline per context ----------------------
@@ -267,18 +268,6 @@ def test_reps_weights_ignore_what_a_context_alone_is_worth_and_keep_the_kl_bound
     assert float(moved.abs().max()) > 0.01
 
 
-def test_reps_validation_and_exact_resume():
+def test_reps_validation():
     with pytest.raises(ValueError, match="epsilon > 0"):
         ContextualREPS(PolynomialGaussianHead(1, 2), epsilon=0.0)
-    _, first, _ = run_rwr(60, 5, search_class=ContextualREPS)
-    buffer = io.BytesIO()
-    torch.save(first.state_dict(), buffer)
-    buffer.seek(0)
-    copy = ContextualREPS(PolynomialGaussianHead(2, 5, degree=1), decay_trials=60, seed=99)
-    copy.load_state_dict(torch.load(buffer, weights_only=True))
-    features = torch.tensor([[1.0, -1.0]] * 10)
-    a, b = first.sample(features), copy.sample(features)
-    assert torch.equal(a[0], b[0])
-    rewards = qualitative_reward(a[0], OPTIMA[0])
-    assert first.observe(features, a[0], a[1], rewards) == copy.observe(features, b[0], b[1], rewards)
-    assert torch.equal(first.policy.weight, copy.policy.weight) and torch.equal(first.policy.log_std, copy.policy.log_std)
