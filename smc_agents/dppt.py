@@ -137,6 +137,7 @@ class DeepPredictivePolicy(SMCAlgorithm):
             (`BanditPolicySearch`, PPO's clipped update of a `GaussianHead`). On ThrowBandit from pixels after
             180 trials (benchmarks/dppt_throw.py, 3 seeds): 33% excellent with "rwr", 61% with "reps", 31% with "ppo";
             on HandEyeReachBandit (benchmarks/dppt_hand_eye.py) 50% within 9 px with "rwr", 74% with "reps".
+            "reps" needs few features: its baseline is as large as the head's design (see `ContextualREPS`).
         policy_degree, rwr_ridge, std_end, std_decay_trials: search="rwr" or "reps": the head's polynomial
             degree (1 or 2), the ridge towards the previous weights, and the spread's schedule from
             exp(log_std_init) to `std_end` over `std_decay_trials` trials.

@@ -377,6 +377,12 @@ class ContextualREPS(RewardWeightedRegression):
     Tried there and not kept: epsilon 0.5-1.5 and 3-4 (lower), the spread fitted to the weighted
     trials (it shrank too early), a window of the last 100 trials, and the fit pulled towards the old
     policy's or the VAE prior's means (no better, or worse).
+
+    Limit: the baseline has as many parameters as the policy's design. With many features and few
+    trials it fits the rewards themselves, the advantages vanish and the search stalls: on the whole
+    26-D Throw state (378 quadratic terms), 150 trials lowered the mean category from 0.9 to 0.75
+    where reward-weighted regression raised it to 1.6. Use it with few features (DPPT's default
+    policy_points=1 gives 2).
     """
 
     def __init__(self, policy: PolynomialGaussianHead, batch_trials: int = 10, epsilon: float = 2.0, ridge: float = 0.1,
