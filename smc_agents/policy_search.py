@@ -294,7 +294,6 @@ class RewardWeightedRegression(LatentSearch):
         self._latents: list[torch.Tensor] = []
         self._rewards: list[torch.Tensor] = []
         self._new = 0
-        self._extra_stats: dict[str, float] = {}  # what a subclass's weights add to an update's stats
 
     def std_at(self, trials: int) -> float:
         """The exploration spread the schedule gives after `trials` trials."""
@@ -325,7 +324,7 @@ class RewardWeightedRegression(LatentSearch):
         features, latents = torch.stack(self._features[:count]), torch.stack(self._latents[:count])
         rewards = torch.stack(self._rewards[:count])
         design = self.policy.design(features)
-        weights = self._weights(design, rewards)
+        weights, weight_stats = self._weights(design, rewards)
         old = self.policy.weight.detach().cpu().to(torch.float64)
         eye = torch.eye(design.shape[1], dtype=torch.float64)
         gram = design.T @ (weights[:, None] * design) + self.ridge * eye
@@ -338,11 +337,11 @@ class RewardWeightedRegression(LatentSearch):
         batch = rewards[-self.batch_trials:]
         return {"reward_mean": float(batch.mean()), "reward_std": float(batch.std(unbiased=False)), "best_reward": float(rewards.max()),
                 "effective_trials": float(weights.sum() ** 2 / (weights ** 2).sum()), "std_mean": std,
-                "updates": float(self.updates), "trials": float(self.trials), **self._extra_stats}
+                "updates": float(self.updates), "trials": float(self.trials), **weight_stats}
 
-    def _weights(self, design: torch.Tensor, rewards: torch.Tensor) -> torch.Tensor:
-        """Each trial's weight in the fit (`design` (N, P) of its features, `rewards` (N,)): exp(beta (r - max r))."""
-        return torch.exp(self.beta * (rewards - rewards.max()))
+    def _weights(self, design: torch.Tensor, rewards: torch.Tensor) -> tuple[torch.Tensor, dict[str, float]]:
+        """Each trial's weight in the fit (`design` (N, P) of its features, `rewards` (N,)): exp(beta (r - max r)); and stats to add (none)."""
+        return torch.exp(self.beta * (rewards - rewards.max())), {}
 
     def state_dict(self) -> dict[str, Any]:
         """Everything to resume exactly: the policy, the generator, every kept trial, the counters."""
@@ -393,7 +392,7 @@ class ContextualREPS(RewardWeightedRegression):
                          decay_trials=decay_trials, seed=seed)
         self.epsilon = float(epsilon)
 
-    def _weights(self, design: torch.Tensor, rewards: torch.Tensor) -> torch.Tensor:
+    def _weights(self, design: torch.Tensor, rewards: torch.Tensor) -> tuple[torch.Tensor, dict[str, float]]:
         """exp((r - V) / eta) at the minimum of REPS's dual g(eta, theta) = eta epsilon + mean(phi) theta + eta log mean exp((r - phi theta) / eta)."""
         phi, reward = design.numpy(), rewards.numpy()
         phi_mean = phi.mean(axis=0)
@@ -417,5 +416,4 @@ class ContextualREPS(RewardWeightedRegression):
         weights = np.exp((advantage - advantage.max()) / eta)
         p = weights / weights.sum()
         kl = float(np.log(len(p)) + np.sum(p * np.log(np.maximum(p, 1e-300))))
-        self._extra_stats = {"temperature": eta, "kl": kl}
-        return torch.as_tensor(weights, dtype=torch.float64)
+        return torch.as_tensor(weights, dtype=torch.float64), {"temperature": eta, "kl": kl}

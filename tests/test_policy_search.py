@@ -260,11 +260,12 @@ def test_reps_weights_ignore_what_a_context_alone_is_worth_and_keep_the_kl_bound
     shifted = rewards + 2.0 * (features[:, 0] > 0)
     reps = ContextualREPS(PolynomialGaussianHead(1, 2, degree=1), epsilon=1.0)
     design = reps.policy.design(features)
-    weights, weights_shifted = reps._weights(design, rewards), reps._weights(design, shifted)
+    (weights, stats), (weights_shifted, _) = reps._weights(design, rewards), reps._weights(design, shifted)
     assert torch.allclose(weights / weights.sum(), weights_shifted / weights_shifted.sum(), atol=1e-4)
-    assert reps._extra_stats["kl"] == pytest.approx(1.0, abs=1e-3)  # the bound is active: ties are not all greedy
+    assert stats["kl"] == pytest.approx(1.0, abs=1e-3)  # the bound is active: ties are not all greedy
     rwr = RewardWeightedRegression(PolynomialGaussianHead(1, 2, degree=1))
-    moved = rwr._weights(design, rewards) / rwr._weights(design, rewards).sum() - rwr._weights(design, shifted) / rwr._weights(design, shifted).sum()
+    plain, plain_shifted = rwr._weights(design, rewards)[0], rwr._weights(design, shifted)[0]
+    moved = plain / plain.sum() - plain_shifted / plain_shifted.sum()
     assert float(moved.abs().max()) > 0.01
 
 
