@@ -1,6 +1,6 @@
 """The deep predictive policy on SMC/HandEyeReachBandit-v0 from the head camera's image: issue 13's second task.
 
-    python benchmarks/dppt_hand_eye.py [--seeds 0 1 2] [--trials 180] [--variants dppt ppo reps state raw] [--jobs 2]
+    python benchmarks/dppt_hand_eye.py [--seeds 0 1 2] [--trials 180] [--variants dppt rwr ppo reps-dual state raw] [--jobs 2]
                                        [--no-write] [--from-results]
 
 The same protocol as benchmarks/dppt_throw.py (its run_variant does the work), on the reaching
@@ -9,7 +9,7 @@ task of thesis paper B turned into a bandit: one image of the scene, then the wh
 between the hand's marker and the target (3: within 3 px, 2: within 9 px, 1: within 24 px, else 0).
 Pretraining: 5,000 reaches of `HandEyeReachExpert` and 2,000 labeled images (`smc-envs dataset
 --env SMC/HandEyeReach-v0 -n 5000 --labeled 2000 --seed 0`), made once. Per seed and variant
-(`dppt`, `ppo`, `reps`, `state`: the target's true 3-D position, `raw`: no VAE),
+(`dppt`, `rwr`, `ppo`, `reps-dual`, `state`: the target's true 3-D position, `raw`: no VAE),
 every 30 trials, 50 reaches at held-out targets (seeds 710000-710049) with the mean latent.
 
 Goal (set here, before the first measurement, 2026-12-18): at least 80% of the reaches "good" or
@@ -51,7 +51,7 @@ def section(results: list[dict], seeds: list[int], trials: int, conditions: str 
         rows.append(f"| {variant} | {', '.join(f'{100 * g:.0f}%' for g in good)} | {100 * np.mean(good):.0f}% | "
                     f"{', '.join(f'{100 * e:.0f}%' for e in excellent)} | {np.mean([r['category'][-1] for r in runs]):.2f} | "
                     f"{100 * np.mean([r['good'][0] for r in runs]):.0f}% | {np.mean([r['pretraining_s'] for r in runs]) / 60:.1f} | "
-                    f"{np.mean([r['search_s'] for r in runs]) / 60:.1f} | {met if variant in ('dppt', 'reps') else '-'} |")
+                    f"{np.mean([r['search_s'] for r in runs]) / 60:.1f} | {met if variant == 'dppt' else '-'} |")
     dppt = [r for r in results if r["variant"] == "dppt"]
     report = dppt[0]["report"] if dppt else {}
     return "\n".join([

@@ -1,6 +1,6 @@
 """The deep predictive policy on SMC/ThrowBandit-v0 from pixels (thesis paper E), over seeds, with its ablations.
 
-    python benchmarks/dppt_throw.py [--seeds 0 1 2] [--trials 180] [--variants dppt ppo reps state raw] [--jobs 2]
+    python benchmarks/dppt_throw.py [--seeds 0 1 2] [--trials 180] [--variants dppt rwr ppo reps-dual state raw] [--jobs 2]
                                     [--no-write] [--from-results]
 
 In one run, on one machine, written into docs/benchmarks.md with plots (docs/images/bench_dppt_*.png):
@@ -8,11 +8,14 @@ In one run, on one machine, written into docs/benchmarks.md with plots (docs/ima
    (`smc-envs dataset --env SMC/Throw-v0 -n 5000 --labeled 2000 --seed 0`), and 200 more
    throws (seed 1) held out for the VAE's reconstruction error.
 2. Per seed, one single-threaded process per variant: DPPT with its defaults (`dppt`: image,
-   VAE latent, reward-weighted regression); `ppo`: the same with the clipped policy search
-   (search="ppo"); `reps`: the same with contextual REPS (search="reps"); `state`: the target
-   bin's true position (x, y) in place of the perception (the upper bound); `raw`: policy search
-   over the whole 20x7 trajectory, no VAE. Each pretrains (timed, not counted as trials; kept in
-   benchmarks/data per seed, so `ppo` and `reps` reuse `dppt`'s),
+   VAE latent, contextual REPS with its leave-one-out baseline); `rwr`: the same with
+   reward-weighted regression (search="rwr", the default until 2026-12-22); `ppo`: the same with
+   the clipped policy search (search="ppo"); `reps-dual`: REPS with its own dual-fitted baseline
+   (reps_baseline="dual"); `state`: the target bin's true position (x, y) in place of the
+   perception (the upper bound); `raw`: policy search over the whole 20x7 trajectory, no VAE
+   (with reward-weighted regression, as it was measured). Each pretrains
+   (timed, not counted as trials; kept in benchmarks/data per seed, so `rwr`, `ppo` and
+   `reps-dual` reuse `dppt`'s),
    then runs `--trials` bandit trials with the qualitative reward; every 30 trials, 50
    evaluation throws (seeds 710000-710049: target placements never used in training or while
    developing; 700000-700099 were, in diagnostics on 2026-12-18), the mean latent, no
@@ -61,12 +64,13 @@ LATENT_PLOT = os.path.join(ROOT, "docs", "images", "bench_dppt_latents.png")
 POINTS_PLOT = os.path.join(ROOT, "docs", "images", "bench_dppt_feature_points.png")
 VARIANTS = {  # name -> (DeepPredictivePolicy arguments, bandit obs_mode)
     "dppt": ({}, "pixels"),
+    "rwr": ({"search": "rwr"}, "pixels"),
     "ppo": ({"search": "ppo"}, "pixels"),
-    "reps": ({"search": "reps"}, "pixels"),
+    "reps-dual": ({"search": "reps", "reps_baseline": "dual"}, "pixels"),
     "state": ({"perception": "state", "state_parts": ("target",)}, "state"),
-    "raw": ({"behaviour": "raw"}, "pixels"),
+    "raw": ({"behaviour": "raw", "search": "rwr"}, "pixels"),  # measured with reward-weighted regression, the default until 2026-12-22
 }
-PRETRAINING = {"dppt": "image-vae", "ppo": "image-vae", "reps": "image-vae", "state": "state-vae", "raw": "image-raw"}  # variants that share a pretraining
+PRETRAINING = {"dppt": "image-vae", "ppo": "image-vae", "rwr": "image-vae", "reps-dual": "image-vae", "state": "state-vae", "raw": "image-raw"}  # variants that share a pretraining
 GOAL = 0.8
 LIMIT_TOLERANCE = 0.05  # rad: a decoded trajectory's commanded angles may pass a joint's range by this much (the servo clips them)
 
@@ -231,7 +235,7 @@ def plot_curves(results: list[dict], path: str = CURVES_PLOT, ylabel: str = "thr
     import matplotlib.pyplot as plt
 
     figure, axis = plt.subplots(figsize=(7, 4))
-    colours = {"dppt": "tab:blue", "ppo": "tab:purple", "reps": "tab:orange", "state": "tab:green", "raw": "tab:red"}
+    colours = {"dppt": "tab:blue", "ppo": "tab:purple", "rwr": "tab:orange", "reps-dual": "tab:brown", "state": "tab:green", "raw": "tab:red"}
     for variant in VARIANTS:
         runs = [r for r in results if r["variant"] == variant]
         if not runs:
@@ -263,7 +267,7 @@ def section(results: list[dict], behaviour: dict, seeds: list[int], trials: int)
         met = "yes" if min(finals) >= GOAL else "**no**"
         rows.append(f"| {variant} | {', '.join(f'{100 * f:.0f}%' for f in finals)} | {100 * np.mean(finals):.0f}% | "
                     f"{np.mean(categories):.2f} | {100 * runs[0]['excellent'][0]:.0f}% | {pretraining:.1f} | {search:.1f} | "
-                    f"{met if variant in ('dppt', 'reps') else '-'} |")
+                    f"{met if variant == 'dppt' else '-'} |")
     dppt = [r for r in results if r["variant"] == "dppt"]
     parts = dppt[0]["pretraining_parts_s"] if dppt else {}
     counts = dppt[0]["parameters"] if dppt else {}
@@ -277,10 +281,12 @@ def section(results: list[dict], behaviour: dict, seeds: list[int], trials: int)
         "throws and 2,000 labeled images (made once, not counted as trials); then bandit trials with the qualitative terminal "
         f"reward; every {EVAL_EVERY} trials, 50 throws at held-out target placements (seeds {EVAL_SEEDS.start}-{EVAL_SEEDS.stop - 1}) "
         "with the mean latent. `dppt`: the image through the perception super-layer (the policy sees the target's feature point), "
-        "reward-weighted regression over the 5-D VAE latent (the default); `ppo`: the same with the clipped policy search; "
-        "`reps`: the same with contextual REPS's weights (search=\"reps\": a baseline per context, a KL bound); "
-        "`state`: the target bin's true position instead of the perception (upper bound); `raw`: policy search over the whole "
-        "20x7 trajectory, no VAE. Pretraining times exclude making the data set (once for all). "
+        "contextual REPS over the 5-D VAE latent (the default: each trial weighted against a baseline for its context within a KL "
+        "bound, the baseline a ridge regression, each trial against its leave-one-out prediction); `rwr`: the same with "
+        "reward-weighted regression (the default until 2026-12-22); `ppo`: the same with the clipped policy search; `reps-dual`: "
+        "REPS's own baseline, fitted by its dual; `state`: the target bin's true position instead of the perception (upper bound); "
+        "`raw`: policy search over the whole 20x7 trajectory, no VAE (with reward-weighted regression). "
+        "Pretraining times exclude making the data set (once for all). "
         f"Goal: at least {GOAL:.0%} excellent (in the red bin) after at most 180 trials on every seed.",
         "",
         f"| variant | excellent after {trials} trials, per seed | mean | mean category (0-3) | before the trials | pretraining (min) | "
@@ -359,8 +365,9 @@ def run_variants(bandit: str, seeds: list[int], variants: list[str], trials: int
     os.makedirs(DATA_DIR, exist_ok=True)
     probe = DeepPredictivePolicy(gym.make(bandit, obs_mode="pixels"), data_dir=DATA_DIR, data_jobs=jobs)
     probe.load_dataset(progress=True)  # made once, before the workers read it
-    # `ppo` and `reps` last: they reuse the pretraining `dppt` saves.
-    work = sorted(((variant, seed, trials, bandit) for seed in seeds for variant in variants), key=lambda item: item[0] in ("ppo", "reps"))
+    # `rwr`, `ppo` and `reps-dual` last: they reuse the pretraining `dppt` saves.
+    work = sorted(((variant, seed, trials, bandit) for seed in seeds for variant in variants),
+                  key=lambda item: PRETRAINING[item[0]] == "image-vae" and item[0] != "dppt")
     results = []
     with multiprocessing.get_context("spawn").Pool(jobs) as pool:
         for result in tqdm(pool.imap_unordered(run_variant, work), total=len(work), desc="DPPT runs"):

@@ -8,9 +8,9 @@ the whole open-loop `T x action_dim` trajectory. Perception and behaviour are pr
 simulated data (the task's scripted expert, `smc_envs.experts`, and its labeled images,
 `smc_envs.datasets`) and then frozen; the trials train only the small policy, by bandit policy
 search on the task's terminal reward (the qualitative category with `reward_mode="qualitative"`):
-by default reward-weighted regression over every trial so far
-(`smc_agents.policy_search.RewardWeightedRegression`, a policy quadratic in the target's feature
-point), the same fit with contextual REPS's weights (`search="reps"`, `ContextualREPS`), or
+by default contextual REPS (`smc_agents.policy_search.ContextualREPS`: every trial so far refits a
+policy quadratic in the target's feature point, each weighted against what its context usually
+gets), plain reward-weighted regression (`search="rwr"`, `RewardWeightedRegression`), or
 PPO-style clipped updates (`search="ppo"`, `BanditPolicySearch`). The latent turns a
 search over 140 numbers into a search over 5: paper E's 180 trials rest on that
 (docs/benchmarks.md says what this implementation reaches).
@@ -41,7 +41,7 @@ from smc_agents.base import SMCAlgorithm
 from smc_agents.nets.heads import GaussianHead, PolynomialGaussianHead, count_parameters
 from smc_agents.nets.perception import ConvEncoder, LabeledImageSet, SpatialDecoder
 from smc_agents.nets.vae import TrajectoryVAE, beta_staircase, fit_trajectory_vae
-from smc_agents.policy_search import BanditPolicySearch, ContextualREPS, RewardWeightedRegression
+from smc_agents.policy_search import REPS_BASELINES, BanditPolicySearch, ContextualREPS, RewardWeightedRegression
 
 SAVE_FORMAT = "smc_agents.DeepPredictivePolicy/1"
 PRETRAINED_FORMAT = "smc_agents.DeepPredictivePolicy.pretrained/1"
@@ -71,7 +71,7 @@ HYPERPARAMETERS = (
     "perception", "behaviour", "task_id", "n_trajectories", "n_labeled", "data_seed", "data_dir", "data_jobs",
     "latent_dim", "vae_hidden", "vae_epochs", "vae_batch_size", "vae_lr", "vae_beta",
     "num_points", "policy_points", "state_parts", "perception_channels", "perception_epochs", "perception_batch_size", "perception_lr",
-    "search", "policy_degree", "rwr_beta", "rwr_ridge", "reps_epsilon", "std_end", "std_decay_trials",
+    "search", "policy_degree", "rwr_beta", "rwr_ridge", "reps_epsilon", "reps_baseline", "std_end", "std_decay_trials",
     "policy_hidden", "log_std_init", "learning_rate", "clip", "n_epochs", "batch_trials", "target_kl", "entropy_coef",
 )
 
@@ -131,18 +131,22 @@ class DeepPredictivePolicy(SMCAlgorithm):
             (for instance `("target",)`; None: the whole state observation).
         perception_channels: the encoder's conv channels.
         perception_epochs, perception_batch_size, perception_lr: perception training.
-        search: "rwr" (`RewardWeightedRegression`: every trial so far refits a `PolynomialGaussianHead`,
-            the exploration spread on a schedule), "reps" (`ContextualREPS`: the same fit and schedule, each
-            trial weighted by contextual REPS against a baseline for its context, within a KL bound) or "ppo"
+        search: "reps" (the default since 2026-12-22; `ContextualREPS`: every trial so far refits a
+            `PolynomialGaussianHead`, each weighted by contextual REPS against a baseline for its context within
+            a KL bound, the exploration spread on a schedule), "rwr" (`RewardWeightedRegression`: the same fit
+            and schedule, each trial weighted against the best reward anywhere; the default before) or "ppo"
             (`BanditPolicySearch`, PPO's clipped update of a `GaussianHead`). On ThrowBandit from pixels after
-            180 trials (benchmarks/dppt_throw.py, 3 seeds): 33% excellent with "rwr", 61% with "reps", 31% with "ppo";
-            on HandEyeReachBandit (benchmarks/dppt_hand_eye.py) 50% within 9 px with "rwr", 74% with "reps".
-            "reps" needs few features: its baseline is as large as the head's design (see `ContextualREPS`).
+            180 trials (benchmarks/dppt_throw.py, 3 seeds, held-out targets): 77% excellent with "reps", 61% with
+            its dual baseline, 33% with "rwr", 31% with "ppo"; on HandEyeReachBandit (benchmarks/dppt_hand_eye.py)
+            67% within 9 px with "reps", 74% with its dual baseline, 50% with "rwr".
         policy_degree, rwr_ridge, std_end, std_decay_trials: search="rwr" or "reps": the head's polynomial
             degree (1 or 2), the ridge towards the previous weights, and the spread's schedule from
             exp(log_std_init) to `std_end` over `std_decay_trials` trials.
         rwr_beta: search="rwr": the reward weights' exp(beta (r - r_max)).
         reps_epsilon: search="reps": the KL bound (nats) between the reweighted and the sampled trials.
+        reps_baseline: search="reps": "loo" (a ridge regression of the rewards on the head's design, each
+            trial against its leave-one-out prediction) or "dual" (REPS's own linear baseline, fitted by its
+            dual: it absorbs the rewards when the design has many terms). See `ContextualREPS`.
         policy_hidden: search="ppo": the policy head's hidden layers.
         log_std_init: the latent Gaussian's initial log standard deviation (0: the VAE prior's spread).
         batch_trials: trials per policy update (every search).
@@ -183,11 +187,12 @@ class DeepPredictivePolicy(SMCAlgorithm):
         perception_epochs: int = 20,
         perception_batch_size: int = 64,
         perception_lr: float = 1e-3,
-        search: str = "rwr",
+        search: str = "reps",
         policy_degree: int = 2,
         rwr_beta: float = 4.0,
         rwr_ridge: float = 0.1,
         reps_epsilon: float = 2.0,
+        reps_baseline: str = "loo",
         std_end: float = 0.1,
         std_decay_trials: int = 180,
         policy_hidden: Sequence[int] = (),
@@ -212,6 +217,8 @@ class DeepPredictivePolicy(SMCAlgorithm):
             raise ValueError(f"search={search!r} is not accepted; accepted values: {SEARCHES}")
         if not reps_epsilon > 0:
             raise ValueError(f"reps_epsilon must be > 0 (a KL bound in nats), got {reps_epsilon!r}")
+        if reps_baseline not in REPS_BASELINES:
+            raise ValueError(f"reps_baseline={reps_baseline!r} is not accepted; accepted values: {REPS_BASELINES}")
         torch_device = resolve_device(device)
         super().__init__(policy=None, env=env, learning_rate=learning_rate, verbose=verbose, device=torch_device,  # type: ignore[arg-type]
                          seed=seed, support_multi_env=False, supported_action_spaces=(spaces.Box,))
@@ -229,7 +236,8 @@ class DeepPredictivePolicy(SMCAlgorithm):
             vae_hidden=tuple(vae_hidden), vae_epochs=int(vae_epochs), vae_batch_size=int(vae_batch_size), vae_lr=float(vae_lr),
             vae_beta=float(vae_beta), num_points=int(num_points), policy_points=None if policy_points is None else int(policy_points),
             state_parts=None if state_parts is None else tuple(state_parts), search=search, policy_degree=int(policy_degree),
-            rwr_beta=float(rwr_beta), rwr_ridge=float(rwr_ridge), reps_epsilon=float(reps_epsilon), std_end=float(std_end), std_decay_trials=int(std_decay_trials),
+            rwr_beta=float(rwr_beta), rwr_ridge=float(rwr_ridge), reps_epsilon=float(reps_epsilon), reps_baseline=reps_baseline,
+            std_end=float(std_end), std_decay_trials=int(std_decay_trials),
             perception_channels=tuple(perception_channels),
             perception_epochs=int(perception_epochs), perception_batch_size=int(perception_batch_size),
             perception_lr=float(perception_lr), policy_hidden=tuple(policy_hidden), log_std_init=float(log_std_init),
@@ -281,7 +289,7 @@ class DeepPredictivePolicy(SMCAlgorithm):
                             std_end=self.std_end, decay_trials=self.std_decay_trials, seed=self._base_seed)
             self.searcher: BanditPolicySearch | RewardWeightedRegression = (
                 RewardWeightedRegression(self.policy_head, beta=self.rwr_beta, **schedule) if self.search == "rwr"
-                else ContextualREPS(self.policy_head, epsilon=self.reps_epsilon, **schedule))
+                else ContextualREPS(self.policy_head, epsilon=self.reps_epsilon, baseline=self.reps_baseline, **schedule))
         else:
             self.policy_head = GaussianHead(feature_dim, search_dim, hidden=self.policy_hidden, log_std_init=self.log_std_init).to(self.device)
             self.searcher = BanditPolicySearch(self.policy_head, lr=self.learning_rate, clip=self.clip, epochs=self.n_epochs,
@@ -625,3 +633,4 @@ class DeepPredictivePolicy(SMCAlgorithm):
     def _upgrade_hyperparameters(saved: dict[str, Any]) -> None:
         """Fill in hyperparameters that files saved by earlier versions lack."""
         saved.setdefault("search", "ppo")  # files saved before `search` existed were trained with the clipped search
+        saved.setdefault("reps_baseline", "dual")  # files saved before `reps_baseline` existed used REPS's own baseline

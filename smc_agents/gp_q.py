@@ -54,8 +54,9 @@ value at the look's end is most of it: with the cooperative human, 89% of the ti
 against 30% for the same agents scoring their looks' rewards alone (benchmarks/gp_q_learning.py).
 With the plank's acceleration limit as `max_action_change`, every action it chooses stays within
 it of the one before and the look ramps to its second action at that rate, so the layer's rate
-limiter never steps in on them; babbling is held to the same rate, so what still counts is the
-angle and height limits (docs/benchmarks.md). On ArmDynamics no setting tried reaches the target at rest (0% success
+limiter never steps in on them; babbling is held to the same rate. With `state_limits` on the
+plank angle (0.15 rad, inside the layer's 0.2), no look the agent takes drives the plank to where
+the layer must brake it, so the angle limit does not step in either (docs/benchmarks.md counts both). On ArmDynamics no setting tried reaches the target at rest (0% success
 where GP-MPC has 90-100%; zoo/hyperparams/gp_q.yml lists what was tried): the Q-function does
 not learn to brake a 3-joint arm from a few hundred points, and looks that hold one action
 overshoot, so GP-Q is a plank-task agent for now.
@@ -81,7 +82,7 @@ SAVE_FORMAT = "smc_agents.GPQ/1"
 Q_HYPERPARAMETERS = ("gamma", "omega", "imagined_rollouts", "imagined_horizon", "imagined_noise", "target_refresh", "q_sweeps",
                      "refit_sweeps", "q_max_points", "q_variance_threshold", "q_fit_points", "action_candidates", "action_restarts",
                      "action_steps", "value_steps", "lookahead_actions", "lookahead_steps", "lookahead_switch", "lookahead_value", "goal_offsets",
-                     "max_action_change")
+                     "max_action_change", "state_limits")
 MODEL_HYPERPARAMETERS = ("variance_bound", "max_points", "variance_threshold", "adapt_threshold", "noise_threshold",
                          "neighbour_correlation", "replace", "adapt_max_remove", "relevance_threshold", "exploration_episodes",
                          "exploration_scale", "exploration_steps", "refit_every", "fit_points", "n_restarts")
@@ -153,6 +154,12 @@ class GPQ(GPMPC):
             1 m/s^2 * 0.1 s / 0.25 m/s = 0.4). With `lookahead_actions` the grid then spans previous
             +- max_action_change, and with `lookahead_switch` the look goes to its second action at
             that rate. Babbling moves toward each uniform draw at most that far a step.
+        state_limits: None, or `(dim, low, high)` triples in observation units: bounds the agent keeps
+            the forward model's predicted states inside (BallBalance: the plank angle, inside the
+            safety layer's own limit, so the layer never has to brake the plank). An action is taken
+            only if every state of its look (with `lookahead_actions`; else its predicted next state)
+            stays inside, among the actions the model knows; when none does, the known action whose
+            look leaves the bounds least. Babbling is not limited.
         variance_bound: trust region: largest normalised predictive variance of the forward model for an action taken.
         max_points: dataset cap of the forward model.
         variance_threshold: forward model's data manager: variance ratio above which a point is added.
@@ -198,6 +205,7 @@ class GPQ(GPMPC):
         lookahead_value: bool = True,
         goal_offsets: bool = False,
         max_action_change: float | None = None,
+        state_limits: list[tuple[int, float, float]] | None = None,
         variance_bound: float = 0.2,
         max_points: int = 500,
         variance_threshold: float = 0.02,
@@ -230,7 +238,8 @@ class GPQ(GPMPC):
                          imagined_noise=imagined_noise, target_refresh=target_refresh, q_sweeps=q_sweeps, refit_sweeps=refit_sweeps,
                          q_max_points=q_max_points, q_fit_points=q_fit_points, action_candidates=action_candidates,
                          action_restarts=action_restarts, action_steps=action_steps, value_steps=value_steps, lookahead_actions=lookahead_actions,
-                         lookahead_steps=lookahead_steps, lookahead_switch=lookahead_switch, max_action_change=max_action_change)
+                         lookahead_steps=lookahead_steps, lookahead_switch=lookahead_switch, max_action_change=max_action_change,
+                         state_limits=state_limits)
         for name, value in dict(gamma=gamma, omega=omega, imagined_rollouts=imagined_rollouts, imagined_horizon=imagined_horizon,
                                 imagined_noise=imagined_noise, target_refresh=target_refresh, q_sweeps=q_sweeps,
                                 refit_sweeps=refit_sweeps, q_max_points=q_max_points, q_variance_threshold=q_variance_threshold,
@@ -238,7 +247,8 @@ class GPQ(GPMPC):
                                 action_steps=action_steps, value_steps=value_steps, lookahead_actions=lookahead_actions,
                                 lookahead_steps=lookahead_steps, lookahead_switch=lookahead_switch, lookahead_value=bool(lookahead_value),
                                 goal_offsets=bool(goal_offsets),
-                                max_action_change=None if max_action_change is None else float(max_action_change)).items():
+                                max_action_change=None if max_action_change is None else float(max_action_change),
+                                state_limits=None if state_limits is None else [[int(d), float(lo), float(hi)] for d, lo, hi in state_limits]).items():
             setattr(self, name, value)
         self.hyperparameter_names = Q_HYPERPARAMETERS + MODEL_HYPERPARAMETERS
         if _init_setup_model:
@@ -247,6 +257,9 @@ class GPQ(GPMPC):
     # ---- set-up --------------------------------------------------------------------------------
     def _setup_model(self) -> None:
         super()._setup_model()
+        for dim, _, _ in self.state_limits or ():
+            if dim >= self.state_dim:
+                raise ValueError(f"state_limits dims must be < the observation's {self.state_dim} dimensions, got {dim}")
         self.q = GPQFunction(np.arange(self.state_dim), self.action_dim, self.gamma,
                              candidate_actions(self.action_dim, self.action_candidates), self.value_steps, **self._q_manager_settings())
         self.q_ready = False  # the Q-function is built at the forward model's first fit
@@ -363,8 +376,8 @@ class GPQ(GPMPC):
                                              options={"maxiter": self.action_steps}).x for x0 in best_starts]
         options = np.vstack((np.array(optimised), starts))
         values, _ = self.q.ucb(obs, options, self.omega)
-        _, _, ratios = self.model.predict_distribution(np.repeat(obs[None], len(options), axis=0), options)
-        return _best_known(options, values, ratios <= self.variance_bound, ratios)
+        next_means, _, ratios = self.model.predict_distribution(np.repeat(obs[None], len(options), axis=0), options)
+        return _best_known(options, values, ratios <= self.variance_bound, ratios, self._limit_excess(next_means))
 
     def _babble_action(self, state: PlannerState) -> np.ndarray:
         """GP-MPC's uniform babbling; with `max_action_change`, each draw is moved at most that far from the
@@ -403,15 +416,17 @@ class GPQ(GPMPC):
         states = np.repeat(obs[None], len(grid), axis=0)
         next_means, next_vars, ratios = self.model.predict_distribution(states, grid)
         values = -sigma_point_expectation(self._cost, states, grid, next_means, next_vars)  # the first step in expectation
+        excess = self._limit_excess(next_means)
         discount = self.gamma
         for step in range(1, self.lookahead_steps):  # the rest through the model's mean, O(n) a prediction
             if step == self.lookahead_switch:  # the looks part here: each first action goes on to every second one
                 first = actions = np.repeat(grid, len(grid), axis=0)
                 seconds = np.tile(unit, (len(grid), 1))
-                next_means, values, ratios = (np.repeat(x, len(grid), axis=0) for x in (next_means, values, ratios))
+                next_means, values, ratios, excess = (np.repeat(x, len(grid), axis=0) for x in (next_means, values, ratios, excess))
             if self.lookahead_switch and step >= self.lookahead_switch:
                 actions = seconds if rate is None else np.clip(seconds, actions - rate, actions + rate)
             next_means, rewards = self._mean_step(next_means, actions)
+            excess = np.maximum(excess, self._limit_excess(next_means))
             next_vars = np.zeros_like(next_means)
             values = values + discount * rewards
             discount *= self.gamma
@@ -419,7 +434,14 @@ class GPQ(GPMPC):
             values += discount * self.q.values(next_means, next_vars)[0]
         if self.omega:
             values -= self.q.ucb(obs, first, 0.0)[0] - self.q.ucb(obs, first, self.omega)[0]  # omega * sigma_q(s, a)
-        return _best_known(first, values, ratios <= self.variance_bound, ratios)
+        return _best_known(first, values, ratios <= self.variance_bound, ratios, excess)
+
+    def _limit_excess(self, states: np.ndarray) -> np.ndarray:
+        """How far each state lies outside `state_limits` (the largest excess over the bounded dimensions; 0 inside)."""
+        excess = np.zeros(len(states))
+        for dim, low, high in self.state_limits or ():
+            excess = np.maximum(excess, np.maximum(low - states[:, dim], states[:, dim] - high))
+        return np.maximum(excess, 0.0)
 
     # ---- learning --------------------------------------------------------------------------------
     def _learn_from(self, state: np.ndarray, action: np.ndarray, next_state: np.ndarray) -> None:
@@ -518,18 +540,24 @@ class GPQ(GPMPC):
         return super().load(path, env=env, device=device, **kwargs)  # type: ignore[return-value]
 
 
-def _best_known(options: np.ndarray, values: np.ndarray, known: np.ndarray, ratios: np.ndarray) -> np.ndarray:
-    """The option of best value among those the model knows; else the one nearest to its data (smallest variance ratio)."""
+def _best_known(options: np.ndarray, values: np.ndarray, known: np.ndarray, ratios: np.ndarray, excess: np.ndarray) -> np.ndarray:
+    """The option of best value among those the model knows whose predicted states stay inside the state limits
+    (`excess` 0); else the known option that leaves them least; else the one nearest to the model's data (smallest
+    variance ratio)."""
     values = values - 1e-9 * np.sum(options**2, axis=1)  # a tie (a Q-function that knows nothing here) goes to the smallest action
+    safe = known & (excess <= 0.0)
+    if safe.any():
+        return options[np.flatnonzero(safe)[np.argmax(values[safe])]].copy()
     if known.any():
-        return options[np.flatnonzero(known)[np.argmax(values[known])]].copy()
+        return options[np.flatnonzero(known)[np.argmin(excess[known])]].copy()
     return options[int(np.argmin(ratios))].copy()
 
 
 def check_q_settings(gamma: float, omega: float, imagined_rollouts: int, imagined_horizon: int, imagined_noise: float,
                      target_refresh: int, q_sweeps: int, refit_sweeps: int, q_max_points: int, q_fit_points: int,
                      action_candidates: int, action_restarts: int, action_steps: int, value_steps: int, lookahead_actions: int = 0,
-                     lookahead_steps: int = 1, lookahead_switch: int = 0, max_action_change: float | None = None) -> None:
+                     lookahead_steps: int = 1, lookahead_switch: int = 0, max_action_change: float | None = None,
+                     state_limits: list[tuple[int, float, float]] | None = None) -> None:
     """Raise a ValueError naming the setting if one of GPQ's own settings is out of range."""
     if not 0.0 <= gamma < 1.0:
         raise ValueError(f"gamma must be in [0, 1), got {gamma}")
@@ -550,6 +578,9 @@ def check_q_settings(gamma: float, omega: float, imagined_rollouts: int, imagine
         raise ValueError(f"lookahead_switch must be 0 or less than lookahead_steps ({lookahead_steps}), got {lookahead_switch}")
     if max_action_change is not None and not 0.0 < max_action_change <= 2.0:
         raise ValueError(f"max_action_change must be None or in (0, 2] (action units), got {max_action_change!r}")
+    for limit in state_limits or ():
+        if len(limit) != 3 or int(limit[0]) != limit[0] or limit[0] < 0 or not limit[1] < limit[2]:
+            raise ValueError(f"state_limits must be None or a list of (dim, low, high) with an integer dim >= 0 and low < high, got {limit!r}")
 
 
 __all__ = ["GPQ", "LOG_KEYS", "SAVE_FORMAT", "check_q_settings"]

@@ -49,6 +49,7 @@ from torch.distributions import Distribution, Independent, Normal
 from smc_agents.nets.heads import PolynomialGaussianHead
 
 BASELINES = ("batch", "running")
+REPS_BASELINES = ("loo", "dual")
 
 # What each key of `update`'s stats means.
 STATS = {
@@ -79,6 +80,7 @@ REPS_STATS = {
     **RWR_STATS,
     "temperature": "REPS's temperature eta: the weights are exp((r - V(f)) / eta)",
     "kl": "KL divergence of the reweighted trials from the trials as sampled (at most epsilon)",
+    "baseline_ridge": "baseline=\"loo\": the ridge the leave-one-out error chose (inf: the mean reward); \"dual\": 0",
 }
 
 
@@ -362,39 +364,70 @@ class ContextualREPS(RewardWeightedRegression):
     """Contextual relative entropy policy search (episodic C-REPS, Kupcsik et al. 2013) over a `PolynomialGaussianHead`.
 
     As `RewardWeightedRegression` (every trial so far refits the mean; the spread on the same schedule),
-    but the weights come from REPS's dual: w_i = exp((r_i - V(f_i)) / eta), with a baseline V linear in
-    the policy's polynomial design of the features (what the context alone is worth) and the
-    temperature eta set so that the reweighted trials stay within a KL bound `epsilon` (nats) of the
-    trials as sampled. A fixed beta weighs every trial against the best reward anywhere, so contexts
-    that are easy to serve dominate the fit; here each context's trials compete with what that context
-    usually gets, and a batch of ties cannot make the fit greedy.
+    but the weights are w_i = exp((r_i - V(f_i)) / eta): a baseline V of the features (what the context
+    alone is worth) and a temperature eta set so that the reweighted trials stay within a KL bound
+    `epsilon` (nats) of the trials as sampled. A fixed beta weighs every trial against the best reward
+    anywhere, so contexts that are easy to serve dominate the fit; here each context's trials compete
+    with what that context usually gets, and a batch of ties cannot make the fit greedy.
 
-    On ThrowBandit from pixels after 180 trials: 72%, 36% and 74% excellent on held-out targets (3
-    seeds, docs/benchmarks.md), against 34%, 26% and 38% for reward-weighted regression; on
-    HandEyeReachBandit 68%, 82% and 72% of reaches within 9 px against 48%, 30% and 72%. Epsilon 2 was
-    chosen on development seeds (12 search seeds on each of two pretrainings: 66% and 43% against 48% and 35%).
-    Tried there and not kept: epsilon 0.5-1.5 and 3-4 (lower), the spread fitted to the weighted
-    trials (it shrank too early), a window of the last 100 trials, and the fit pulled towards the old
-    policy's or the VAE prior's means (no better, or worse).
+    The baseline (`baseline`):
+    - "loo" (default): a ridge regression of the rewards on the policy's polynomial design, the ridge
+      chosen from none to infinite (the mean reward) by the least leave-one-out error, and each trial's
+      advantage its leave-one-out residual: no trial's own reward can explain it away, so with many
+      features and few trials the baseline falls back towards the mean reward; eta then minimises the
+      dual with V fixed.
+    - "dual": REPS as published, V linear in the design and fitted jointly with eta by the dual
+      g(eta, theta) = eta epsilon + mean(phi) theta + eta log mean exp((r - phi theta) / eta). Its
+      baseline has as many parameters as the design: with many features and few trials it fits the
+      rewards themselves and the advantages vanish (on the whole 26-D Throw state, 378 quadratic terms,
+      150 trials lowered the mean category from 0.9 to 0.75; "loo" raised it to 1.7, reward-weighted
+      regression to 1.6).
 
-    Limit: the baseline has as many parameters as the policy's design. With many features and few
-    trials it fits the rewards themselves, the advantages vanish and the search stalls: on the whole
-    26-D Throw state (378 quadratic terms), 150 trials lowered the mean category from 0.9 to 0.75
-    where reward-weighted regression raised it to 1.6. Use it with few features (DPPT's default
-    policy_points=1 gives 2).
+    On ThrowBandit from pixels after 180 trials (development seeds, 12 search seeds on each of two
+    pretrainings): "loo" 57% and 66% excellent, "dual" 66% and 43%, reward-weighted regression 48% and
+    35%; held-out numbers in docs/benchmarks.md. Epsilon 2 was chosen there with "dual". Tried there and
+    not kept: epsilon 0.5-1.5 and 3-4 (lower), the spread fitted to the weighted trials (it shrank too
+    early), a window of the last 100 trials, the fit pulled towards the old policy's or the VAE prior's
+    means (no better, or worse), a baseline linear in the features alone (better on development, worse
+    held out), and the in-sample residual of the leave-one-out ridge (57% and 59%).
     """
 
     def __init__(self, policy: PolynomialGaussianHead, batch_trials: int = 10, epsilon: float = 2.0, ridge: float = 0.1,
-                 std_start: float = 1.0, std_end: float = 0.1, decay_trials: int = 180, seed: int = 0) -> None:
+                 std_start: float = 1.0, std_end: float = 0.1, decay_trials: int = 180, baseline: str = "loo", seed: int = 0) -> None:
         if not epsilon > 0:
             raise ValueError(f"need epsilon > 0, got {epsilon!r}")
+        if baseline not in REPS_BASELINES:
+            raise ValueError(f"baseline must be one of {REPS_BASELINES}, got {baseline!r}")
         super().__init__(policy, batch_trials=batch_trials, beta=1.0, ridge=ridge, std_start=std_start, std_end=std_end,
                          decay_trials=decay_trials, seed=seed)
-        self.epsilon = float(epsilon)
+        self.epsilon, self.baseline = float(epsilon), baseline
 
     def _weights(self, design: torch.Tensor, rewards: torch.Tensor) -> tuple[torch.Tensor, dict[str, float]]:
-        """exp((r - V) / eta) at the minimum of REPS's dual g(eta, theta) = eta epsilon + mean(phi) theta + eta log mean exp((r - phi theta) / eta)."""
+        """exp((r - V) / eta), V by `baseline`; the stats of `REPS_STATS`."""
         phi, reward = design.numpy(), rewards.numpy()
+        if self.baseline == "loo":
+            advantage, chosen = _loo_residuals(phi, reward)
+            eta = self._temperature(advantage)
+        else:
+            advantage, eta = self._dual(phi, reward)
+            chosen = 0.0
+        weights = np.exp((advantage - advantage.max()) / eta)
+        p = weights / weights.sum()
+        kl = float(np.log(len(p)) + np.sum(p * np.log(np.maximum(p, 1e-300))))
+        return torch.as_tensor(weights, dtype=torch.float64), {"temperature": eta, "kl": kl, "baseline_ridge": chosen}
+
+    def _temperature(self, advantage: np.ndarray) -> float:
+        """The eta minimising the dual eta epsilon + eta log mean exp(A / eta) for fixed advantages A."""
+        shifted = advantage - advantage.max()
+
+        def dual(log_eta: float) -> float:
+            eta = np.exp(log_eta)
+            return eta * self.epsilon + eta * np.log(np.mean(np.exp(shifted / eta)))
+
+        return float(np.exp(scipy.optimize.minimize_scalar(dual, bounds=(np.log(1e-3), np.log(1e3)), method="bounded").x))
+
+    def _dual(self, phi: np.ndarray, reward: np.ndarray) -> tuple[np.ndarray, float]:
+        """The advantages r - phi theta and eta at the joint minimum of REPS's dual g(eta, theta) (L-BFGS-B, analytic gradients)."""
         phi_mean = phi.mean(axis=0)
 
         def dual(x: np.ndarray) -> tuple[float, np.ndarray]:
@@ -411,9 +444,24 @@ class ContextualREPS(RewardWeightedRegression):
         start = np.concatenate(([max(float(reward.std()), 1.0)], np.zeros(phi.shape[1])))
         bounds = [(1e-3, 1e3)] + [(None, None)] * phi.shape[1]
         result = scipy.optimize.minimize(dual, start, jac=True, method="L-BFGS-B", bounds=bounds)
-        eta, theta = float(result.x[0]), result.x[1:]
-        advantage = reward - phi @ theta
-        weights = np.exp((advantage - advantage.max()) / eta)
-        p = weights / weights.sum()
-        kl = float(np.log(len(p)) + np.sum(p * np.log(np.maximum(p, 1e-300))))
-        return torch.as_tensor(weights, dtype=torch.float64), {"temperature": eta, "kl": kl}
+        return reward - phi @ result.x[1:], float(result.x[0])
+
+
+def _loo_residuals(phi: np.ndarray, reward: np.ndarray) -> tuple[np.ndarray, float]:
+    """Leave-one-out residuals of a ridge regression of `reward` on `phi`'s non-constant columns (standardised;
+    the intercept unpenalised), the ridge of least leave-one-out error among 25 from 1e-2 n / 100 to 1e4 n / 100
+    and infinity (the others' mean); returns the residuals and that ridge."""
+    n = len(reward)
+    centred = reward - reward.mean()
+    best, chosen = centred * n / max(n - 1, 1), np.inf  # infinite ridge: each trial against the mean of the others
+    columns = phi[:, phi.std(axis=0) > 1e-12]
+    if n > 2 and columns.shape[1]:
+        u, singular, _ = np.linalg.svd((columns - columns.mean(axis=0)) / columns.std(axis=0), full_matrices=False)
+        projected = u.T @ centred
+        for ridge in np.logspace(-2, 4, 25) * n / 100.0:
+            shrink = singular**2 / (singular**2 + ridge)
+            leverage = 1.0 / n + (u**2) @ shrink
+            residual = (centred - u @ (shrink * projected)) / np.maximum(1.0 - leverage, 1e-6)
+            if np.mean(residual**2) < np.mean(best**2):
+                best, chosen = residual, float(ridge)
+    return best, chosen

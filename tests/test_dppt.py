@@ -103,10 +103,13 @@ def test_bad_arguments_are_refused():
         DeepPredictivePolicy(env, search="cma")
     with pytest.raises(ValueError, match="reps_epsilon must be > 0"):
         DeepPredictivePolicy(env, search="reps", reps_epsilon=0.0)
+    with pytest.raises(ValueError, match="reps_baseline='mean' is not accepted; accepted values: \\('loo', 'dual'\\)"):
+        DeepPredictivePolicy(env, search="reps", reps_baseline="mean")
 
 
 def test_policy_search_over_the_latent_improves_the_throws(data_dir):
-    """Seeded: 150 trials raise the mean qualitative category of held-out throws by at least 0.4 (measured: 0.9 -> 1.6).
+    """Seeded: 150 trials raise the mean qualitative category of held-out throws by at least 0.4 (measured: 0.9 -> 1.7;
+    0.9 -> 1.6 with search="rwr").
 
     The state observation stands in for the perception here (the upper-bound ablation), and a small
     VAE on 300 expert throws for the behaviour super-layer, so the test fits in CI.
@@ -153,11 +156,11 @@ def test_a_file_saved_before_the_search_option_loads_as_the_clipped_search(data_
     agent.save(str(tmp_path / "old"))
     archive = torch.load(str(tmp_path / "old.pt"), weights_only=True)
     meta = json.loads(archive["meta"])
-    for key in ("search", "policy_degree", "rwr_beta", "rwr_ridge", "reps_epsilon", "std_end", "std_decay_trials", "state_parts"):
+    for key in ("search", "policy_degree", "rwr_beta", "rwr_ridge", "reps_epsilon", "reps_baseline", "std_end", "std_decay_trials", "state_parts"):
         del meta["hyperparameters"][key]  # what a file of the first version holds
     archive["meta"] = json.dumps(meta)
     torch.save(archive, str(tmp_path / "old.pt"))
     loaded = DeepPredictivePolicy.load(str(tmp_path / "old"), env=gym.make("SMC/ThrowBandit-v0", reward_mode="qualitative"))
     observation, _ = gym.make("SMC/ThrowBandit-v0").reset(seed=2)
-    assert loaded.search == "ppo"
+    assert loaded.search == "ppo" and loaded.reps_baseline == "dual"  # REPS files from before the option used the dual's baseline
     np.testing.assert_array_equal(loaded.predict(observation, deterministic=True)[0], agent.predict(observation, deterministic=True)[0])

@@ -375,6 +375,50 @@ def test_lookahead_acting_picks_the_best_one_step_backup(tmp_path):
         GPQ(ball_env(), lookahead_actions=5, lookahead_steps=3, lookahead_switch=3)
 
 
+def test_state_limits_keep_the_looks_predicted_states_inside(trained):
+    """With state_limits, the look of best value among those whose predicted states all stay inside the bounds is
+    taken; when none stays inside, the known look that leaves them least."""
+    agent = trained
+    settings = (agent.lookahead_actions, agent.lookahead_steps, agent.lookahead_switch, agent.omega, agent.state_limits)
+    agent.lookahead_actions, agent.lookahead_steps, agent.lookahead_switch, agent.omega = 5, 3, 0, 0.0
+    obs = agent.model.stored_transitions()[0][-1]
+    grid = candidate_actions(1, 5)
+    means, variances, values = agent.backup(np.repeat(obs[None], 5, axis=0), grid)
+    angles, discount = [means[:, 2]], agent.gamma  # the plank angle along each look (each grid action held 3 steps)
+    for _ in range(2):
+        with torch.no_grad():
+            s, a = torch.as_tensor(means), torch.as_tensor(grid)
+            means = agent.model.step(s, a, with_variance=False)[0].numpy()
+            values = values - discount * agent._cost(s, a, torch.as_tensor(means)).numpy()
+        angles.append(means[:, 2])
+        discount *= agent.gamma
+    values += discount * agent.q.values(means, np.zeros_like(means))[0]
+    peaks, troughs = np.max(angles, axis=0), np.min(angles, axis=0)
+    _, _, ratios = agent.model.predict_distribution(np.repeat(obs[None], 5, axis=0), grid)
+    known = ratios <= agent.variance_bound
+    try:
+        free = agent.choose_action(obs)[0]
+        best = int(np.flatnonzero(known)[np.argmax(values[known])])
+        assert free == grid[best, 0]
+        # A bound the free choice's look crosses and another known look keeps to: the next best of those is taken.
+        below = known & (peaks < peaks[best] - 1e-6)
+        if below.any():
+            agent.state_limits, inside = [[2, -10.0, peaks[best] - 1e-6]], below
+        else:
+            agent.state_limits, inside = [[2, troughs[best] + 1e-6, 10.0]], known & (troughs > troughs[best] + 1e-6)
+        assert inside.any()
+        assert agent.choose_action(obs)[0] == grid[np.flatnonzero(inside)[np.argmax(values[inside])], 0]
+        # Bounds above every look: the known look that comes closest (its largest excess, 5 minus its lowest angle, is least).
+        agent.state_limits = [[2, 5.0, 6.0]]
+        assert agent.choose_action(obs)[0] == grid[np.flatnonzero(known)[np.argmax(troughs[known])], 0]
+    finally:
+        agent.lookahead_actions, agent.lookahead_steps, agent.lookahead_switch, agent.omega, agent.state_limits = settings
+    with pytest.raises(ValueError, match="state_limits"):
+        GPQ(ball_env(), state_limits=[[2, 0.1, -0.1]])
+    with pytest.raises(ValueError, match="state_limits"):
+        GPQ(ball_env(), state_limits=[[9, -0.1, 0.1]])  # the observation has 9 dimensions
+
+
 class ActionRecorder(BaseCallback):
     """The planning-unit actions learn() takes, and whether each was babbled."""
 

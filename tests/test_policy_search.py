@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from smc_agents.nets import GaussianHead, PolynomialGaussianHead, UnconditionalGaussian
-from smc_agents.policy_search import REPS_STATS, RWR_STATS, STATS, BanditPolicySearch, ContextualREPS, RewardWeightedRegression
+from smc_agents.policy_search import REPS_BASELINES, REPS_STATS, RWR_STATS, STATS, BanditPolicySearch, ContextualREPS, RewardWeightedRegression
 
 OPTIMA = torch.tensor([[0.8, -0.5, 0.3, 0.6, -0.4], [-0.6, 0.4, -0.7, -0.2, 0.5]])  # latent dim 5, inside the VAE prior
 
@@ -243,32 +243,61 @@ def test_rwr_and_reps_resume_exactly_from_their_state_dict(search_class):
 
 # ---- ContextualREPS: the weights from REPS's dual, with a baseline per context ----------------------
 
-def test_reps_learns_both_optima_of_a_contextual_bandit():
+@pytest.mark.parametrize("baseline", REPS_BASELINES)
+def test_reps_learns_both_optima_of_a_contextual_bandit(baseline):
     """Slower than RWR here (contexts alike in difficulty: at 200 trials 6 of 8 seeds have both), every seed by 300."""
-    policy, search, stats = run_rwr(300, 0, search_class=ContextualREPS)
+    policy, search, stats = run_rwr(300, 0, search_class=ContextualREPS, baseline=baseline)
     means = search.act(torch.tensor([[1.0, -1.0], [-1.0, 1.0]]))
     assert qualitative_reward(means, OPTIMA).tolist() == [3.0, 3.0], means
     assert set(stats[-1]) == set(REPS_STATS) and stats[-1]["trials"] == 300
     assert all(stat["kl"] <= search.epsilon + 1e-3 for stat in stats)  # the bound holds at every update
 
 
-def test_reps_weights_ignore_what_a_context_alone_is_worth_and_keep_the_kl_bound():
-    """Shifting one context's rewards by a constant leaves REPS's weights as they were (its baseline takes the shift); RWR's move."""
+@pytest.mark.parametrize("baseline", REPS_BASELINES)
+def test_reps_weights_ignore_what_a_context_alone_is_worth_and_keep_the_kl_bound(baseline):
+    """Shifting one context's rewards by a constant leaves the dual baseline's weights as they were (it takes the
+    shift) and the contexts' shares of the leave-one-out baseline's weights nearly so (its ridge, chosen on the data,
+    leaves a little of the shift); RWR's weights go to the shifted context."""
     generator = torch.Generator().manual_seed(3)
     features = torch.cat([torch.full((20, 1), 1.0), torch.full((20, 1), -1.0)]).to(torch.float64)
     rewards = torch.randint(0, 4, (40,), generator=generator).to(torch.float64)
     shifted = rewards + 2.0 * (features[:, 0] > 0)
-    reps = ContextualREPS(PolynomialGaussianHead(1, 2, degree=1), epsilon=1.0)
+    reps = ContextualREPS(PolynomialGaussianHead(1, 2, degree=1), epsilon=1.0, baseline=baseline)
     design = reps.policy.design(features)
+
+    def share(weights: torch.Tensor) -> float:  # the shifted context's share of the weight
+        return float(weights[:20].sum() / weights.sum())
+
     (weights, stats), (weights_shifted, _) = reps._weights(design, rewards), reps._weights(design, shifted)
-    assert torch.allclose(weights / weights.sum(), weights_shifted / weights_shifted.sum(), atol=1e-4)
+    if baseline == "dual":
+        assert torch.allclose(weights / weights.sum(), weights_shifted / weights_shifted.sum(), atol=1e-4)
+    assert abs(share(weights) - share(weights_shifted)) < 0.15  # measured: dual 0.50 -> 0.50, loo 0.52 -> 0.63
     assert stats["kl"] == pytest.approx(1.0, abs=1e-3)  # the bound is active: ties are not all greedy
     rwr = RewardWeightedRegression(PolynomialGaussianHead(1, 2, degree=1))
-    plain, plain_shifted = rwr._weights(design, rewards)[0], rwr._weights(design, shifted)[0]
-    moved = plain / plain.sum() - plain_shifted / plain_shifted.sum()
-    assert float(moved.abs().max()) > 0.01
+    assert share(rwr._weights(design, shifted)[0]) - share(rwr._weights(design, rewards)[0]) > 0.3  # measured: 0.56 -> 1.00
+
+
+def test_the_leave_one_out_baseline_keeps_the_rewards_where_the_dual_one_absorbs_them():
+    """With more design terms than trials, REPS's dual fits its baseline to the rewards themselves: every advantage
+    vanishes and the weights are all alike. The leave-one-out baseline cannot explain a trial's own reward, so
+    the weights still rank the trials by reward."""
+    generator = torch.Generator().manual_seed(4)
+    features = torch.randn(40, 8, generator=generator, dtype=torch.float64)  # 45 quadratic terms, none telling
+    rewards = torch.randint(0, 4, (40,), generator=generator).to(torch.float64)
+    design = PolynomialGaussianHead(8, 2, degree=2).design(features)
+    assert design.shape == (40, 45)
+    weights = {baseline: ContextualREPS(PolynomialGaussianHead(8, 2, degree=2), baseline=baseline)._weights(design, rewards)
+               for baseline in REPS_BASELINES}
+    dual, _ = weights["dual"]
+    assert float(dual.max() / dual.min()) < 1.5
+    loo, stats = weights["loo"]
+    means = [float(loo[rewards == category].mean()) for category in range(4)]
+    assert means == sorted(means) and means[3] > 5.0 * means[0], means
+    assert stats["baseline_ridge"] > 1.0 and stats["kl"] <= 2.0 + 1e-3
 
 
 def test_reps_validation():
     with pytest.raises(ValueError, match="epsilon > 0"):
         ContextualREPS(PolynomialGaussianHead(1, 2), epsilon=0.0)
+    with pytest.raises(ValueError, match="baseline must be one of"):
+        ContextualREPS(PolynomialGaussianHead(1, 2), baseline="mean")

@@ -10,10 +10,10 @@ default:
 
 # Paper E's throwing task from pixels: 180 trials with the qualitative terminal reward (3: in the
 # red bin). The settings are the defaults, not tuned by smc-zoo tune: the policy search
-# (reward-weighted regression, a quadratic head, the spread from 1 to 0.1 over 180 trials) was chosen
-# on development seeds (2026-12-18); docs/benchmarks.md has the measured rates (33% excellent, goal 80%).
-# search: reps (contextual REPS, added 2026-12-22) measured 61% there; the entry keeps the default
-# the comparison of benchmarks/dppt_compare.py was run with.
+# (contextual REPS with its leave-one-out baseline, epsilon 2, a quadratic head, the spread from 1
+# to 0.1 over 180 trials) was chosen on development seeds (2026-12-18 to 2026-12-22);
+# docs/benchmarks.md has the measured rates (77% excellent, goal 80%; search: rwr, the default
+# before 2026-12-22, 33%).
 SMC/ThrowBandit-v0:
   n_timesteps: 180
   env_kwargs: {reward_mode: qualitative}
@@ -26,9 +26,11 @@ SMC/HandEyeReachBandit-v0:
 
 # Paper F's pouring task from pixels, for the comparison with EM guided RL (benchmarks/em_compare.py):
 # the same 2,000 expert pours and 300 trials on the training mugs as em_grl's entry, the search's
-# spread decaying over those 300 trials. Not tuned.
+# spread decaying over those 300 trials. Not tuned. Reward-weighted regression, the default when
+# benchmarks/em_compare.py measured it (before 2026-12-22).
 SMC/PourBandit-v0:
   n_timesteps: 300
+  search: rwr
   env_kwargs: {reward_mode: qualitative, mugs: train}
   n_trajectories: 2000
   std_decay_trials: 300
