@@ -205,20 +205,21 @@ def ball_section(balls: list[dict], steps: int) -> list[str]:
              f"{BALL_EVAL_SEEDS[0]}-{BALL_EVAL_SEEDS[-1]}; "
              "mean over seeds and episodes, worst episode in brackets). Interventions: the safety layer's, summed over every "
              "training episode (mean over seeds); limit hits: its angle and height interventions among them.", "",
-             "| human | agent | hold (worst) | interventions | limit hits | training episodes | training time (s) |",
-             "|:---|:---|---:|---:|---:|---:|---:|"]
+             "| human | agent | seeds | hold (worst) | interventions | limit hits | training episodes | training time (s) |",
+             "|:---|:---|:---|---:|---:|---:|---:|---:|"]
     for human in HUMANS:
         for algo in AGENTS:
             runs = [b for b in balls if b["human"] == human and b["algo"] == algo]
             if not runs:
                 continue
             held = [e["held"] for b in runs for e in b["episodes"]]
-            lines.append(f"| {human} | {algo} | {np.mean(held):.0%} ({min(held):.0%}) | {np.mean([b['interventions'] for b in runs]):.0f} | "
+            seeds = ", ".join(str(b["seed"]) for b in sorted(runs, key=lambda b: b["seed"]))
+            lines.append(f"| {human} | {algo} | {seeds} | {np.mean(held):.0%} ({min(held):.0%}) | {np.mean([b['interventions'] for b in runs]):.0f} | "
                          f"{np.mean([b['limit_hits'] for b in runs]):.0f} | {np.mean([b['train_episodes'] for b in runs]):.0f} | "
                          f"{np.mean([b['train_s'] for b in runs]):.0f} |")
             ablated = [e["held"] for b in runs for e in b.get("ablation_episodes", [])]
             if ablated:
-                lines.append(f"| {human} | gp_q, look without the Q value (same agents) | {np.mean(ablated):.0%} ({min(ablated):.0%}) | - | - | - | - |")
+                lines.append(f"| {human} | gp_q, look without the Q value (same agents) | {seeds} | {np.mean(ablated):.0%} ({min(ablated):.0%}) | - | - | - | - |")
     return lines
 
 
@@ -280,8 +281,10 @@ def main(argv: list[str] | None = None) -> int:
         f"--steps {args.steps} --arm-episodes {args.arm_episodes} --humans {' '.join(args.humans)} --agents {' '.join(args.agents)}"
         f"{' --no-arm' if args.no_arm else ''}{' --cached-only' if args.cached_only else ''}` (this call {(time.perf_counter() - start) / 60:.0f} min, reusing the tasks "
         f"finished earlier; {args.jobs} tasks at once, one thread each, on a shared 2-core machine). GP-Q, GP-MPC and SAC with the settings of zoo/hyperparams/gp_q.yml, gp_mpc.yml and sac.yml (SAC's tuned by `smc-zoo tune`). "
-        f"GP-Q's BallBalance settings were chosen by hand on training seed 0 with evaluation seeds 500-502 and 600-602; the "
-        f"evaluation seeds here ({', '.join(map(str, BALL_EVAL_SEEDS))}) were not used while choosing them.",
+        f"GP-Q's BallBalance settings were chosen by hand on training seed 0 with evaluation seeds 500-502 and 600-602, its "
+        f"`state_limits` (2026-12-22) with the cooperative human on training seeds 0 and 1 (so their training counts are not held "
+        f"out for it; seed 2 and the passive and noisy humans are); the evaluation seeds here ({', '.join(map(str, BALL_EVAL_SEEDS))}) "
+        f"were not used while choosing them.",
         "",
         *([f"Not finished yet, so not in the tables: {', '.join(map(_task_name, missing))}.", ""] if missing else []),
         *ball_section(balls, args.steps),

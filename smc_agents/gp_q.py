@@ -56,8 +56,9 @@ With the plank's acceleration limit as `max_action_change`, every action it choo
 it of the one before and the look ramps to its second action at that rate, so the layer's rate
 limiter never steps in on them; babbling is held to the same rate. With `state_limits` on the
 plank angle (0.15 rad, inside the layer's 0.2), no look the agent takes drives the plank to where
-the layer must brake it, so the angle limit does not step in either (docs/benchmarks.md counts both). On ArmDynamics no setting tried reaches the target at rest (0% success
-where GP-MPC has 90-100%; zoo/hyperparams/gp_q.yml lists what was tried): the Q-function does
+the layer must brake it, so the angle limit does not step in either (docs/benchmarks.md counts
+both). On ArmDynamics no setting tried reaches the target at rest (0% success where GP-MPC has
+90-100%; zoo/hyperparams/gp_q.yml lists what was tried): the Q-function does
 not learn to brake a 3-joint arm from a few hundred points, and looks that hold one action
 overshoot, so GP-Q is a plank-task agent for now.
 """

@@ -385,8 +385,10 @@ class ContextualREPS(RewardWeightedRegression):
 
     On ThrowBandit from pixels after 180 trials (development seeds, 12 search seeds on each of two
     pretrainings): "loo" 57% and 66% excellent, "dual" 66% and 43%, reward-weighted regression 48% and
-    35%; held-out numbers in docs/benchmarks.md. Epsilon 2 was chosen there with "dual". Tried there and
-    not kept: epsilon 0.5-1.5 and 3-4 (lower), the spread fitted to the weighted trials (it shrank too
+    35%; held-out numbers in docs/benchmarks.md. Epsilon 2 was chosen there with "dual"; with "loo",
+    epsilon 1, 1.5 and 3 gave 59% and 62%, 64% and 64%, 36% and 40% (1.5 is within the seeds' spread
+    of 2; 2 is kept, the setting the held-out benchmark measured). Tried there and not kept: with
+    "dual", epsilon 0.5-1.5 and 3-4 (lower), the spread fitted to the weighted trials (it shrank too
     early), a window of the last 100 trials, the fit pulled towards the old policy's or the VAE prior's
     means (no better, or worse), a baseline linear in the features alone (better on development, worse
     held out), and the in-sample residual of the leave-one-out ridge (57% and 59%).
