@@ -1,6 +1,6 @@
 """What GP-Q learns, next to GP-MPC and SAC: ball balancing, safety while learning, arm reaching, latency, memory.
 
-    python benchmarks/gp_q_learning.py [--seeds 0 1 2] [--jobs 2] [--steps 3000] [--arm-episodes 20] [--humans ...] [--agents ...]
+    python benchmarks/gp_q_learning.py [--seeds 0 1 2] [--jobs 2] [--steps 3000] [--arm-episodes 20] [--humans ...] [--agents gp_q gp_q_limits gp_mpc sac]
                                        [--no-arm] [--no-write]
 
 In one run, on one machine, written into docs/benchmarks.md (each seed and agent is a
@@ -10,7 +10,8 @@ separate, single-threaded process; `--jobs` run at once):
    `--steps` environment steps (3000 = 5 minutes at 10 Hz); then 3 evaluation episodes
    (seeds 800-802, no learning) give the hold fraction: the fraction of the 300 steps with
    the ball within 5 cm of the set-point (steps after the ball left the plank count as not
-   held). Goal for GP-Q with the cooperative human: at least 80%. The same trained GP-Q agents are
+   held). Goal for GP-Q with the cooperative human: at least 80%. `gp_q_limits` is GP-Q with its
+   looks kept inside a plank-angle bound (`state_limits`, not the zoo's setting). The same trained GP-Q agents are
    evaluated a second time acting on their look's rewards alone (`lookahead_value=False`): what
    the Q-function adds to the model's look.
 2. Safety while learning, same runs: the safety layer's interventions summed over all
@@ -63,7 +64,9 @@ ARM, BALL = "SMC/ArmDynamics-v0", "SMC/BallBalance-v0"
 HUMANS = ("cooperative", "passive", "noisy")
 BALL_EVAL_SEEDS = (800, 801, 802)  # never used while GP-Q's settings were chosen (that used 500-502 and 600-602)
 ARM_EVAL_SEEDS = range(1000, 1010)
-AGENTS = ("gp_q", "gp_mpc", "sac")
+AGENTS = ("gp_q", "gp_q_limits", "gp_mpc", "sac")
+# gp_q with its looks kept inside a plank-angle bound (GPQ's state_limits; not the zoo's setting: see gp_q.yml)
+PLANK_ANGLE_LIMITS = [[2, -0.15, 0.15]]
 
 
 class SafetyCount(BaseCallback):
@@ -91,11 +94,18 @@ def zoo_hyperparams(algo: str, env_id: str) -> dict:
     return preprocess(hyperparams).algo_kwargs
 
 
+def agent_hyperparams(algo: str, env_id: str) -> dict:
+    """The zoo's settings of `algo`; gp_q_limits: gp_q's plus the plank-angle `state_limits`."""
+    if algo == "gp_q_limits":
+        return {**zoo_hyperparams("gp_q", env_id), "state_limits": PLANK_ANGLE_LIMITS}
+    return zoo_hyperparams(algo, env_id)
+
+
 def make_agent(algo: str, env: gym.Env, seed: int, env_id: str):
     if algo == "sac":  # the zoo's tuned entry (plain env: the entry has no n_envs or normalize)
         agent = SAC("MlpPolicy", env, seed=seed, verbose=0, **zoo_hyperparams("sac", env_id))
     else:
-        agent = {"gp_q": GPQ, "gp_mpc": GPMPC}[algo](env, seed=seed, **zoo_hyperparams(algo, env_id))
+        agent = {"gp_q": GPQ, "gp_q_limits": GPQ, "gp_mpc": GPMPC}[algo](env, seed=seed, **agent_hyperparams(algo, env_id))
     agent.set_logger(configure(None, []))
     return agent
 
@@ -132,7 +142,7 @@ def ball_task(algo: str, human: str, seed: int, steps: int) -> dict:
             episode, times = evaluate(agent, evaluation, s)
             episodes.append(episode)
             latencies += times
-        if algo == "gp_q" and agent.lookahead_actions:  # the same trained agent, acting on its look's rewards alone
+        if algo.startswith("gp_q") and agent.lookahead_actions:  # the same trained agent, acting on its look's rewards alone
             agent.lookahead_value = False
             ablation = [evaluate(agent, evaluation, s)[0] for s in BALL_EVAL_SEEDS]
     env.close()
@@ -167,9 +177,9 @@ def _cache_path(task: tuple) -> str:
 
     name, args = task
     algo, env_id, seeds = (args[0], BALL, BALL_EVAL_SEEDS) if name == "ball" else (args[0], ARM, tuple(ARM_EVAL_SEEDS))
-    hyperparams = zoo_hyperparams(algo, env_id)
+    hyperparams = agent_hyperparams(algo, env_id)
     settings = {"hyperparams": hyperparams, "eval_seeds": seeds}
-    if algo == "gp_q" and hyperparams.get("max_action_change") is not None:
+    if algo.startswith("gp_q") and hyperparams.get("max_action_change") is not None:
         settings["babbling"] = "rate-limited"  # GP-Q's babbling under max_action_change changed on 2026-12-17 (same settings)
     settings = json.dumps(settings, sort_keys=True, default=str)
     digest = hashlib.sha256(settings.encode()).hexdigest()[:10]
@@ -219,7 +229,7 @@ def ball_section(balls: list[dict], steps: int) -> list[str]:
                          f"{np.mean([b['train_s'] for b in runs]):.0f} |")
             ablated = [e["held"] for b in runs for e in b.get("ablation_episodes", [])]
             if ablated:
-                lines.append(f"| {human} | gp_q, look without the Q value (same agents) | {seeds} | {np.mean(ablated):.0%} ({min(ablated):.0%}) | - | - | - | - |")
+                lines.append(f"| {human} | {algo}, look without the Q value (same agents) | {seeds} | {np.mean(ablated):.0%} ({min(ablated):.0%}) | - | - | - | - |")
     return lines
 
 
@@ -281,10 +291,11 @@ def main(argv: list[str] | None = None) -> int:
         f"--steps {args.steps} --arm-episodes {args.arm_episodes} --humans {' '.join(args.humans)} --agents {' '.join(args.agents)}"
         f"{' --no-arm' if args.no_arm else ''}{' --cached-only' if args.cached_only else ''}` (this call {(time.perf_counter() - start) / 60:.0f} min, reusing the tasks "
         f"finished earlier; {args.jobs} tasks at once, one thread each, on a shared 2-core machine). GP-Q, GP-MPC and SAC with the settings of zoo/hyperparams/gp_q.yml, gp_mpc.yml and sac.yml (SAC's tuned by `smc-zoo tune`). "
-        f"GP-Q's BallBalance settings were chosen by hand on training seed 0 with evaluation seeds 500-502 and 600-602, its "
-        f"`state_limits` (2026-12-22) with the cooperative human on training seeds 0 and 1 (so their training counts are not held "
-        f"out for it; seed 2 and the passive and noisy humans are); the evaluation seeds here ({', '.join(map(str, BALL_EVAL_SEEDS))}) "
-        f"were not used while choosing them.",
+        f"GP-Q's BallBalance settings were chosen by hand on training seed 0 with evaluation seeds 500-502 and 600-602; the "
+        f"evaluation seeds here ({', '.join(map(str, BALL_EVAL_SEEDS))}) were not used while choosing them. `gp_q_limits`: the same "
+        f"with `state_limits={PLANK_ANGLE_LIMITS}` (the looks keep the model's predicted plank angle within 0.15 rad; not the zoo's "
+        f"setting), tried with the cooperative human on training seeds 0 and 1 (so their training counts are not held out for it; "
+        f"seed 2 and the passive and noisy humans are).",
         "",
         *([f"Not finished yet, so not in the tables: {', '.join(map(_task_name, missing))}.", ""] if missing else []),
         *ball_section(balls, args.steps),

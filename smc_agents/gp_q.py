@@ -54,10 +54,11 @@ value at the look's end is most of it: with the cooperative human, 89% of the ti
 against 30% for the same agents scoring their looks' rewards alone (benchmarks/gp_q_learning.py).
 With the plank's acceleration limit as `max_action_change`, every action it chooses stays within
 it of the one before and the look ramps to its second action at that rate, so the layer's rate
-limiter never steps in on them; babbling is held to the same rate. With `state_limits` on the
-plank angle (0.15 rad, inside the layer's 0.2), no look the agent takes drives the plank to where
-the layer must brake it, so the angle limit does not step in either (docs/benchmarks.md counts
-both). On ArmDynamics no setting tried reaches the target at rest (0% success where GP-MPC has
+limiter never steps in on them; babbling is held to the same rate, so what still counts is the
+angle and height limits. `state_limits` on the plank angle (0.15 rad, inside the layer's 0.2; not
+the zoo's setting) keeps every look the agent takes away from where the layer must brake the
+plank: no limit hit in 8 of 9 benchmark runs, where the zoo's setting has 60 in all, but one run
+(passive human, seed 1) lost the ball (docs/benchmarks.md, `gp_q_limits`). On ArmDynamics no setting tried reaches the target at rest (0% success where GP-MPC has
 90-100%; zoo/hyperparams/gp_q.yml lists what was tried): the Q-function does
 not learn to brake a 3-joint arm from a few hundred points, and looks that hold one action
 overshoot, so GP-Q is a plank-task agent for now.

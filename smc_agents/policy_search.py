@@ -405,7 +405,7 @@ class ContextualREPS(RewardWeightedRegression):
         self.epsilon, self.baseline = float(epsilon), baseline
 
     def _weights(self, design: torch.Tensor, rewards: torch.Tensor) -> tuple[torch.Tensor, dict[str, float]]:
-        """exp((r - V) / eta), V by `baseline`; the stats of `REPS_STATS`."""
+        """exp((r - V) / eta), V by `baseline`; and the stats temperature, kl and baseline_ridge (`REPS_STATS`)."""
         phi, reward = design.numpy(), rewards.numpy()
         if self.baseline == "loo":
             advantage, chosen = _loo_residuals(phi, reward)

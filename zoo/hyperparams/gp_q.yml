@@ -32,11 +32,14 @@ SMC/ArmDynamics-v0:
 # interventions came while babbling; 11 actions and no limit: 438). Since 2026-12-17 the babbling
 # is held to the same rate: benchmarks/gp_q_learning.py measures 7 interventions on average over
 # seeds 0-2 with the cooperative human (43 before), 4 of them angle/height limit hits, and the
-# ball held 89% of the time (77% before). state_limits (since 2026-12-22): the looks keep the
-# model's predicted plank angle within 0.15 rad (the safety layer's limit is 0.2 rad, and braking
-# from full speed needs about 0.07 rad of room), so the layer's angle limit has nothing to brake;
-# on development seeds 0 and 1 (evaluation seeds 500-502) the training limit hits went from 6 and
-# 6 to 0 and 0. omega 0: any uncertainty penalty lost the
+# ball held 89% of the time (77% before). Not set: state_limits [[2, -0.15, 0.15]] (the looks keep
+# the model's predicted plank angle within 0.15 rad; the layer's limit is 0.2 rad, and braking from
+# full speed needs about 0.07 rad of room). Measured on 2026-12-22 (benchmarks/gp_q_learning.py's
+# protocol, results kept as benchmarks/results/gp_q_learning/*-5c10e1f9d5.json): 0 interventions
+# and 0 limit hits in 8 of the 9 runs (3 humans x seeds 0-2; 60 limit hits without it), the hold
+# unchanged (cooperative 90%, noisy 76% against 78%), but passive seed 1 collapsed (1-36% held,
+# 4 limit hits): when no look stays inside, the look that leaves the bounds least is taken, whatever
+# it is worth. omega 0: any uncertainty penalty lost the
 # ball more often in short seeded runs. Chosen by hand on development seed 0 with evaluation
 # seeds 500-502 and 600-602; benchmarks/gp_q_learning.py measures the rest on other seeds.
 SMC/BallBalance-v0:
@@ -48,6 +51,5 @@ SMC/BallBalance-v0:
   lookahead_steps: 10
   lookahead_switch: 2
   max_action_change: 0.38
-  state_limits: [[2, -0.15, 0.15]]
   goal_offsets: true
   omega: 0.0
