@@ -181,6 +181,8 @@ def _cache_path(task: tuple) -> str:
     settings = {"hyperparams": hyperparams, "eval_seeds": seeds}
     if algo.startswith("gp_q") and hyperparams.get("max_action_change") is not None:
         settings["babbling"] = "rate-limited"  # GP-Q's babbling under max_action_change changed on 2026-12-17 (same settings)
+    if algo.startswith("gp_q") and hyperparams.get("state_limits"):
+        settings["limits"] = "in every branch"  # since 2026-12-22 the no-known-option fallback keeps to state_limits too
     settings = json.dumps(settings, sort_keys=True, default=str)
     digest = hashlib.sha256(settings.encode()).hexdigest()[:10]
     return os.path.join(CACHE, f"{name}-" + "-".join(map(str, args)) + f"-{digest}.json")

@@ -58,7 +58,10 @@ limiter never steps in on them; babbling is held to the same rate, so what still
 angle and height limits. `state_limits` on the plank angle (0.15 rad, inside the layer's 0.2; not
 the zoo's setting) keeps every look the agent takes away from where the layer must brake the
 plank: no limit hit in 8 of 9 benchmark runs, where the zoo's setting has 60 in all, but one run
-(passive human, seed 1) lost the ball (docs/benchmarks.md, `gp_q_limits`). On ArmDynamics no setting tried reaches the target at rest (0% success where GP-MPC has
+(passive human, seed 1) lost the ball (docs/benchmarks.md, `gp_q_limits`): its forward model
+predicts the lost episodes to a few mm, every action it took kept inside the bounds, and the same
+agent scoring its looks' rewards alone holds 45-80%, so the Q-function's value at the look's end
+misleads it there. On ArmDynamics no setting tried reaches the target at rest (0% success where GP-MPC has
 90-100%; zoo/hyperparams/gp_q.yml lists what was tried): the Q-function does
 not learn to brake a 3-joint arm from a few hundred points, and looks that hold one action
 overshoot, so GP-Q is a plank-task agent for now.
@@ -161,7 +164,8 @@ class GPQ(GPMPC):
             safety layer's own limit, so the layer never has to brake the plank). An action is taken
             only if every state of its look (with `lookahead_actions`; else its predicted next state)
             stays inside, among the actions the model knows; when none does, the known action whose
-            look leaves the bounds least. Babbling is not limited.
+            look leaves the bounds least; when the model knows none, the one nearest its data among
+            those that leave the bounds least. Babbling is not limited.
         variance_bound: trust region: largest normalised predictive variance of the forward model for an action taken.
         max_points: dataset cap of the forward model.
         variance_threshold: forward model's data manager: variance ratio above which a point is added.
@@ -544,15 +548,16 @@ class GPQ(GPMPC):
 
 def _best_known(options: np.ndarray, values: np.ndarray, known: np.ndarray, ratios: np.ndarray, excess: np.ndarray) -> np.ndarray:
     """The option of best value among those the model knows whose predicted states stay inside the state limits
-    (`excess` 0); else the known option that leaves them least; else the one nearest to the model's data (smallest
-    variance ratio)."""
+    (`excess` 0); else the known option that leaves them least; else, when the model knows none, the one nearest to
+    its data (smallest variance ratio) among those that leave the limits least (the limits hold in every branch)."""
     values = values - 1e-9 * np.sum(options**2, axis=1)  # a tie (a Q-function that knows nothing here) goes to the smallest action
     safe = known & (excess <= 0.0)
     if safe.any():
         return options[np.flatnonzero(safe)[np.argmax(values[safe])]].copy()
     if known.any():
         return options[np.flatnonzero(known)[np.argmin(excess[known])]].copy()
-    return options[int(np.argmin(ratios))].copy()
+    least = np.flatnonzero(excess <= excess.min())
+    return options[least[np.argmin(ratios[least])]].copy()
 
 
 def check_q_settings(gamma: float, omega: float, imagined_rollouts: int, imagined_horizon: int, imagined_noise: float,

@@ -11,7 +11,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 
 import smc_envs  # noqa: F401  (registers the SMC/ ids)
 from smc_agents.gp.exact import ExactGP
-from smc_agents.gp_q import GPQ, LOG_KEYS
+from smc_agents.gp_q import GPQ, LOG_KEYS, _best_known
 from smc_agents.q_function import GPQFunction, candidate_actions, goal_offsets, sigma_point_expectation
 
 BALL = "SMC/BallBalance-v0"
@@ -417,6 +417,17 @@ def test_state_limits_keep_the_looks_predicted_states_inside(trained):
         GPQ(ball_env(), state_limits=[[2, 0.1, -0.1]])
     with pytest.raises(ValueError, match="state_limits"):
         GPQ(ball_env(), state_limits=[[9, -0.1, 0.1]])  # the observation has 9 dimensions
+
+
+def test_state_limits_hold_when_the_model_knows_no_option():
+    """With no option known, the one nearest the model's data is taken among those that leave the limits least, not
+    the nearest overall (the fallback that let a passive-human run hit the plank's angle limit)."""
+    options = np.array([[-1.0], [0.0], [1.0]])
+    values, unknown = np.zeros(3), np.zeros(3, dtype=bool)
+    ratios, excess = np.array([0.1, 0.5, 0.3]), np.array([0.2, 0.0, 0.0])
+    assert _best_known(options, values, unknown, ratios, excess)[0] == 1.0
+    assert _best_known(options, values, unknown, ratios, np.zeros(3))[0] == -1.0  # no limit crossed: the nearest
+    assert _best_known(options, values, unknown, ratios, np.array([0.3, 0.2, 0.1]))[0] == 1.0  # all cross: the least
 
 
 class ActionRecorder(BaseCallback):
