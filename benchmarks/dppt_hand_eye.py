@@ -1,6 +1,6 @@
 """The deep predictive policy on SMC/HandEyeReachBandit-v0 from the head camera's image: issue 13's second task.
 
-    python benchmarks/dppt_hand_eye.py [--seeds 0 1 2] [--trials 180] [--variants dppt rwr ppo reps-dual state raw] [--jobs 2]
+    python benchmarks/dppt_hand_eye.py [--seeds 0 1 2] [--trials 180] [--variants dppt rwr ppo reps-dual state raw raw-rwr] [--jobs 2]
                                        [--no-write] [--from-results]
 
 The same protocol as benchmarks/dppt_throw.py (its run_variant does the work), on the reaching
@@ -9,7 +9,7 @@ task of thesis paper B turned into a bandit: one image of the scene, then the wh
 between the hand's marker and the target (3: within 3 px, 2: within 9 px, 1: within 24 px, else 0).
 Pretraining: 5,000 reaches of `HandEyeReachExpert` and 2,000 labeled images (`smc-envs dataset
 --env SMC/HandEyeReach-v0 -n 5000 --labeled 2000 --seed 0`), made once. Per seed and variant
-(`dppt`, `rwr`, `ppo`, `reps-dual`, `state`: the target's true 3-D position, `raw`: no VAE),
+(`dppt`, `rwr`, `ppo`, `reps-dual`, `state`: the target's true 3-D position, `raw`: no VAE, `raw-rwr`: no VAE with RWR),
 every 30 trials, 50 reaches at held-out targets (seeds 710000-710049) with the mean latent.
 
 Goal (set here, before the first measurement, 2026-12-18): at least 80% of the reaches "good" or

@@ -1,6 +1,6 @@
 """The deep predictive policy on SMC/ThrowBandit-v0 from pixels (thesis paper E), over seeds, with its ablations.
 
-    python benchmarks/dppt_throw.py [--seeds 0 1 2] [--trials 180] [--variants dppt rwr ppo reps-dual state raw] [--jobs 2]
+    python benchmarks/dppt_throw.py [--seeds 0 1 2] [--trials 180] [--variants dppt rwr ppo reps-dual state raw raw-rwr] [--jobs 2]
                                     [--no-write] [--from-results]
 
 In one run, on one machine, written into docs/benchmarks.md with plots (docs/images/bench_dppt_*.png):
@@ -12,8 +12,8 @@ In one run, on one machine, written into docs/benchmarks.md with plots (docs/ima
    reward-weighted regression (search="rwr", the default until 2026-12-22); `ppo`: the same with
    the clipped policy search (search="ppo"); `reps-dual`: REPS with its own dual-fitted baseline
    (reps_baseline="dual"); `state`: the target bin's true position (x, y) in place of the
-   perception (the upper bound); `raw`: policy search over the whole 20x7 trajectory, no VAE
-   (with reward-weighted regression, as it was measured). Each pretrains
+   perception (the upper bound); `raw`: policy search over the whole 20x7 trajectory, no VAE;
+   `raw-rwr`: the same with reward-weighted regression (as it was measured before 2026-12-22). Each pretrains
    (timed, not counted as trials; kept in benchmarks/data per seed, so `rwr`, `ppo` and
    `reps-dual` reuse `dppt`'s),
    then runs `--trials` bandit trials with the qualitative reward; every 30 trials, 50
@@ -68,9 +68,10 @@ VARIANTS = {  # name -> (DeepPredictivePolicy arguments, bandit obs_mode)
     "ppo": ({"search": "ppo"}, "pixels"),
     "reps-dual": ({"search": "reps", "reps_baseline": "dual"}, "pixels"),
     "state": ({"perception": "state", "state_parts": ("target",)}, "state"),
-    "raw": ({"behaviour": "raw", "search": "rwr"}, "pixels"),  # measured with reward-weighted regression, the default until 2026-12-22
+    "raw": ({"behaviour": "raw"}, "pixels"),
+    "raw-rwr": ({"behaviour": "raw", "search": "rwr"}, "pixels"),  # the raw ablation as measured before REPS became the default
 }
-PRETRAINING = {"dppt": "image-vae", "ppo": "image-vae", "rwr": "image-vae", "reps-dual": "image-vae", "state": "state-vae", "raw": "image-raw"}  # variants that share a pretraining
+PRETRAINING = {"dppt": "image-vae", "ppo": "image-vae", "rwr": "image-vae", "reps-dual": "image-vae", "state": "state-vae", "raw": "image-raw", "raw-rwr": "image-raw"}  # variants that share a pretraining
 GOAL = 0.8
 LIMIT_TOLERANCE = 0.05  # rad: a decoded trajectory's commanded angles may pass a joint's range by this much (the servo clips them)
 
@@ -235,7 +236,7 @@ def plot_curves(results: list[dict], path: str = CURVES_PLOT, ylabel: str = "thr
     import matplotlib.pyplot as plt
 
     figure, axis = plt.subplots(figsize=(7, 4))
-    colours = {"dppt": "tab:blue", "ppo": "tab:purple", "rwr": "tab:orange", "reps-dual": "tab:brown", "state": "tab:green", "raw": "tab:red"}
+    colours = {"dppt": "tab:blue", "ppo": "tab:purple", "rwr": "tab:orange", "reps-dual": "tab:brown", "state": "tab:green", "raw": "tab:red", "raw-rwr": "tab:pink"}
     for variant in VARIANTS:
         runs = [r for r in results if r["variant"] == variant]
         if not runs:
@@ -285,7 +286,7 @@ def section(results: list[dict], behaviour: dict, seeds: list[int], trials: int)
         "bound, the baseline a ridge regression, each trial against its leave-one-out prediction); `rwr`: the same with "
         "reward-weighted regression (the default until 2026-12-22); `ppo`: the same with the clipped policy search; `reps-dual`: "
         "REPS's own baseline, fitted by its dual; `state`: the target bin's true position instead of the perception (upper bound); "
-        "`raw`: policy search over the whole 20x7 trajectory, no VAE (with reward-weighted regression). "
+        "`raw`: policy search over the whole 20x7 trajectory, no VAE; `raw-rwr`: the same with reward-weighted regression. "
         "Pretraining times exclude making the data set (once for all). "
         f"Goal: at least {GOAL:.0%} excellent (in the red bin) after at most 180 trials on every seed.",
         "",
