@@ -35,13 +35,16 @@ SMC/ArmDynamics-v0:
 # ball held 89% of the time (77% before). Not set: state_limits [[2, -0.15, 0.15]] (the looks keep
 # the model's predicted plank angle within 0.15 rad; the layer's limit is 0.2 rad, and braking from
 # full speed needs about 0.07 rad of room). Measured on 2026-12-22 (benchmarks/gp_q_learning.py's
-# protocol, results kept as benchmarks/results/gp_q_learning/*-5c10e1f9d5.json): 0 interventions
+# protocol, results kept as benchmarks/results/gp_q_learning/*-d1327d0e33.json): 0 interventions
 # and 0 limit hits in 8 of the 9 runs (3 humans x seeds 0-2; 60 limit hits without it), the hold
 # unchanged (cooperative 90%, noisy 76% against 78%), but passive seed 1 collapsed (1-36% held,
-# 4 limit hits): when no look stays inside, the look that leaves the bounds least is taken, whatever
-# it is worth. omega 0: any uncertainty penalty lost the
-# ball more often in short seeded runs. Chosen by hand on development seed 0 with evaluation
-# seeds 500-502 and 600-602; benchmarks/gp_q_learning.py measures the rest on other seeds.
+# 4 limit hits). Traced on 2026-12-22: every action of its lost evaluation episodes had a look inside
+# the bounds, the forward model predicted them to a few mm, and the same trained agent scoring its
+# looks' rewards alone held 59/80/45%: the Q-function's value at the look's end misleads it. Its 4
+# training hits came in one episode at step ~360, where the model knew few of the looks.
+# omega 0: any uncertainty penalty lost the ball more often in short seeded runs. Chosen by hand
+# on development seed 0 with evaluation seeds 500-502 and 600-602; benchmarks/gp_q_learning.py
+# measures the rest on other seeds.
 SMC/BallBalance-v0:
   n_timesteps: 3000
   max_points: 600
