@@ -59,7 +59,7 @@ angle and height limits. `state_limits` on the plank angle (0.15 rad, inside the
 the zoo's setting) keeps every look the agent takes away from where the layer must brake the
 plank: no limit hit in 8 of 9 benchmark runs, where the zoo's setting has 60 in all, but one run
 (passive human, seed 1) lost the ball (docs/benchmarks.md, `gp_q_limits`): its forward model
-predicts the lost episodes to a few mm, every action it took kept inside the bounds, and the same
+predicts a lost episode's first 15 steps to a few mm, every action it took kept inside the bounds, and the same
 agent scoring its looks' rewards alone holds 45-80%, so the Q-function's value at the look's end
 misleads it there. On ArmDynamics no setting tried reaches the target at rest (0% success where GP-MPC has
 90-100%; zoo/hyperparams/gp_q.yml lists what was tried): the Q-function does

@@ -39,7 +39,7 @@ SMC/ArmDynamics-v0:
 # and 0 limit hits in 8 of the 9 runs (3 humans x seeds 0-2; 60 limit hits without it), the hold
 # unchanged (cooperative 90%, noisy 76% against 78%), but passive seed 1 collapsed (1-36% held,
 # 4 limit hits). Traced on 2026-12-22: every action of its lost evaluation episodes had a look inside
-# the bounds, the forward model predicted them to a few mm, and the same trained agent scoring its
+# the bounds, the forward model predicted one of them (15 steps) to a few mm, and the same agent scoring its
 # looks' rewards alone held 59/80/45%: the Q-function's value at the look's end misleads it. Its 4
 # training hits came in one episode at step ~360, where the model knew few of the looks.
 # omega 0: any uncertainty penalty lost the ball more often in short seeded runs. Chosen by hand
