@@ -119,27 +119,30 @@ def default_overrides(algo: str, env_id: str) -> dict[str, Any]:
 
 def run_compare(log_folder: str, algo: str, env_id: str, seeds: list[int], budget: int, eval_freq: int,
                 hyperparams: dict[str, Any], env_kwargs: dict[str, Any], jobs: int,
-                stop_at_success: float | None = None, results_folder: str | None = None) -> list[dict[str, Any]]:
+                stop_at_success: float | None = None, results_folder: str | None = None, eval_episodes: int = EVAL_EPISODES,
+                files: tuple[str, ...] = RESULT_FILES) -> list[dict[str, Any]]:
     """The runs `smc-zoo compare --algos ALGO --envs ENV ...` makes (resumable: finished runs are kept).
 
-    With `results_folder`, each finished run's `run.json` and `evaluations.npz` are copied there
-    (committed, so the numbers outlive the log folder), and a run missing from the log folder but
-    present there is restored from it instead of being rerun."""
+    With `results_folder`, each finished run's `files` (by default `run.json` and `evaluations.npz`)
+    are copied there (committed, so the numbers outlive the log folder), and a run missing from the
+    log folder but present there is restored from it instead of being rerun."""
     from zoo import compare
 
-    runs = compare.plan([algo], [env_id], seeds, budget, eval_freq, EVAL_EPISODES, hyperparams, env_kwargs,
+    runs = compare.plan([algo], [env_id], seeds, budget, eval_freq, eval_episodes, hyperparams, env_kwargs,
                         stop_at_success=stop_at_success)
     print(f"[{time.strftime('%H:%M:%S')}] {algo} on {env_id}: seeds {seeds}, {budget} steps, grid {eval_freq} -> {log_folder}", flush=True)
     if results_folder:
-        copy_results(results_folder, log_folder, runs, only_missing=True)
+        copy_results(results_folder, log_folder, runs, only_missing=True, files=files)
     compare.run_all(runs, log_folder, "local", jobs, None, False, False, 1)
     if results_folder:
-        copy_results(log_folder, results_folder, runs)
+        copy_results(log_folder, results_folder, runs, files=files)
     return [load_run(log_folder, run) for run in runs]
 
 
-def copy_results(source: str, target: str, runs: list[Any], only_missing: bool = False) -> None:
-    """Copy the finished runs' RESULT_FILES from one folder layout (LOGDIR/ALGO/ENV_seedN) to another."""
+def copy_results(source: str, target: str, runs: list[Any], only_missing: bool = False,
+                 files: tuple[str, ...] = RESULT_FILES) -> None:
+    """Copy the finished runs' `files` (names or glob patterns) from one folder layout (LOGDIR/ALGO/ENV_seedN) to another."""
+    import glob
     import shutil
 
     from zoo.compare import run_dir_of
@@ -150,8 +153,9 @@ def copy_results(source: str, target: str, runs: list[Any], only_missing: bool =
         if (read_run(source_dir) or {}).get("status") != "finished" or (only_missing and read_run(target_dir) is not None):
             continue
         os.makedirs(target_dir, exist_ok=True)
-        for name in RESULT_FILES:
-            shutil.copyfile(os.path.join(source_dir, name), os.path.join(target_dir, name))
+        for pattern in files:
+            for path in glob.glob(os.path.join(glob.escape(source_dir), pattern)):
+                shutil.copyfile(path, os.path.join(target_dir, os.path.basename(path)))
 
 
 def load_run(log_folder: str, run: Any) -> dict[str, Any]:
