@@ -183,6 +183,8 @@ def _cache_path(task: tuple) -> str:
         settings["babbling"] = "rate-limited"  # GP-Q's babbling under max_action_change changed on 2026-12-17 (same settings)
     if algo.startswith("gp_q") and hyperparams.get("state_limits"):
         settings["limits"] = "in every branch"  # since 2026-12-22 the no-known-option fallback keeps to state_limits too
+    if algo.startswith("gp_q"):
+        settings["q_rebuild"] = "keeps the learned targets"  # since 2026-12-22 (before: the rebuilt Q-function restarted from the rewards)
     settings = json.dumps(settings, sort_keys=True, default=str)
     digest = hashlib.sha256(settings.encode()).hexdigest()[:10]
     return os.path.join(CACHE, f"{name}-" + "-".join(map(str, args)) + f"-{digest}.json")

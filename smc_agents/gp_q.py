@@ -27,7 +27,10 @@ action), from transitions the model imagines, and acts on it. Per environment st
 3. every `target_refresh` steps, `q_sweeps` fitted-Q sweeps recompute every stored target
    (bootstrapped targets go stale as Q changes); at every model (re)fit (episode ends, as
    GP-MPC's `refit_every`), the stored backups are recomputed with the new model, the Q
-   hyperparameters are refitted and `refit_sweeps` sweeps follow.
+   hyperparameters are refitted and `refit_sweeps` sweeps follow. Where the model's inputs
+   grew at the fit, the Q-function is rebuilt on the new inputs from its stored points and
+   their current targets, so what it has learned carries over (restarting from the rewards
+   forgot it: the kernel was fitted to the one-step reward, which ignores the plank's angle).
 
 Targets, equation 3.4: `Q(s, a) <- E[r(s, a, s')] + gamma * max_a' E[mu_q(s', a')]` with
 s' ~ N(m', diag(v')) the model's predictive distribution (the outputs are independent GPs):
@@ -478,12 +481,14 @@ class GPQ(GPMPC):
         dims, self.goal_dims, offsets = self._q_state_dims()
         if not self.q_ready or not np.array_equal(dims, self.q.state_dims) or not np.array_equal(offsets, self.q.offsets):
             # Built afresh (first fit, or the model's inputs grew): from the model's data, or the Q data kept so far.
-            if self.q_ready:
+            targets = None  # a first build starts from the expected rewards
+            if self.q_ready:  # a rebuild keeps the targets learned so far: refitting from the rewards forgets what was learned
                 states, actions, *_ = self.q._stored()
+                targets = self.q.gp.Y[:, 0].copy()
             else:
                 states, actions, _ = self.model.stored_transitions()
                 states = self._relabel_goals(states, self.rng)
-            self.q.reset(states, actions, self.backup(states, actions), state_dims=dims, offsets=offsets)
+            self.q.reset(states, actions, self.backup(states, actions), state_dims=dims, offsets=offsets, targets=targets)
             self.q.fit(self.rng, self.q_fit_points, n_restarts=self.n_restarts)
             self.q.refresh(self.refit_sweeps)
         else:

@@ -234,9 +234,10 @@ class GPQFunction:
         return decisions
 
     def reset(self, states: np.ndarray, actions: np.ndarray, backup: Backup, state_dims: np.ndarray | None = None,
-              offsets: np.ndarray | None = None) -> None:
-        """Start the data afresh from these points (targets: their expected rewards), keeping the hyperparameters
-        when the inputs keep their meaning (same state_dims and offsets); at most max_points of them, the last ones."""
+              offsets: np.ndarray | None = None, targets: np.ndarray | None = None) -> None:
+        """Start the data afresh from these points, keeping the hyperparameters when the inputs keep their meaning
+        (same state_dims and offsets); at most max_points of them, the last ones. Their targets start at `targets`
+        (a rebuilt Q-function's: what it has learned carries over to the new inputs), else at their expected rewards."""
         offsets = self.offsets if offsets is None else np.asarray(offsets, dtype=np.int64).reshape(-1, 2)
         if (state_dims is not None and not np.array_equal(state_dims, self.state_dims)) or not np.array_equal(offsets, self.offsets):
             self.state_dims = self.state_dims if state_dims is None else np.asarray(state_dims, dtype=np.int64)
@@ -249,10 +250,11 @@ class GPQFunction:
         keep = slice(-self.data.max_points, None)
         next_means, next_vars, rewards = (x[keep] for x in backup)
         states, actions = states[keep], actions[keep]
+        targets = rewards if targets is None else np.asarray(targets, dtype=np.float64)[keep]
         counts = self.data.counts
         self.data = IncrementalGPDataset(gp, **self.manager_settings)
         self.data.counts = counts
-        gp.set_data(self.inputs(states, actions), rewards[:, None])
+        gp.set_data(self.inputs(states, actions), targets[:, None])
         self.data.ids = np.arange(len(states), dtype=np.int64)
         self.data._next_id = len(states)
         self.records = {i: (s, a, m, v, float(r)) for i, (s, a, m, v, r) in enumerate(zip(states, actions, next_means, next_vars, rewards))}

@@ -116,6 +116,20 @@ def test_a_refresh_recomputes_stale_targets_and_keeps_the_factorisation():
     assert expected[0] == pytest.approx(0.4)
 
 
+def test_a_rebuild_on_new_inputs_keeps_the_learned_targets():
+    """When the model's inputs grow, the Q-function is rebuilt on them; it starts from the targets learned so far
+    (starting from the one-step rewards lost what had been learned and fitted the kernel to the reward)."""
+    q = two_point_q()
+    states, actions = np.array([[0.0, 0.3], [1.0, -0.2]]), np.array([[-0.5], [0.5]])
+    backup = (states + 0.1, np.full_like(states, 0.01), np.array([0.2, 0.4]))
+    q.reset(states, actions, backup, state_dims=np.array([0, 1]), targets=q.gp.Y[:, 0].copy())
+    np.testing.assert_array_equal(q.state_dims, [0, 1])
+    np.testing.assert_array_equal(q.gp.X, np.hstack((states, actions)))
+    np.testing.assert_array_equal(q.gp.Y[:, 0], [1.0, 3.0])  # the learned targets, not the rewards
+    q.reset(states, actions, backup)  # a first build: the expected rewards
+    np.testing.assert_array_equal(q.gp.Y[:, 0], [0.2, 0.4])
+
+
 # ---- the agent ----------------------------------------------------------------------------------------
 def test_learn_builds_the_q_function_inside_the_bounds(trained):
     assert trained.q.n_points <= trained.q_max_points
@@ -375,16 +389,12 @@ def test_lookahead_acting_picks_the_best_one_step_backup(tmp_path):
         GPQ(ball_env(), lookahead_actions=5, lookahead_steps=3, lookahead_switch=3)
 
 
-def test_state_limits_keep_the_looks_predicted_states_inside(trained):
-    """With state_limits, the look of best value among those whose predicted states all stay inside the bounds is
-    taken; when none stays inside, the known look that leaves them least."""
-    agent = trained
-    settings = (agent.lookahead_actions, agent.lookahead_steps, agent.lookahead_switch, agent.omega, agent.state_limits)
-    agent.lookahead_actions, agent.lookahead_steps, agent.lookahead_switch, agent.omega = 5, 3, 0, 0.0
-    obs = agent.model.stored_transitions()[0][-1]
+def looks_at(agent: GPQ, obs: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Each grid action held 3 steps from `obs` (the agent's look with 5 actions, no switch): its value, the plank
+    angle's peak and trough along it, and whether the model knows its first step."""
     grid = candidate_actions(1, 5)
-    means, variances, values = agent.backup(np.repeat(obs[None], 5, axis=0), grid)
-    angles, discount = [means[:, 2]], agent.gamma  # the plank angle along each look (each grid action held 3 steps)
+    means, _, values = agent.backup(np.repeat(obs[None], 5, axis=0), grid)
+    angles, discount = [means[:, 2]], agent.gamma
     for _ in range(2):
         with torch.no_grad():
             s, a = torch.as_tensor(means), torch.as_tensor(grid)
@@ -393,13 +403,26 @@ def test_state_limits_keep_the_looks_predicted_states_inside(trained):
         angles.append(means[:, 2])
         discount *= agent.gamma
     values += discount * agent.q.values(means, np.zeros_like(means))[0]
-    peaks, troughs = np.max(angles, axis=0), np.min(angles, axis=0)
     _, _, ratios = agent.model.predict_distribution(np.repeat(obs[None], 5, axis=0), grid)
-    known = ratios <= agent.variance_bound
+    return values, np.max(angles, axis=0), np.min(angles, axis=0), ratios <= agent.variance_bound
+
+
+def test_state_limits_keep_the_looks_predicted_states_inside(trained):
+    """With state_limits, the look of best value among those whose predicted states all stay inside the bounds is
+    taken; when none stays inside, the known look that leaves them least."""
+    agent = trained
+    settings = (agent.lookahead_actions, agent.lookahead_steps, agent.lookahead_switch, agent.omega, agent.state_limits)
+    agent.lookahead_actions, agent.lookahead_steps, agent.lookahead_switch, agent.omega = 5, 3, 0, 0.0
+    grid = candidate_actions(1, 5)
+    for obs in agent.model.stored_transitions()[0][::-1]:  # a state where another known look keeps to a bound the best one crosses
+        values, peaks, troughs, known = looks_at(agent, obs)
+        best = int(np.flatnonzero(known)[np.argmax(values[known])]) if known.any() else 0
+        if (known & ((peaks < peaks[best] - 1e-6) | (troughs > troughs[best] + 1e-6))).any():
+            break
+    else:
+        pytest.fail("no stored state has two known looks apart in the plank angle")
     try:
-        free = agent.choose_action(obs)[0]
-        best = int(np.flatnonzero(known)[np.argmax(values[known])])
-        assert free == grid[best, 0]
+        assert agent.choose_action(obs)[0] == grid[best, 0]
         # A bound the free choice's look crosses and another known look keeps to: the next best of those is taken.
         below = known & (peaks < peaks[best] - 1e-6)
         if below.any():
