@@ -54,17 +54,17 @@ out far longer than the action range, so mu_q hardly ranks actions; nor does the
 backup (4% of the time within 5 cm with the cooperative human after 3,000 steps, on one seed).
 A 10-step look with a switch after 2 steps does (zoo/hyperparams/gp_q.yml), and the Q-function's
 value at the look's end is most of it: with the cooperative human, 89% of the time within 5 cm
-against 30% for the same agents scoring their looks' rewards alone (benchmarks/gp_q_learning.py).
+against 48% for the same agents scoring their looks' rewards alone (benchmarks/gp_q_learning.py).
 With the plank's acceleration limit as `max_action_change`, every action it chooses stays within
 it of the one before and the look ramps to its second action at that rate, so the layer's rate
 limiter never steps in on them; babbling is held to the same rate, so what still counts is the
 angle and height limits. `state_limits` on the plank angle (0.15 rad, inside the layer's 0.2; not
-the zoo's setting) keeps every look the agent takes away from where the layer must brake the
-plank: no limit hit in 8 of 9 benchmark runs, where the zoo's setting has 60 in all, but one run
-(passive human, seed 1) lost the ball (docs/benchmarks.md, `gp_q_limits`): its forward model
-predicts a lost episode's first 15 steps to a few mm, every action it took kept inside the bounds, and the same
-agent scoring its looks' rewards alone holds 45-80%, so the Q-function's value at the look's end
-misleads it there. On ArmDynamics no setting tried reaches the target at rest (0% success where GP-MPC has
+yet the zoo's setting) keeps every look the agent takes away from where the layer must brake the
+plank: over 9 benchmark runs (three humans, seeds 0-2) 4 limit hits, all in one early episode of one
+run, against 52 with the zoo's setting, for about the same hold (docs/benchmarks.md, `gp_q_limits`).
+A run of it (passive human, seed 1) used to lose the ball after its Q-function was rebuilt on grown
+model inputs from the one-step rewards; rebuilds now start from the learned targets (see 3. above).
+On ArmDynamics no setting tried reaches the target at rest (0% success where GP-MPC has
 90-100%; zoo/hyperparams/gp_q.yml lists what was tried): the Q-function does
 not learn to brake a 3-joint arm from a few hundred points, and looks that hold one action
 overshoot, so GP-Q is a plank-task agent for now.

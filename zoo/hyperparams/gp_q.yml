@@ -30,18 +30,17 @@ SMC/ArmDynamics-v0:
 # within the plank's acceleration limit of the one before (0.4 = 1 m/s^2 * 0.1 s / 0.25 m/s, less
 # a margin), so the rate limiter never steps in on a chosen action (seed 0: all 31 training
 # interventions came while babbling; 11 actions and no limit: 438). Since 2026-12-17 the babbling
-# is held to the same rate: benchmarks/gp_q_learning.py measures 7 interventions on average over
-# seeds 0-2 with the cooperative human (43 before), 4 of them angle/height limit hits, and the
-# ball held 89% of the time (77% before). Not set: state_limits [[2, -0.15, 0.15]] (the looks keep
+# is held to the same rate: benchmarks/gp_q_learning.py measures 6 interventions on average over
+# seeds 0-2 with the cooperative human (43 before), 3 of them angle/height limit hits, and the
+# ball held 89% of the time (77% before; numbers of the 2026-12-22 rerun). Not set: state_limits [[2, -0.15, 0.15]] (the looks keep
 # the model's predicted plank angle within 0.15 rad; the layer's limit is 0.2 rad, and braking from
-# full speed needs about 0.07 rad of room). Measured on 2026-12-22 (benchmarks/gp_q_learning.py's
-# protocol, results kept as benchmarks/results/gp_q_learning/*-d1327d0e33.json): 0 interventions
-# and 0 limit hits in 8 of the 9 runs (3 humans x seeds 0-2; 60 limit hits without it), the hold
-# unchanged (cooperative 90%, noisy 76% against 78%), but passive seed 1 collapsed (1-36% held,
-# 4 limit hits). Traced on 2026-12-22: every action of its lost evaluation episodes had a look inside
-# the bounds, the forward model predicted one of them (15 steps) to a few mm, and the same agent scoring its
-# looks' rewards alone held 59/80/45%: the Q-function's value at the look's end misleads it. Its 4
-# training hits came in one episode at step ~360, where the model knew few of the looks.
+# full speed needs about 0.07 rad of room). Measured on 2026-12-22, after the fix of the Q-function's
+# rebuild (it keeps its learned targets when the model's inputs grow; restarting from the rewards
+# had lost the ball in the passive seed-1 run), with benchmarks/gp_q_learning.py's protocol (results
+# kept as benchmarks/results/gp_q_learning/*-e51e48fd54.json; 3 humans x seeds 0-2): 0 limit hits in
+# 8 of the 9 runs (4 in passive seed 1, all in one early episode); over the 9 runs 5 interventions
+# and 4 limit hits, against 87 and 52 without it; held 86/89/77% (cooperative/passive/noisy) against
+# 89/89/74%. To become the setting next; the benchmark and the compare's gp_q runs then follow it.
 # omega 0: any uncertainty penalty lost the ball more often in short seeded runs. Chosen by hand
 # on development seed 0 with evaluation seeds 500-502 and 600-602; benchmarks/gp_q_learning.py
 # measures the rest on other seeds.
