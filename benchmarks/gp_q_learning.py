@@ -1,6 +1,6 @@
 """What GP-Q learns, next to GP-MPC and SAC: ball balancing, safety while learning, arm reaching, latency, memory.
 
-    python benchmarks/gp_q_learning.py [--seeds 0 1 2] [--jobs 2] [--steps 3000] [--arm-episodes 20] [--humans ...] [--agents gp_q gp_q_limits gp_mpc sac]
+    python benchmarks/gp_q_learning.py [--seeds 0 1 2] [--jobs 2] [--steps 3000] [--arm-episodes 20] [--humans ...] [--agents gp_q gp_q_no_limits gp_mpc sac]
                                        [--no-arm] [--no-write]
 
 In one run, on one machine, written into docs/benchmarks.md (each seed and agent is a
@@ -10,8 +10,8 @@ separate, single-threaded process; `--jobs` run at once):
    `--steps` environment steps (3000 = 5 minutes at 10 Hz); then 3 evaluation episodes
    (seeds 800-802, no learning) give the hold fraction: the fraction of the 300 steps with
    the ball within 5 cm of the set-point (steps after the ball left the plank count as not
-   held). Goal for GP-Q with the cooperative human: at least 80%. `gp_q_limits` is GP-Q with its
-   looks kept inside a plank-angle bound (`state_limits`, not the zoo's setting). The same trained GP-Q agents are
+   held). Goal for GP-Q with the cooperative human: at least 80%. `gp_q_no_limits` is GP-Q without the
+   zoo's plank-angle bound on its looks (`state_limits`), as it was before 2026-12-22. The same trained GP-Q agents are
    evaluated a second time acting on their look's rewards alone (`lookahead_value=False`): what
    the Q-function adds to the model's look.
 2. Safety while learning, same runs: the safety layer's interventions summed over all
@@ -64,9 +64,7 @@ ARM, BALL = "SMC/ArmDynamics-v0", "SMC/BallBalance-v0"
 HUMANS = ("cooperative", "passive", "noisy")
 BALL_EVAL_SEEDS = (800, 801, 802)  # never used while GP-Q's settings were chosen (that used 500-502 and 600-602)
 ARM_EVAL_SEEDS = range(1000, 1010)
-AGENTS = ("gp_q", "gp_q_limits", "gp_mpc", "sac")
-# gp_q with its looks kept inside a plank-angle bound (GPQ's state_limits; not the zoo's setting: see gp_q.yml)
-PLANK_ANGLE_LIMITS = [[2, -0.15, 0.15]]
+AGENTS = ("gp_q", "gp_q_no_limits", "gp_mpc", "sac")  # gp_q_no_limits: the zoo's gp_q without its state_limits (see gp_q.yml)
 
 
 class SafetyCount(BaseCallback):
@@ -95,9 +93,9 @@ def zoo_hyperparams(algo: str, env_id: str) -> dict:
 
 
 def agent_hyperparams(algo: str, env_id: str) -> dict:
-    """The zoo's settings of `algo`; gp_q_limits: gp_q's plus the plank-angle `state_limits`."""
-    if algo == "gp_q_limits":
-        return {**zoo_hyperparams("gp_q", env_id), "state_limits": PLANK_ANGLE_LIMITS}
+    """The zoo's settings of `algo`; gp_q_no_limits: gp_q's without `state_limits`."""
+    if algo == "gp_q_no_limits":
+        return {key: value for key, value in zoo_hyperparams("gp_q", env_id).items() if key != "state_limits"}
     return zoo_hyperparams(algo, env_id)
 
 
@@ -105,7 +103,7 @@ def make_agent(algo: str, env: gym.Env, seed: int, env_id: str):
     if algo == "sac":  # the zoo's tuned entry (plain env: the entry has no n_envs or normalize)
         agent = SAC("MlpPolicy", env, seed=seed, verbose=0, **zoo_hyperparams("sac", env_id))
     else:
-        agent = {"gp_q": GPQ, "gp_q_limits": GPQ, "gp_mpc": GPMPC}[algo](env, seed=seed, **agent_hyperparams(algo, env_id))
+        agent = {"gp_q": GPQ, "gp_q_no_limits": GPQ, "gp_mpc": GPMPC}[algo](env, seed=seed, **agent_hyperparams(algo, env_id))
     agent.set_logger(configure(None, []))
     return agent
 
@@ -296,10 +294,9 @@ def main(argv: list[str] | None = None) -> int:
         f"{' --no-arm' if args.no_arm else ''}{' --cached-only' if args.cached_only else ''}` (this call {(time.perf_counter() - start) / 60:.0f} min, reusing the tasks "
         f"finished earlier; {args.jobs} tasks at once, one thread each, on a shared 2-core machine). GP-Q, GP-MPC and SAC with the settings of zoo/hyperparams/gp_q.yml, gp_mpc.yml and sac.yml (SAC's tuned by `smc-zoo tune`). "
         f"GP-Q's BallBalance settings were chosen by hand on training seed 0 with evaluation seeds 500-502 and 600-602; the "
-        f"evaluation seeds here ({', '.join(map(str, BALL_EVAL_SEEDS))}) were not used while choosing them. `gp_q_limits`: the same "
-        f"with `state_limits={PLANK_ANGLE_LIMITS}` (the looks keep the model's predicted plank angle within 0.15 rad; not the zoo's "
-        f"setting), tried with the cooperative human on training seeds 0 and 1 (so their training counts are not held out for it; "
-        f"seed 2 and the passive and noisy humans are).",
+        f"evaluation seeds here ({', '.join(map(str, BALL_EVAL_SEEDS))}) were not used while choosing them, but the choice of the "
+        f"plank-angle `state_limits` as the setting (2026-12-22) was made on this benchmark's results; the compare section below "
+        f"(fresh seeds) is its held-out test. `gp_q_no_limits`: the same without `state_limits` (the setting before).",
         "",
         *([f"Not finished yet, so not in the tables: {', '.join(map(_task_name, missing))}.", ""] if missing else []),
         *ball_section(balls, args.steps),

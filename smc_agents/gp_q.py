@@ -58,12 +58,13 @@ against 48% for the same agents scoring their looks' rewards alone (benchmarks/g
 With the plank's acceleration limit as `max_action_change`, every action it chooses stays within
 it of the one before and the look ramps to its second action at that rate, so the layer's rate
 limiter never steps in on them; babbling is held to the same rate, so what still counts is the
-angle and height limits. `state_limits` on the plank angle (0.15 rad, inside the layer's 0.2; not
-yet the zoo's setting) keeps every look the agent takes away from where the layer must brake the
-plank: over 9 benchmark runs (three humans, seeds 0-2) 4 limit hits, all in one early episode of one
-run, against 52 with the zoo's setting, for about the same hold (docs/benchmarks.md, `gp_q_limits`).
-A run of it (passive human, seed 1) used to lose the ball after its Q-function was rebuilt on grown
-model inputs from the one-step rewards; rebuilds now start from the learned targets (see 3. above).
+angle and height limits. `state_limits` on the plank angle (0.15 rad, inside the layer's 0.2; the
+zoo's setting since 2026-12-22) keeps every look the agent takes away from where the layer must
+brake the plank: over 9 benchmark runs (three humans, seeds 0-2) 4 limit hits, all in one early
+episode of one run, against 52 without it, for about the same hold (docs/benchmarks.md,
+`gp_q_no_limits`). A run with it (passive human, seed 1) used to lose the ball after its Q-function
+was rebuilt on grown model inputs from the one-step rewards; rebuilds now start from the learned
+targets (see 3. above).
 On ArmDynamics no setting tried reaches the target at rest (0% success where GP-MPC has
 90-100%; zoo/hyperparams/gp_q.yml lists what was tried): the Q-function does
 not learn to brake a 3-joint arm from a few hundred points, and looks that hold one action

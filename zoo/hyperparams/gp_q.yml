@@ -32,15 +32,16 @@ SMC/ArmDynamics-v0:
 # interventions came while babbling; 11 actions and no limit: 438). Since 2026-12-17 the babbling
 # is held to the same rate: benchmarks/gp_q_learning.py measures 6 interventions on average over
 # seeds 0-2 with the cooperative human (43 before), 3 of them angle/height limit hits, and the
-# ball held 89% of the time (77% before; numbers of the 2026-12-22 rerun). Not set: state_limits [[2, -0.15, 0.15]] (the looks keep
-# the model's predicted plank angle within 0.15 rad; the layer's limit is 0.2 rad, and braking from
-# full speed needs about 0.07 rad of room). Measured on 2026-12-22, after the fix of the Q-function's
-# rebuild (it keeps its learned targets when the model's inputs grow; restarting from the rewards
-# had lost the ball in the passive seed-1 run), with benchmarks/gp_q_learning.py's protocol (results
-# kept as benchmarks/results/gp_q_learning/*-e51e48fd54.json; 3 humans x seeds 0-2): 0 limit hits in
-# 8 of the 9 runs (4 in passive seed 1, all in one early episode); over the 9 runs 5 interventions
-# and 4 limit hits, against 87 and 52 without it; held 86/89/77% (cooperative/passive/noisy) against
-# 89/89/74%. To become the setting next; the benchmark and the compare's gp_q runs then follow it.
+# ball held 89% of the time (77% before; numbers of the 2026-12-22 rerun). state_limits
+# [[2, -0.15, 0.15]] (since 2026-12-22): the looks keep the model's predicted plank angle within
+# 0.15 rad (the layer's limit is 0.2 rad, and braking from full speed needs about 0.07 rad of
+# room). Tried with the cooperative human on seeds 0 and 1 (evaluation seeds 500-502), then adopted
+# on benchmarks/gp_q_learning.py's results (3 humans x seeds 0-2, evaluation seeds 800-802): over
+# the 9 runs 5 interventions and 4 limit hits (all in one early episode of passive seed 1; none in
+# the other 8 runs), against 87 and 52 without it, held 86/89/77% (cooperative/passive/noisy)
+# against 89/89/74%. Before the fix of the Q-function's rebuild on grown model inputs (it now keeps
+# its learned targets), the passive seed-1 run with it lost the ball. benchmarks/gp_q_compare.py
+# (seeds 300-304) is its held-out test.
 # omega 0: any uncertainty penalty lost the ball more often in short seeded runs. Chosen by hand
 # on development seed 0 with evaluation seeds 500-502 and 600-602; benchmarks/gp_q_learning.py
 # measures the rest on other seeds.
@@ -55,3 +56,4 @@ SMC/BallBalance-v0:
   max_action_change: 0.38
   goal_offsets: true
   omega: 0.0
+  state_limits: [[2, -0.15, 0.15]]
