@@ -15,7 +15,8 @@ PPO's tuned by `smc-zoo tune`), the same budget (the GP agents' zoo budget: 3,00
 at 10 Hz, on BallBalance; 2,000 on ArmDynamics) and the same checkpoint grid. Training seeds 300-304,
 evaluation seeds 10300-10304 (the zoo's offset): neither was used while any agent was developed.
 BallBalance's grid is coarse and short (3 episodes every 1,000 steps) because GP-MPC's evaluation
-costs about 0.3 s a decision there: each of its runs takes about 40 minutes of one core.
+costs about 0.3 s a decision there: each of its runs takes 15-20 minutes of one core, 6-7 of them
+evaluating (GP-Q's about 7).
 
 Resumable: finished runs in the log folder are kept; each finished run's `run.json`,
 `evaluations.npz` and Monitor logs (which hold the safety counts) are copied to
