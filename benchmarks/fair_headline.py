@@ -120,8 +120,9 @@ def default_overrides(algo: str, env_id: str) -> dict[str, Any]:
 def run_compare(log_folder: str, algo: str, env_id: str, seeds: list[int], budget: int, eval_freq: int,
                 hyperparams: dict[str, Any], env_kwargs: dict[str, Any], jobs: int,
                 stop_at_success: float | None = None, results_folder: str | None = None, eval_episodes: int = EVAL_EPISODES,
-                files: tuple[str, ...] = RESULT_FILES) -> list[dict[str, Any]]:
-    """The runs `smc-zoo compare --algos ALGO --envs ENV ...` makes (resumable: finished runs are kept).
+                files: tuple[str, ...] = RESULT_FILES, progress: bool = False) -> list[dict[str, Any]]:
+    """The runs `smc-zoo compare --algos ALGO --envs ENV ...` makes (resumable: finished runs are kept;
+    `progress`: the zoo's progress bars).
 
     With `results_folder`, each finished run's `files` (by default `run.json` and `evaluations.npz`)
     are copied there (committed, so the numbers outlive the log folder), and a run missing from the
@@ -133,7 +134,7 @@ def run_compare(log_folder: str, algo: str, env_id: str, seeds: list[int], budge
     print(f"[{time.strftime('%H:%M:%S')}] {algo} on {env_id}: seeds {seeds}, {budget} steps, grid {eval_freq} -> {log_folder}", flush=True)
     if results_folder:
         copy_results(results_folder, log_folder, runs, only_missing=True, files=files)
-    compare.run_all(runs, log_folder, "local", jobs, None, False, False, 1)
+    compare.run_all(runs, log_folder, "local", jobs, None, progress, False, 1)
     if results_folder:
         copy_results(log_folder, results_folder, runs, files=files)
     return [load_run(log_folder, run) for run in runs]

@@ -42,7 +42,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_envs import write_section  # noqa: E402
-from fair_headline import RESULT_FILES, copy_results  # noqa: E402
+from fair_headline import RESULT_FILES, run_compare  # noqa: E402
 
 START, END = "<!-- bench-gp-q-compare:start -->", "<!-- bench-gp-q-compare:end -->"
 RESULTS = os.path.join("benchmarks", "results", "gp_q_compare")  # relative to ROOT: the reports name their folder
@@ -78,17 +78,11 @@ def plan(task: Task, algo: str) -> list[Any]:
 
 def run_task(name: str, task: Task, algos: list[str], log_folder: str, jobs: int) -> None:
     """Make (or restore) the task's runs of `algos`, and keep each finished one's files in RESULTS/name (`jobs` at a time)."""
-    from zoo import compare
-
-    results, logs = os.path.join(RESULTS, name), os.path.join(log_folder, name)
     for algo in algos:
-        runs = plan(task, algo)
-        copy_results(results, logs, runs, only_missing=True, files=FILES)
-        print(f"[{time.strftime('%H:%M:%S')}] {name}: {algo}, seeds {SEEDS}, {task.budget} steps -> {logs}", flush=True)
-        for first in range(0, len(runs), jobs):  # kept after every batch, so that a sitting cut short loses little
-            batch = runs[first:first + jobs]
-            compare.run_all(batch, logs, "local", jobs, None, True, False, 1)
-            copy_results(logs, results, batch, files=FILES)
+        for first in range(0, len(SEEDS), jobs):  # kept after every batch, so that a sitting cut short loses little
+            run_compare(os.path.join(log_folder, name), algo, task.env_id, SEEDS[first:first + jobs], task.budget, task.eval_freq, {},
+                        task.env_kwargs, jobs, results_folder=os.path.join(RESULTS, name), eval_episodes=task.eval_episodes,
+                        files=FILES, progress=True)
 
 
 def missing_runs(name: str, task: Task) -> dict[str, list[int]]:
