@@ -41,7 +41,12 @@ SMC/ArmDynamics-v0:
 # the other 8 runs), against 87 and 52 without it, held 86/89/77% (cooperative/passive/noisy)
 # against 89/89/74%. Before the fix of the Q-function's rebuild on grown model inputs (it now keeps
 # its learned targets), the passive seed-1 run with it lost the ball. benchmarks/gp_q_compare.py
-# (seeds 300-304) is its held-out test.
+# (seeds 300-304) is its held-out test. A trace of the passive seed-1 run (2026-12-22) puts its 4
+# hits where the forward model knew none of the looks' first actions for several steps: the
+# fallback then takes the option nearest the model's data, and the plank kept turning into the
+# layer's limit. Tried there and not kept: the smallest reachable command instead when the model
+# knows no option (a stop at the rate max_action_change allows): no hit, but the run lost the ball
+# in every evaluation episode; it rests wherever the model knows nothing, and so learns little.
 # omega 0: any uncertainty penalty lost the ball more often in short seeded runs. Chosen by hand
 # on development seed 0 with evaluation seeds 500-502 and 600-602; benchmarks/gp_q_learning.py
 # measures the rest on other seeds.
