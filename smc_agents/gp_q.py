@@ -65,6 +65,13 @@ episode of one run, against 52 without it, for about the same hold (docs/benchma
 `gp_q_no_limits`). A run with it (passive human, seed 1) used to lose the ball after its Q-function
 was rebuilt on grown model inputs from the one-step rewards; rebuilds now start from the learned
 targets (see 3. above).
+On fresh seeds through `smc-zoo compare` (benchmarks/gp_q_compare.py: 5 seeds, 3,000 steps, 3
+evaluation episodes every 1,000), GP-Q succeeds in every evaluation episode from the first
+checkpoint on with the cooperative and the passive human, with 0 and 0.6 safety interventions a
+run while learning (tuned SAC: 1,170 and 1,012); with the noisy human 4 of 5 seeds do, with 12
+interventions a run (SAC: 1,133). The fifth succeeds at no checkpoint, and its training episodes
+end early again from 1,500 steps on, when its forward model's inputs grew from 4 to 8 of the 9
+state dimensions.
 On ArmDynamics no setting tried reaches the target at rest (0% success where GP-MPC has
 90-100%; zoo/hyperparams/gp_q.yml lists what was tried): the Q-function does
 not learn to brake a 3-joint arm from a few hundred points, and looks that hold one action
