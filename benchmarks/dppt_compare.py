@@ -12,9 +12,12 @@ to benchmarks/results/dppt_compare/, committed, and restored from there in a fre
 baselines get 18,000 trials (100x DPPT's 180), DPPT 1,800 (10x: its pixel trials cost more, and a
 shorter budget can only hurt it); the same checkpoint grid (every 30 trials, 20 evaluation throws
 on the zoo's evaluation seeds, the deterministic action) and the zoo entries of zoo/hyperparams/:
-DPPT from the image with the qualitative category; PPO and SAC with the settings tuned on
-ArmDynamicsBandit, the state observation and the terminal reward (minus the landing distance),
-which tell them more. DPPT starts from the pretraining benchmarks/dppt_throw.py keeps for the same
+DPPT from the image with the qualitative category; PPO and SAC from the state observation with the
+terminal reward (minus the landing distance), which tell them more. PPO's settings are tuned on this
+bandit (`smc-zoo tune`, 16 trials of 6,000 steps, seed 500: zoo/hyperparams/ppo.yml says how); SAC's
+are those tuned on ArmDynamicsBandit (not re-tuned: one 18,000-trial run takes 26 minutes of a core).
+PPO's runs with the ArmDynamicsBandit settings it had before are kept as a row of their own.
+DPPT starts from the pretraining benchmarks/dppt_throw.py keeps for the same
 seed (benchmarks/data, not committed) where it is there, else pretrains (same settings either way).
 
 Reported: the success rate (the ball rests in the red bin) after 180, 1,800 and 18,000 trials, the
@@ -51,6 +54,10 @@ CHECKPOINTS = (180, 1_800, 18_000)
 DPPT_TRIALS = 180
 GOAL_RATIO = 10.0
 RESULTS = os.path.join(ROOT, "benchmarks", "results", "dppt_compare")
+# PPO's runs with the settings it had before it was tuned on this bandit (ArmDynamicsBandit's), measured 2026-12-18 to
+# 2026-12-22 and kept for the table: they end higher after 18,000 trials than the tuned ones, which learn faster early.
+BEFORE_TUNING = os.path.join(ROOT, "benchmarks", "results", "dppt_compare_ppo_before_tuning")
+PPO_BEFORE_TUNING = "ppo (ArmDynamicsBandit settings)"
 PLOT = os.path.join(ROOT, "docs", "images", "bench_dppt_compare.png")
 
 
@@ -72,6 +79,8 @@ def run(log_folder: str, jobs: int) -> dict[str, list[dict]]:
     loaded: dict[str, list[dict]] = {algo: [] for algo in ALGOS}
     for spec in runs:
         loaded[spec.algo].append(load_run(log_folder, spec))
+    if os.path.isdir(BEFORE_TUNING):
+        loaded[PPO_BEFORE_TUNING] = [load_run(BEFORE_TUNING, spec) for spec in runs if spec.algo == "ppo"]
     return loaded
 
 
@@ -138,12 +147,12 @@ def section(results: dict[str, list[dict]], rng: np.random.Generator) -> str:
             counts = np.array([count for count, _ in reached])
             hits = sum(ok for _, ok in reached)
             ratio = counts.mean() / DPPT_TRIALS
-            ratios.append(ratio)
+            ratios.append((ratio, hits < len(reached)))
             reach = (f"{', '.join(f'{c:,}' + ('' if ok else '+') for c, ok in reached)} (mean {counts.mean():,.0f}"
                      f"{'' if hits == len(reached) else ', a lower bound'}; {ratio:.0f}x)")
         rows.append(f"| {algo} | {' | '.join(cells)} | {reach} |")
-    best = min(ratios) if ratios else float("nan")
-    met = "met, with baselines not re-tuned on this bandit" if best >= GOAL_RATIO else "**missed**"
+    best, bound = min(ratios) if ratios else (float("nan"), False)
+    met = "met" if best >= GOAL_RATIO else "**missed**"
     return "\n".join([
         START,
         "## DPPT against PPO and SAC on ThrowBandit",
@@ -154,11 +163,14 @@ def section(results: dict[str, list[dict]], rng: np.random.Generator) -> str:
         "`evaluations.npz` in benchmarks/results/dppt_compare/). PPO and SAC: 18,000 trials (100x DPPT's 180); DPPT: 1,800 (its "
         "pixel trials cost more; a shorter budget can only hurt it). A checkpoint every "
         f"{EVAL_FREQ} trials with {EVAL_EPISODES} evaluation throws (the zoo's evaluation seeds, the deterministic action), seeds 0-2. "
-        "DPPT sees the image and gets the qualitative category; PPO and SAC (the zoo's settings tuned on ArmDynamicsBandit) see "
-        "the state and get minus the landing distance, which tell them more. Cells: success rate, mean over seeds [95% bootstrap "
+        "DPPT sees the image and gets the qualitative category; PPO and SAC see the state and get minus the landing distance, "
+        "which tell them more. PPO's settings are tuned on this bandit (`smc-zoo tune`, 16 trials of 6,000 steps, seed 500, "
+        f"2026-12-22; the row `{PPO_BEFORE_TUNING}` is its runs with the settings it had before, kept in "
+        f"benchmarks/results/{os.path.basename(BEFORE_TUNING)}/); "
+        "SAC's are those tuned on ArmDynamicsBandit (not re-tuned: one run takes 26 minutes of a core). Cells: success rate, mean over seeds [95% bootstrap "
         "interval]. Last column: the trials each baseline needs to reach DPPT's success after 180 trials "
         f"({100 * level:.0f}%), per seed (`+`: not reached within the budget). Goal: at least {GOAL_RATIO:.0f}x fewer trials for "
-        f"DPPT than the best baseline: {met} ({best:.0f}x).",
+        f"DPPT than the best baseline: {met} ({'at least ' if bound else ''}{best:.0f}x).",
         "",
         "| algorithm | after 180 trials | after 1,800 | after 18,000 | trials to DPPT's 180-trial success |",
         "|---|---:|---:|---:|---|",

@@ -34,3 +34,11 @@ SMC/PourBandit-v0:
   env_kwargs: {reward_mode: qualitative, mugs: train}
   n_trajectories: 2000
   std_decay_trials: 300
+
+# Screwing a cap from pixels, for the comparison with EM guided RL (benchmarks/em_compare.py): the
+# same pretraining (5,000 expert screws, 2,000 labeled images) and 300 trials as em_grl's entry, the
+# search's spread decaying over those 300 trials. Not tuned; the default search (contextual REPS).
+SMC/ScrewBandit-v0:
+  n_timesteps: 300
+  env_kwargs: {reward_mode: qualitative}
+  std_decay_trials: 300

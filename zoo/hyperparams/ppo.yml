@@ -95,13 +95,23 @@ SMC/Throw-v0:
   n_timesteps: !!float 2e4
   env_kwargs: {obs_mode: state}
 
-# The 100x budget of DPPT's 180 trials (issue 13's comparison): the settings tuned on ArmDynamicsBandit
-# (a bandit with a whole trajectory as its action), the state observation and the terminal reward
-# (minus the landing distance): both tell it more than DPPT's image and qualitative category.
+# The 100x budget of DPPT's 180 trials (issue 13's comparison), the state observation and the terminal
+# reward (minus the landing distance): both tell it more than DPPT's image and qualitative category.
+# Tuned by `smc-zoo tune --algo ppo --env SMC/ThrowBandit-v0 --n-trials 16 -n 6000 --eval-freq 1200
+# --eval-episodes 20 --seed 500` on 2026-12-22: best of 16 trials (trial 8, learning-curve score -0.84,
+# 6000 steps per trial, final return -0.30; the ArmDynamicsBandit settings it had before score -1.26,
+# final -0.87, on the same protocol); the keys it changed come last. Seed 500 (evaluation seeds
+# 10500-) is not one the comparison uses.
 SMC/ThrowBandit-v0:
   <<: *ppo-bandit
   n_timesteps: !!float 1.8e4
   env_kwargs: {obs_mode: state}
+  clip_range: 0.2
+  ent_coef: 4.8801360362647806e-05
+  gamma: 0.98
+  learning_rate: lin_0.00253
+  n_epochs: 5
+  policy_kwargs: {activation_fn: nn.Tanh, log_std_init: -1.5189676171050264, net_arch: {pi: [64, 64], vf: [64, 64]}, ortho_init: false}
 
 # Screw (added 2026-12-18): the defaults, not tuned. Its default observation is the image, which
 # an MlpPolicy cannot take: these entries observe the state (joints, the cap's top, the grip point, the turns).
