@@ -175,8 +175,9 @@ def section(task: str, results: dict[str, list[dict]], rng: np.random.Generator)
         "",
         f"After {BUDGET} trials EM is {'ahead of' if final['em_grl'][0] > final['dppt'][0] else 'not ahead of'} DPPT "
         f"({100 * final['em_grl'][0]:.0f}% against {100 * final['dppt'][0]:.0f}%), "
-        + ("but their intervals overlap: with 3 seeds the difference is not established. " if final["em_grl"][1] <= final["dppt"][2]
-           and final["dppt"][1] <= final["em_grl"][2] else "and their intervals do not overlap. ")
+        + (("but" if final["em_grl"][0] > final["dppt"][0] else "and") + " their intervals overlap: with 3 seeds the difference is not "
+           "established. " if final["em_grl"][1] <= final["dppt"][2] and final["dppt"][1] <= final["em_grl"][2]
+           else "and their intervals do not overlap. ")
         + f"PPO from pixels: {100 * final['ppo'][0]:.0f}%. "
         + ("Both deep agents are far from the issue's 80%." if max(final["em_grl"][0], final["dppt"][0]) < 0.6
            else f"The issue's goal for EM is 80% ({'met' if final['em_grl'][0] >= 0.8 else 'missed'}).")
