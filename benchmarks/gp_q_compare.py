@@ -38,6 +38,8 @@ from typing import Any
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+import numpy as np  # noqa: E402
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
@@ -93,6 +95,17 @@ def missing_runs(name: str, task: Task) -> dict[str, list[int]]:
     return {algo: [run.seed for run in plan(task, algo) if compare.status(results, run) != "finished"] for algo in ALGOS}
 
 
+def first_success(results: str, algo: str, env_id: str) -> float:
+    """The mean success rate at a run's first checkpoint (0 steps: before it has learnt anything) over the kept runs."""
+    import glob
+
+    rates = []
+    for path in glob.glob(os.path.join(results, algo, f"{env_id.replace('/', '-')}_seed*", "evaluations.npz")):
+        with np.load(path) as data:
+            rates.append(float(np.nanmean(data["successes"][0])))
+    return float(np.mean(rates)) if rates else float("nan")
+
+
 def task_section(name: str, task: Task) -> list[str]:
     """The zoo's report rebuilt in the task's results folder, and a summary of it."""
     from zoo import report
@@ -107,12 +120,12 @@ def task_section(name: str, task: Task) -> list[str]:
     env = report.analyse(report.load_runs(results, ALGOS, [task.env_id], SEEDS), THRESHOLD)["envs"][task.env_id]
     lines += [f"{task.budget:,} steps; checkpoints every {task.eval_freq:,} steps, {task.eval_episodes} evaluation episodes each. "
               f"The zoo's full report: [{results}/report.md](../{results}/report.md).", "",
-              "| algorithm | seeds finished | steps to 80% success (mean; seeds reaching) | final success (mean) | final return (mean) "
-              "| safety interventions in training (mean [95% CI]) | not finished yet |",
-              "|---|---:|---:|---:|---:|---:|---|"]
+              "| algorithm | seeds finished | success before learning (mean) | steps to 80% success (mean; seeds reaching) | "
+              "final success (mean) | final return (mean) | safety interventions in training (mean [95% CI]) | not finished yet |",
+              "|---|---:|---:|---:|---:|---:|---:|---|"]
     for algo in ALGOS:
         if algo not in env["per_algo"]:
-            lines.append(f"| {algo} | 0 | - | - | - | - | seeds {', '.join(map(str, missing[algo]))} |")
+            lines.append(f"| {algo} | 0 | - | - | - | - | - | seeds {', '.join(map(str, missing[algo]))} |")
             continue
         info = env["per_algo"][algo]
         reach = info["to_threshold"]
@@ -120,7 +133,7 @@ def task_section(name: str, task: Task) -> list[str]:
         safety = info["safety_interventions"]
         safety_text = "-" if safety is None else f"{safety['mean'][0]:.1f} [{safety['mean'][1]:.1f}, {safety['mean'][2]:.1f}]"
         left = f"seeds {', '.join(map(str, missing[algo]))}" if missing[algo] else "-"
-        lines.append(f"| {algo} | {len(info['seeds'])} | {bound}{reach['steps']:,.0f} ({reach['reached']}/{reach['seeds']}) | "
+        lines.append(f"| {algo} | {len(info['seeds'])} | {first_success(results, algo, task.env_id):.0%} | {bound}{reach['steps']:,.0f} ({reach['reached']}/{reach['seeds']}) | "
                      f"{info['final']['success_mean']:.0%} | {info['final']['return_mean']:.1f} | {safety_text} | {left} |")
     lines += ["", f"![learning curves](../{results}/plots/{task.env_id.replace('/', '-')}_curves.png)", ""]
     return lines
@@ -135,6 +148,10 @@ def section(tasks: list[str], started: float, argv_text: str) -> str:
              "Steps to 80%: the first checkpoint whose success rate is at least 0.8; a seed that never gets there counts at "
              "the budget, so the mean is then a lower bound. Safety interventions: the safety layer's, summed over every "
              "finished training episode of a run (BallBalance's `info[\"safety_interventions\"]`; ArmDynamics has none). "
+             "Success: the env's `is_success` at an evaluation episode's end (BallBalance: the ball within 5 cm of the set-point "
+             "for the last second). Before learning (the checkpoint at 0 steps) the GP agents act near zero, and with the "
+             "cooperative human, who balances the ball alone much of the time, that already succeeds in a third to two thirds of "
+             "the episodes: the passive and noisy humans' rows show what is learnt. "
              "The script's docstring gives the commands and why BallBalance's grid is coarse.", ""]
     for name in tasks:
         lines += task_section(name, TASKS[name])

@@ -211,15 +211,33 @@ def _run(task: tuple) -> dict:
     return result
 
 
+class HoldStill:
+    """The reference the hold fractions are read against: the robot's end never moves (the zero command), no learning."""
+
+    def predict(self, obs: np.ndarray, **_: object) -> tuple[np.ndarray, None]:
+        return np.zeros(1, dtype=np.float32), None
+
+
+def hold_still_episodes(human: str) -> list[dict]:
+    """The evaluation episodes of `HoldStill` with `human` (seconds: nothing learns)."""
+    with contextlib.closing(gym.make(BALL, human=human)) as env:
+        return [evaluate(HoldStill(), env, seed)[0] for seed in BALL_EVAL_SEEDS]
+
+
 def ball_section(balls: list[dict], steps: int) -> list[str]:
     lines = [f"### SMC/BallBalance-v0 after {steps} training steps: hold fraction and safety while learning", "",
              "Hold: fraction of each evaluation episode's 300 steps with the ball within 5 cm of the set-point (seeds "
              f"{BALL_EVAL_SEEDS[0]}-{BALL_EVAL_SEEDS[-1]}; "
              "mean over seeds and episodes, worst episode in brackets). Interventions: the safety layer's, summed over every "
-             "training episode (mean over seeds); limit hits: its angle and height interventions among them.", "",
+             "training episode (mean over seeds); limit hits: its angle and height interventions among them. `hold still`: the "
+             "robot's end never moves (no learning), the reference a hold fraction is read against; the cooperative human "
+             "balances the ball alone for much of the time.", "",
              "| human | agent | seeds | hold (worst) | interventions | limit hits | training episodes | training time (s) |",
              "|:---|:---|:---|---:|---:|---:|---:|---:|"]
     for human in HUMANS:
+        if any(b["human"] == human for b in balls):
+            still = [e["held"] for e in hold_still_episodes(human)]
+            lines.append(f"| {human} | hold still | - | {np.mean(still):.0%} ({min(still):.0%}) | - | - | - | - |")
         for algo in AGENTS:
             runs = [b for b in balls if b["human"] == human and b["algo"] == algo]
             if not runs:

@@ -46,15 +46,17 @@ The Q-function's inputs are the state dimensions the model uses or the cost read
 a set-point), and the action in [-1, 1] units. The first `exploration_episodes` episodes
 (and at least `exploration_steps` steps) babble, as in GP-MPC.
 
-Status: in progress. Every piece above is implemented and unit-tested (the Q update against a
+Status: available (issue 10). Every piece above is implemented and unit-tested (the Q update against a
 hand-computed case, the closed-form expectation against Monte Carlo, the action and value
 gradients against finite differences, the looks against their definition, the save/load round
 trip). Acting on mu_q alone does not learn the plank task: the Q GP's action lengthscale comes
 out far longer than the action range, so mu_q hardly ranks actions; nor does the one-step
 backup (4% of the time within 5 cm with the cooperative human after 3,000 steps, on one seed).
 A 10-step look with a switch after 2 steps does (zoo/hyperparams/gp_q.yml), and the Q-function's
-value at the look's end is most of it: with the cooperative human, 89% of the time within 5 cm
-against 48% for the same agents scoring their looks' rewards alone (benchmarks/gp_q_learning.py).
+value at the look's end is most of it: with the cooperative human, 86% of the time within 5 cm
+against 53% for the same agents scoring their looks' rewards alone (benchmarks/gp_q_learning.py;
+a robot that holds its end still gets 58% there, as the cooperative human balances the ball alone
+much of the time, and 1% with the passive human, where GP-Q gets 89%).
 With the plank's acceleration limit as `max_action_change`, every action it chooses stays within
 it of the one before and the look ramps to its second action at that rate, so the layer's rate
 limiter never steps in on them; babbling is held to the same rate, so what still counts is the
@@ -66,12 +68,13 @@ episode of one run, against 52 without it, for about the same hold (docs/benchma
 was rebuilt on grown model inputs from the one-step rewards; rebuilds now start from the learned
 targets (see 3. above).
 On fresh seeds through `smc-zoo compare` (benchmarks/gp_q_compare.py: 5 seeds, 3,000 steps, 3
-evaluation episodes every 1,000), GP-Q succeeds in every evaluation episode from the first
-checkpoint on with the cooperative and the passive human, with 0 and 0.6 safety interventions a
+evaluation episodes every 1,000), GP-Q succeeds in every evaluation episode from 1,000 steps
+on with the cooperative and the passive human (before learning: 60% and 0%), with 0 and 0.6 safety interventions a
 run while learning (tuned SAC: 1,170 and 1,012); with the noisy human 4 of 5 seeds do, with 12
 interventions a run (SAC: 1,133). The fifth succeeds at no checkpoint, and its training episodes
 end early again from 1,500 steps on, when its forward model's inputs grew from 4 to 8 of the 9
-state dimensions.
+state dimensions. GP-MPC on the same seeds ends at 93%, 67% and 93% success with the three
+humans, with 64, 63 and 99 interventions a run.
 On ArmDynamics no setting tried reaches the target at rest (0% success where GP-MPC has
 90-100%; zoo/hyperparams/gp_q.yml lists what was tried): the Q-function does
 not learn to brake a 3-joint arm from a few hundred points, and looks that hold one action
