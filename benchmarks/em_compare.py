@@ -180,8 +180,7 @@ def section(task: str, results: dict[str, list[dict]], rng: np.random.Generator)
            else "and their intervals do not overlap. ")
         + f"PPO from pixels: {100 * final['ppo'][0]:.0f}%. "
         + ("Both deep agents are far from the issue's 80%." if max(final["em_grl"][0], final["dppt"][0]) < 0.6
-           else f"The issue's goal for EM is 80% ({'met' if final['em_grl'][0] >= 0.8 else 'missed'}).")
-        ,
+           else f"The issue's goal for EM is 80% ({'met' if final['em_grl'][0] >= 0.8 else 'missed'})."),
         "",
         f"![EM guided RL against DPPT and PPO on {name}](images/{os.path.basename(settings.plot)})",
         f"<!-- {settings.marker}:end -->",
