@@ -66,13 +66,14 @@ class CompareTask:
     success_words: str  # the successful ones: "pours good or better"
     pretraining_words: str  # the pretraining's data
     training_words: str = ""  # where the trials train, if not everywhere: " on the four training mugs"
+    evaluation_words: str = ""  # where the evaluations are, if not everywhere: ", the training mugs"
     note: str = ""  # a sentence after the table's caption
 
 
 TASKS = {
     "pour": CompareTask("SMC/PourBandit-v0", {"mugs": "train", "obs_mode": "pixels", "reward_mode": "qualitative"}, "bench-em-compare",
                         os.path.join(ROOT, "docs", "images", "bench_em_compare.png"), "pours", "pours good or better",
-                        "2,000 expert pours, 2,000 labeled images", " on the four training mugs",
+                        "2,000 expert pours, 2,000 labeled images", " on the four training mugs", ", the training mugs",
                         "The unseen mugs are measured in the EM section above."),
     "screw": CompareTask("SMC/ScrewBandit-v0", {"obs_mode": "pixels", "reward_mode": "qualitative"}, "bench-em-compare-screw",
                          os.path.join(ROOT, "docs", "images", "bench_em_compare_screw.png"), "screws", "screws with the cap seated",
@@ -162,7 +163,7 @@ def section(task: str, results: dict[str, list[dict]], rng: np.random.Generator)
         f"-n {BUDGET} --env-kwargs {kwargs}`, PPO with `--hyperparams {' '.join(f'{k}:{v}' for k, v in PPO_FROM_PIXELS.items())}`; "
         f"every run's `run.json` and `evaluations.npz` in benchmarks/results/em_compare/). All three: {BUDGET} trials"
         f"{settings.training_words} from the 64x64 image with the qualitative category, a checkpoint every {EVAL_FREQ} trials with "
-        f"{EVAL_EPISODES} evaluation {settings.trials_word} (the zoo's evaluation seeds{', the training mugs' if task == 'pour' else ''}, "
+        f"{EVAL_EPISODES} evaluation {settings.trials_word} (the zoo's evaluation seeds{settings.evaluation_words}, "
         "the deterministic action), seeds 0-2. EM and DPPT: their zoo entries, from the same pretraining "
         f"({settings.pretraining_words}; not counted as trials). PPO: SB3's CnnPolicy, a 50-trial rollout and "
         "minibatches of 25 (six updates in the budget), otherwise its zoo entry (tuned on ArmDynamicsBandit); untuned for pixels. "

@@ -214,14 +214,17 @@ def _run(task: tuple) -> dict:
 class HoldStill:
     """The reference the hold fractions are read against: the robot's end never moves (the zero command), no learning."""
 
+    def __init__(self, action_space: gym.spaces.Box) -> None:
+        self.action = np.zeros(action_space.shape, dtype=action_space.dtype)
+
     def predict(self, obs: np.ndarray, **_: object) -> tuple[np.ndarray, None]:
-        return np.zeros(1, dtype=np.float32), None
+        return self.action, None
 
 
 def hold_still_episodes(human: str) -> list[dict]:
     """The evaluation episodes of `HoldStill` with `human` (seconds: nothing learns)."""
     with contextlib.closing(gym.make(BALL, human=human)) as env:
-        return [evaluate(HoldStill(), env, seed)[0] for seed in BALL_EVAL_SEEDS]
+        return [evaluate(HoldStill(env.action_space), env, seed)[0] for seed in BALL_EVAL_SEEDS]
 
 
 def ball_section(balls: list[dict], steps: int) -> list[str]:
