@@ -2,6 +2,7 @@
 
     python benchmarks/dppt_hand_eye.py [--seeds 0 1 2] [--trials 180] [--variants dppt rwr ppo reps-dual state raw raw-rwr] [--jobs 2]
                                        [--no-write] [--from-results]
+    python benchmarks/dppt_hand_eye.py --variants dppt --search-seeds 100 101 102 103 104 105 106
 
 The same protocol as benchmarks/dppt_throw.py (its run_variant does the work), on the reaching
 task of thesis paper B turned into a bandit: one image of the scene, then the whole open-loop
@@ -11,6 +12,8 @@ Pretraining: 5,000 reaches of `HandEyeReachExpert` and 2,000 labeled images (`sm
 --env SMC/HandEyeReach-v0 -n 5000 --labeled 2000 --seed 0`), made once. Per seed and variant
 (`dppt`, `rwr`, `ppo`, `reps-dual`, `state`: the target's true 3-D position, `raw`: no VAE, `raw-rwr`: no VAE with RWR),
 every 30 trials, 50 reaches at held-out targets (seeds 710000-710049) with the mean latent.
+`--search-seeds`: the spread over search seeds on the same pretrainings, as in dppt_throw.py
+(docs/images/bench_dppt_hand_eye_spread.png).
 
 Goal (set here, before the first measurement, 2026-12-18): at least 80% of the reaches "good" or
 better (within 9 px of the target in the 64x64 image) after at most 180 trials on every seed; the
@@ -30,16 +33,18 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_envs import write_section  # noqa: E402
-from dppt_throw import EVAL_EVERY, EVAL_SEEDS, ROOT, VARIANTS, benchmark_parser, measured_dates, plot_curves, run_variants, store_runs  # noqa: E402
+from dppt_throw import (EVAL_EVERY, EVAL_SEEDS, ROOT, VARIANTS, benchmark_parser, measured_dates, plot_curves, plot_spread,  # noqa: E402
+                        run_variants, spread_paragraph, spread_summaries, store_runs, store_spread)
 
 START, END = "<!-- bench-dppt-hand-eye:start -->", "<!-- bench-dppt-hand-eye:end -->"
 BANDIT = "SMC/HandEyeReachBandit-v0"
 RESULTS = os.path.join(ROOT, "benchmarks", "results", "dppt_hand_eye.json")
 CURVES_PLOT = os.path.join(ROOT, "docs", "images", "bench_dppt_hand_eye_curves.png")
+SPREAD_PLOT = os.path.join(ROOT, "docs", "images", "bench_dppt_hand_eye_spread.png")
 GOAL = 0.8  # of the reaches "good" or better (within 9 px)
 
 
-def section(results: list[dict], seeds: list[int], trials: int, conditions: str = "") -> str:
+def section(results: list[dict], seeds: list[int], trials: int, conditions: str = "", spread: list[dict] | None = None) -> str:
     rows = []
     for variant in VARIANTS:
         runs = sorted((r for r in results if r["variant"] == variant), key=lambda r: r["seed"])
@@ -70,6 +75,8 @@ def section(results: list[dict], seeds: list[int], trials: int, conditions: str 
         "good before the trials | pretraining (min) | trials + evaluations (min) | goal met |",
         "|---|---|---:|---|---:|---:|---:|---:|:---:|",
         *rows,
+        *spread_paragraph(spread or [], "benchmarks/dppt_hand_eye.py", "reaches good or better", GOAL),
+        *(["", f"![DPPT on HandEyeReachBandit over search seeds](images/{os.path.basename(SPREAD_PLOT)})"] if spread else []),
         "",
         (f"Pretraining of `dppt` seed 0: the VAE's reconstruction RMS {report.get('vae_rmse', float('nan')):.4f} action units; "
          f"the perception's keypoint RMS error {report.get('keypoint_rmse', float('nan')):.3f} (keypoint units, [-1, 1] over the "
@@ -91,6 +98,8 @@ def main(argv: list[str] | None = None) -> int:
             stored["conditions"] = args.conditions
             with open(RESULTS, "w") as handle:
                 json.dump(stored, handle, indent=1)
+    elif args.search_seeds:
+        stored = store_spread(RESULTS, run_variants(BANDIT, args.seeds, args.variants, args.trials, args.jobs, args.search_seeds))
     else:
         stored = store_runs(RESULTS, run_variants(BANDIT, args.seeds, args.variants, args.trials, args.jobs), args.seeds, args.trials)
         if args.conditions:
@@ -98,7 +107,9 @@ def main(argv: list[str] | None = None) -> int:
             with open(RESULTS, "w") as handle:
                 json.dump(stored, handle, indent=1)
     plot_curves(stored["runs"], CURVES_PLOT, "reaches within 9 px (50 held-out targets)", key="good")
-    text = section(stored["runs"], stored["seeds"], stored["trials"], stored.get("conditions", ""))
+    spread = spread_summaries(stored, "good", GOAL)
+    plot_spread(spread, SPREAD_PLOT, "reaches within 9 px (50 held-out targets)", GOAL)
+    text = section(stored["runs"], stored["seeds"], stored["trials"], stored.get("conditions", ""), spread)
     print(text)
     if not args.no_write:
         write_section(text, START, END)

@@ -2,6 +2,7 @@
 
     python benchmarks/dppt_throw.py [--seeds 0 1 2] [--trials 180] [--variants dppt rwr ppo reps-dual state raw raw-rwr] [--jobs 2]
                                     [--no-write] [--from-results]
+    python benchmarks/dppt_throw.py --variants dppt --search-seeds 100 101 102 103 104 105 106
 
 In one run, on one machine, written into docs/benchmarks.md with plots (docs/images/bench_dppt_*.png):
 1. The pretraining data, made once: 5,000 expert throws and 2,000 labeled images
@@ -25,6 +26,11 @@ In one run, on one machine, written into docs/benchmarks.md with plots (docs/ima
    whose decoded trajectories are valid (every commanded joint angle within its range to 0.05 rad, and the
    throw lands in a bin placed where it first touches down); a plot of trajectories decoded
    along each latent axis. And the feature points of seed 0's perception drawn on images.
+4. With --search-seeds: the spread behind the seeds' numbers. Each variant again on each seed's
+   pretraining, the policy search run with each search seed instead (its exploration and its
+   trials' targets; the same held-out evaluation), kept apart under "spread" in the results; the
+   section gains these runs' mean over all runs with a bootstrap interval, how many reach the
+   goal, and a plot of every run (docs/images/bench_dppt_spread.png).
 Goal (issue 13): at least 80% excellent after at most 180 trials on every seed. The numbers are
 kept in benchmarks/results/dppt_throw.json, each run with the date it was measured; a run of some
 `--variants` replaces only their runs. `--from-results` rewrites the section from the file.
@@ -62,6 +68,7 @@ RESULTS = os.path.join(ROOT, "benchmarks", "results", "dppt_throw.json")
 CURVES_PLOT = os.path.join(ROOT, "docs", "images", "bench_dppt_curves.png")
 LATENT_PLOT = os.path.join(ROOT, "docs", "images", "bench_dppt_latents.png")
 POINTS_PLOT = os.path.join(ROOT, "docs", "images", "bench_dppt_feature_points.png")
+SPREAD_PLOT = os.path.join(ROOT, "docs", "images", "bench_dppt_spread.png")
 VARIANTS = {  # name -> (DeepPredictivePolicy arguments, bandit obs_mode)
     "dppt": ({}, "pixels"),
     "rwr": ({"search": "rwr"}, "pixels"),
@@ -103,17 +110,22 @@ def evaluate(agent, obs_mode: str, bandit: str = BANDIT) -> tuple[float, float, 
 
 
 def run_variant(arguments: tuple) -> dict:
-    """One variant on one seed (on BANDIT, or the bandit given fourth): pretrain, then trials with evaluations; single-threaded."""
+    """One variant on one seed (on BANDIT, or the bandit given fourth): pretrain, then trials with evaluations; single-threaded.
+
+    A fifth item is a search seed: the policy search (its exploration and its trials' targets) then runs with that seed
+    on the pretraining of `seed`, which is made first with `seed` if it is not kept yet.
+    """
     variant, seed, trials, *rest = arguments
     bandit = rest[0] if rest else BANDIT
+    search_seed = rest[1] if len(rest) > 1 else seed
     torch.set_num_threads(1)
-    agent, obs_mode = make_agent(variant, seed, bandit)
     pretrained = pretrained_path(bandit, variant, seed)
-    if os.path.isfile(pretrained):
-        agent.load_pretrained(pretrained)  # its recorded times are the pretraining's
-    else:
-        agent.pretrain()
-        agent.save_pretrained(pretrained)
+    if not os.path.isfile(pretrained):
+        pretraining_agent, _ = make_agent(variant, seed, bandit)
+        pretraining_agent.pretrain()
+        pretraining_agent.save_pretrained(pretrained)
+    agent, obs_mode = make_agent(variant, search_seed, bandit)
+    agent.load_pretrained(pretrained)  # its recorded times are the pretraining's
     pretraining_s = sum(seconds for name, seconds in agent.pretraining_seconds.items() if name != "data")
     checkpoints, excellent, good, categories = [0], *([value] for value in evaluate(agent, obs_mode, bandit))
     began = time.perf_counter()
@@ -123,7 +135,7 @@ def run_variant(arguments: tuple) -> dict:
         rate, good_rate, category = evaluate(agent, obs_mode, bandit)
         excellent.append(rate), good.append(good_rate), categories.append(category)
     search_s = time.perf_counter() - began  # the evaluations included
-    return {"variant": variant, "seed": seed, "checkpoints": checkpoints, "excellent": excellent, "good": good, "category": categories,
+    return {"variant": variant, "seed": seed, "search_seed": search_seed, "checkpoints": checkpoints, "excellent": excellent, "good": good, "category": categories,
             "pretraining_s": pretraining_s, "pretraining_parts_s": agent.pretraining_seconds, "report": agent.pretraining_report,
             "search_s": search_s, "parameters": agent.parameter_counts}
 
@@ -255,7 +267,7 @@ def plot_curves(results: list[dict], path: str = CURVES_PLOT, ylabel: str = "thr
     plt.close(figure)
 
 
-def section(results: list[dict], behaviour: dict, seeds: list[int], trials: int) -> str:
+def section(results: list[dict], behaviour: dict, seeds: list[int], trials: int, spread: list[dict] | None = None) -> str:
     rows = []
     for variant in VARIANTS:
         runs = sorted((r for r in results if r["variant"] == variant), key=lambda r: r["seed"])
@@ -294,6 +306,8 @@ def section(results: list[dict], behaviour: dict, seeds: list[int], trials: int)
         "trials + evaluations (min) | goal met |",
         "|---|---|---:|---:|---:|---:|---:|:---:|",
         *rows,
+        *spread_paragraph(spread or [], "benchmarks/dppt_throw.py", "excellent", GOAL),
+        *(["", f"![DPPT over search seeds](images/{os.path.basename(SPREAD_PLOT)})"] if spread else []),
         "",
         f"Behaviour super-layer (seed 0): reconstruction error {behaviour.get('rmse_rad', float('nan')):.4f} rad (RMS over 200 "
         f"held-out expert throws); {100 * behaviour.get('prior_valid', float('nan')):.0f}% of {behaviour.get('prior_samples', 0)} "
@@ -355,20 +369,125 @@ def benchmark_parser(description: str) -> argparse.ArgumentParser:
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--no-write", action="store_true")
     parser.add_argument("--from-results", action="store_true", help="rewrite the section and plots from the results file")
+    parser.add_argument("--search-seeds", type=int, nargs="+", default=None,
+                        help="measure the spread instead: each --variants on each --seeds' pretraining with these search seeds "
+                             "(kept apart, under 'spread' in the results file)")
     return parser
 
 
-def run_variants(bandit: str, seeds: list[int], variants: list[str], trials: int, jobs: int) -> list[dict]:
-    """Every variant on every seed, `jobs` single-threaded processes at a time; the data set is made first, once."""
+def store_spread(path: str, fresh: list[dict]) -> dict:
+    """Write search-seed runs (dated today) under "spread" in the results file, replacing stored ones of the same
+    (variant, seed, search seed); returns what the file holds."""
+    for run in fresh:
+        run["measured"] = datetime.date.today().isoformat()
+    with open(path) as handle:
+        stored = json.load(handle)
+    replaced = {(run["variant"], run["seed"], run["search_seed"]) for run in fresh}
+    stored["spread"] = [run for run in stored.get("spread", [])
+                        if (run["variant"], run["seed"], run["search_seed"]) not in replaced] + fresh
+    with open(path, "w") as handle:
+        json.dump(stored, handle, indent=1)
+    return stored
+
+
+def spread_summaries(stored: dict, key: str, goal: float) -> list[dict]:
+    """Per variant with search-seed runs (in VARIANTS' order), its final `key` rate over those runs and its runs of the
+    main protocol: mean, 95% bootstrap interval over runs, per pretraining seed, how many reach `goal`."""
+    from fair_headline import bootstrap_mean
+
+    summaries = []
+    for variant in VARIANTS:
+        runs = [r for r in stored.get("spread", []) if r["variant"] == variant]
+        if not runs:
+            continue
+        runs += [dict(r, search_seed=r["seed"]) for r in stored["runs"] if r["variant"] == variant]
+        finals = np.array([r[key][-1] for r in runs])
+        mean, low, high = bootstrap_mean(finals, np.random.default_rng(0))
+        seeds = sorted({r["seed"] for r in runs})
+        summaries.append({
+            "variant": variant, "runs": len(runs), "mean": mean, "low": low, "high": high, "min": float(finals.min()),
+            "max": float(finals.max()), "reached": int(np.sum(finals >= goal)), "seeds": seeds,
+            "measured": sorted({r["measured"] for r in runs}),
+            "search_seeds": sorted({r["search_seed"] for r in runs if r["search_seed"] != r["seed"]}),
+            "per_seed": {seed: float(np.mean([r[key][-1] for r in runs if r["seed"] == seed])) for seed in seeds},
+            "finals": {seed: [r[key][-1] for r in runs if r["seed"] == seed] for seed in seeds}})
+    return summaries
+
+
+def spread_paragraph(summaries: list[dict], script: str, what: str, goal: float) -> list[str]:
+    """The section's lines on the search-seed spread: one sentence per variant (none without spread runs)."""
+    if not summaries:
+        return []
+    first = summaries[0]
+    names = ", ".join(f"`{summary['variant']}`" for summary in summaries)
+    sentences = [f"How much the {len(first['seeds'])} seeds above say: {names} again on "
+                 f"the same pretrainings with search seeds {first['search_seeds'][0]}-{first['search_seeds'][-1]} (measured "
+                 f"{', '.join(sorted({day for s in summaries for day in s['measured']}))} by `python {script} --variants ... "
+                 "--search-seeds ...`: the policy search, its exploration and its trials' targets drawn from another seed; the same "
+                 f"held-out evaluation). {what.capitalize()} after the trials, mean over the runs with those above [95% bootstrap "
+                 "interval over runs]:"]
+    for summary in summaries:
+        per_seed = ", ".join(f"{100 * rate:.0f}% on pretraining {seed}" for seed, rate in summary["per_seed"].items())
+        means = list(summary["per_seed"].values())
+        widest = max(max(finals) - min(finals) for finals in summary["finals"].values())
+        sentences.append(
+            f"`{summary['variant']}` **{100 * summary['mean']:.0f}%** [{100 * summary['low']:.0f}, {100 * summary['high']:.0f}] over "
+            f"{summary['runs']} runs ({per_seed}; from {100 * summary['min']:.0f}% to {100 * summary['max']:.0f}%), {summary['reached']} "
+            f"of them at {goal:.0%} or more; its pretrainings' means lie within {100 * (max(means) - min(means)):.0f} points of each "
+            f"other, the runs on one pretraining spread over up to {100 * widest:.0f} points.")
+    return ["", " ".join(sentences)]
+
+
+def plot_spread(summaries: list[dict], path: str, ylabel: str, goal: float) -> None:
+    """Each spread run's final rate, one column per pretraining seed and a colour per variant, with the goal."""
+    if not summaries:
+        return
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, axis = plt.subplots(figsize=(7.5, 3.5))
+    jitter = np.random.default_rng(0)
+    width = 0.8 / len(summaries)
+    for index, (summary, colour) in enumerate(zip(summaries, plt.cm.tab10.colors)):
+        for column, finals in enumerate(summary["finals"].values()):
+            centre = column - 0.4 + width * (index + 0.5)
+            axis.scatter(centre + jitter.uniform(-0.3, 0.3, len(finals)) * width, finals, color=colour, alpha=0.7,
+                         label=f"{summary['variant']} ({summary['runs']} runs)" if column == 0 else None)
+            axis.hlines(np.mean(finals), centre - 0.4 * width, centre + 0.4 * width, color="black")
+    axis.axhline(goal, color="grey", linestyle="--", linewidth=1, label=f"goal {goal:.0%}")
+    seeds = summaries[0]["finals"]
+    axis.set_xticks(range(len(seeds)), [f"pretraining {seed}" for seed in seeds])
+    axis.set_ylabel(ylabel)
+    axis.set_ylim(0, 1)
+    axis.set_title("DPPT after the trials, one dot per search seed (bars: means)", fontsize=9)
+    axis.legend(fontsize=8, loc="center left", bbox_to_anchor=(1.0, 0.5))
+    figure.tight_layout()
+    figure.savefig(path, dpi=80)
+    plt.close(figure)
+
+
+def run_variants(bandit: str, seeds: list[int], variants: list[str], trials: int, jobs: int,
+                 search_seeds: list[int] | None = None) -> list[dict]:
+    """Every variant on every seed, `jobs` single-threaded processes at a time; the data set is made first, once.
+
+    With `search_seeds`: every variant on every seed's pretraining with each of those search seeds instead (`run_variant`).
+    """
     from smc_agents import DeepPredictivePolicy
     from tqdm import tqdm
 
     os.makedirs(DATA_DIR, exist_ok=True)
     probe = DeepPredictivePolicy(gym.make(bandit, obs_mode="pixels"), data_dir=DATA_DIR, data_jobs=jobs)
     probe.load_dataset(progress=True)  # made once, before the workers read it
-    # `rwr`, `ppo` and `reps-dual` last: they reuse the pretraining `dppt` saves.
-    work = sorted(((variant, seed, trials, bandit) for seed in seeds for variant in variants),
-                  key=lambda item: PRETRAINING[item[0]] == "image-vae" and item[0] != "dppt")
+    if search_seeds:  # the pretrainings first, one process each, so that no two workers make the same one
+        pretrainings = sorted({(PRETRAINING[variant], seed): (variant, seed, 0, bandit) for variant in variants for seed in seeds}.values())
+        work = [(variant, seed, trials, bandit, search) for variant in variants for seed in seeds for search in search_seeds]
+        with multiprocessing.get_context("spawn").Pool(jobs) as pool:
+            list(tqdm(pool.imap_unordered(run_variant, pretrainings), total=len(pretrainings), desc="DPPT pretrainings"))
+    else:  # `rwr`, `ppo` and `reps-dual` last: they reuse the pretraining `dppt` saves
+        work = sorted(((variant, seed, trials, bandit) for seed in seeds for variant in variants),
+                      key=lambda item: PRETRAINING[item[0]] == "image-vae" and item[0] != "dppt")
     results = []
     with multiprocessing.get_context("spawn").Pool(jobs) as pool:
         for result in tqdm(pool.imap_unordered(run_variant, work), total=len(work), desc="DPPT runs"):
@@ -390,6 +509,9 @@ def main(argv: list[str] | None = None) -> int:
             with open(RESULTS, "w") as handle:
                 json.dump(stored, handle, indent=1)
         results, behaviour, seeds, trials = stored["runs"], stored["behaviour"], stored["seeds"], stored["trials"]
+    elif args.search_seeds:
+        stored = store_spread(RESULTS, run_variants(BANDIT, args.seeds, args.variants, args.trials, args.jobs, args.search_seeds))
+        results, behaviour, seeds, trials = stored["runs"], stored["behaviour"], stored["seeds"], stored["trials"]
     else:
         stored = store_runs(RESULTS, run_variants(BANDIT, args.seeds, args.variants, args.trials, args.jobs), args.seeds, args.trials)
         stored.setdefault("behaviour", {})
@@ -400,7 +522,9 @@ def main(argv: list[str] | None = None) -> int:
         with open(RESULTS, "w") as handle:
             json.dump(stored, handle, indent=1)
     plot_curves(results)
-    text = section(results, behaviour, seeds, trials)
+    spread = spread_summaries(stored, "excellent", GOAL)
+    plot_spread(spread, SPREAD_PLOT, "throws in the red bin (50 held-out targets)", GOAL)
+    text = section(results, behaviour, seeds, trials, spread)
     print(text)
     if not args.no_write:
         write_section(text, START, END)

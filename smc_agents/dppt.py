@@ -136,9 +136,10 @@ class DeepPredictivePolicy(SMCAlgorithm):
             a KL bound, the exploration spread on a schedule), "rwr" (`RewardWeightedRegression`: the same fit
             and schedule, each trial weighted against the best reward anywhere; the default before) or "ppo"
             (`BanditPolicySearch`, PPO's clipped update of a `GaussianHead`). On ThrowBandit from pixels after
-            180 trials (benchmarks/dppt_throw.py, 3 seeds, held-out targets): 77% excellent with "reps", 61% with
-            its dual baseline, 33% with "rwr", 31% with "ppo"; on HandEyeReachBandit (benchmarks/dppt_hand_eye.py)
-            67% within 9 px with "reps", 74% with its dual baseline, 50% with "rwr".
+            180 trials (benchmarks/dppt_throw.py, held-out targets, 24 runs: 8 search seeds on each of 3
+            pretrainings): 58% excellent with "reps", 44% with its dual baseline, 36% with "rwr", 30% with "ppo";
+            on HandEyeReachBandit (benchmarks/dppt_hand_eye.py, the same 24 runs) 63% within 9 px with "reps",
+            51% with its dual baseline, 60% with "rwr", 53% with "ppo".
         policy_degree, rwr_ridge, std_end, std_decay_trials: search="rwr" or "reps": the head's polynomial
             degree (1 or 2), the ridge towards the previous weights, and the spread's schedule from
             exp(log_std_init) to `std_end` over `std_decay_trials` trials.

@@ -392,6 +392,15 @@ class ContextualREPS(RewardWeightedRegression):
     early), a window of the last 100 trials, the fit pulled towards the old policy's or the VAE prior's
     means (no better, or worse), a baseline linear in the features alone (better on development, worse
     held out), and the in-sample residual of the leave-one-out ridge (57% and 59%).
+
+    A second development round (2026-12-24; 24-36 runs each: search seeds 10-21 on three pretrainings,
+    evaluation seeds 700000-700099) found the search seed deciding most of a run: 49% excellent on average
+    with the defaults, single runs from 12% to 84%; a failing run's own trials stall at "good" (the bin's
+    neighbourhood). Within that spread, no setting changed the picture: epsilon 1 or 1.5 (49%, 53%),
+    batch_trials 5 (50%), ridge 0.01 (54%; 0.001 45%, 1 22%), std_end 0.2 (54%), decay over 240 trials
+    (52%), a linear head (44%), exploration shaped per latent dimension by the weighted trials' spread
+    (46%), each weight times a kernel around the current mean (37-50%). The head is not the limit: fitted
+    to the expert throws' latents it puts 93% of throws in the bin.
     """
 
     def __init__(self, policy: PolynomialGaussianHead, batch_trials: int = 10, epsilon: float = 2.0, ridge: float = 0.1,

@@ -12,8 +12,8 @@ default:
 # red bin). The settings are the defaults, not tuned by smc-zoo tune: the policy search
 # (contextual REPS with its leave-one-out baseline, epsilon 2, a quadratic head, the spread from 1
 # to 0.1 over 180 trials) was chosen on development seeds (2026-12-18 to 2026-12-22);
-# docs/benchmarks.md has the measured rates (77% excellent, goal 80%; search: rwr, the default
-# before 2026-12-22, 33%).
+# docs/benchmarks.md has the measured rates (77% excellent on seeds 0-2, 58% over 24 search seeds on
+# their pretrainings; goal 80%; search: rwr, the default before 2026-12-22, 34%).
 SMC/ThrowBandit-v0:
   n_timesteps: 180
   env_kwargs: {reward_mode: qualitative}
