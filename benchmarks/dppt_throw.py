@@ -1,6 +1,6 @@
 """The deep predictive policy on SMC/ThrowBandit-v0 from pixels (thesis paper E), over seeds, with its ablations.
 
-    python benchmarks/dppt_throw.py [--seeds 0 1 2] [--trials 180] [--variants dppt rwr ppo reps-dual state raw raw-rwr] [--jobs 2]
+    python benchmarks/dppt_throw.py [--seeds 0 1 2] [--trials 180] [--variants dppt rwr ppo reps-dual state raw raw-rwr progress] [--jobs 2]
                                     [--no-write] [--from-results]
     python benchmarks/dppt_throw.py --variants dppt --search-seeds 100 101 102 103 104 105 106
 
@@ -14,9 +14,11 @@ In one run, on one machine, written into docs/benchmarks.md with plots (docs/ima
    the clipped policy search (search="ppo"); `reps-dual`: REPS with its own dual-fitted baseline
    (reps_baseline="dual"); `state`: the target bin's true position (x, y) in place of the
    perception (the upper bound); `raw`: policy search over the whole 20x7 trajectory, no VAE;
-   `raw-rwr`: the same with reward-weighted regression (as it was measured before 2026-12-22). Each pretrains
-   (timed, not counted as trials; kept in benchmarks/data per seed, so `rwr`, `ppo` and
-   `reps-dual` reuse `dppt`'s),
+   `raw-rwr`: the same with reward-weighted regression (as it was measured before 2026-12-22);
+   `progress`: `dppt` with std_schedule="progress" (the spread narrows only after batches whose
+   mean reward matched the best so far). Each pretrains
+   (timed, not counted as trials; kept in benchmarks/data per seed, so `rwr`, `ppo`,
+   `reps-dual` and `progress` reuse `dppt`'s),
    then runs `--trials` bandit trials with the qualitative reward; every 30 trials, 50
    evaluation throws (seeds 710000-710049: target placements never used in training or while
    developing; 700000-700099 were, in diagnostics on 2026-12-18), the mean latent, no
@@ -77,8 +79,10 @@ VARIANTS = {  # name -> (DeepPredictivePolicy arguments, bandit obs_mode)
     "state": ({"perception": "state", "state_parts": ("target",)}, "state"),
     "raw": ({"behaviour": "raw"}, "pixels"),
     "raw-rwr": ({"behaviour": "raw", "search": "rwr"}, "pixels"),  # the raw ablation as measured before REPS became the default
+    "progress": ({"std_schedule": "progress"}, "pixels"),  # the spread narrowing only after batches that matched the best
 }
-PRETRAINING = {"dppt": "image-vae", "ppo": "image-vae", "rwr": "image-vae", "reps-dual": "image-vae", "state": "state-vae", "raw": "image-raw", "raw-rwr": "image-raw"}  # variants that share a pretraining
+PRETRAINING = {"dppt": "image-vae", "ppo": "image-vae", "rwr": "image-vae", "reps-dual": "image-vae", "state": "state-vae", "raw": "image-raw", "raw-rwr": "image-raw",
+               "progress": "image-vae"}  # variants that share a pretraining
 GOAL = 0.8
 LIMIT_TOLERANCE = 0.05  # rad: a decoded trajectory's commanded angles may pass a joint's range by this much (the servo clips them)
 
@@ -248,7 +252,8 @@ def plot_curves(results: list[dict], path: str = CURVES_PLOT, ylabel: str = "thr
     import matplotlib.pyplot as plt
 
     figure, axis = plt.subplots(figsize=(7, 4))
-    colours = {"dppt": "tab:blue", "ppo": "tab:purple", "rwr": "tab:orange", "reps-dual": "tab:brown", "state": "tab:green", "raw": "tab:red", "raw-rwr": "tab:pink"}
+    colours = {"dppt": "tab:blue", "ppo": "tab:purple", "rwr": "tab:orange", "reps-dual": "tab:brown", "state": "tab:green", "raw": "tab:red", "raw-rwr": "tab:pink",
+               "progress": "tab:cyan"}
     for variant in VARIANTS:
         runs = [r for r in results if r["variant"] == variant]
         if not runs:
@@ -298,7 +303,9 @@ def section(results: list[dict], behaviour: dict, seeds: list[int], trials: int,
         "bound, the baseline a ridge regression, each trial against its leave-one-out prediction); `rwr`: the same with "
         "reward-weighted regression (the default until 2026-12-22); `ppo`: the same with the clipped policy search; `reps-dual`: "
         "REPS's own baseline, fitted by its dual; `state`: the target bin's true position instead of the perception (upper bound); "
-        "`raw`: policy search over the whole 20x7 trajectory, no VAE; `raw-rwr`: the same with reward-weighted regression. "
+        "`raw`: policy search over the whole 20x7 trajectory, no VAE; `raw-rwr`: the same with reward-weighted regression; "
+        "`progress`: `dppt` with the spread's schedule advanced only by batches whose mean reward matched the best so far "
+        "(`std_schedule=\"progress\"`, found on development seeds 2026-12-24). "
         "Pretraining times exclude making the data set (once for all). "
         f"Goal: at least {GOAL:.0%} excellent (in the red bin) after at most 180 trials on every seed.",
         "",
@@ -395,22 +402,26 @@ def spread_summaries(stored: dict, key: str, goal: float) -> list[dict]:
     main protocol: mean, 95% bootstrap interval over runs, per pretraining seed, how many reach `goal`."""
     from fair_headline import bootstrap_mean
 
+    every = stored.get("spread", []) + [dict(r, search_seed=r["seed"]) for r in stored["runs"]]
+    reference = {(r["seed"], r["search_seed"]): r[key][-1] for r in every if r["variant"] == "dppt"}
     summaries = []
     for variant in VARIANTS:
-        runs = [r for r in stored.get("spread", []) if r["variant"] == variant]
-        if not runs:
+        if not any(r["variant"] == variant for r in stored.get("spread", [])):
             continue
-        runs += [dict(r, search_seed=r["seed"]) for r in stored["runs"] if r["variant"] == variant]
+        runs = [r for r in every if r["variant"] == variant]
         finals = np.array([r[key][-1] for r in runs])
         mean, low, high = bootstrap_mean(finals, np.random.default_rng(0))
         seeds = sorted({r["seed"] for r in runs})
+        paired = np.array([r[key][-1] - reference[r["seed"], r["search_seed"]] for r in runs
+                           if (r["seed"], r["search_seed"]) in reference])
+        against_dppt = bootstrap_mean(paired, np.random.default_rng(0)) + (len(paired),) if variant != "dppt" and len(paired) else None
         summaries.append({
             "variant": variant, "runs": len(runs), "mean": mean, "low": low, "high": high, "min": float(finals.min()),
             "max": float(finals.max()), "reached": int(np.sum(finals >= goal)), "seeds": seeds,
             "measured": sorted({r["measured"] for r in runs}),
             "search_seeds": sorted({r["search_seed"] for r in runs if r["search_seed"] != r["seed"]}),
             "per_seed": {seed: float(np.mean([r[key][-1] for r in runs if r["seed"] == seed])) for seed in seeds},
-            "finals": {seed: [r[key][-1] for r in runs if r["seed"] == seed] for seed in seeds}})
+            "finals": {seed: [r[key][-1] for r in runs if r["seed"] == seed] for seed in seeds}, "against_dppt": against_dppt})
     return summaries
 
 
@@ -434,7 +445,10 @@ def spread_paragraph(summaries: list[dict], script: str, what: str, goal: float)
             f"`{summary['variant']}` **{100 * summary['mean']:.0f}%** [{100 * summary['low']:.0f}, {100 * summary['high']:.0f}] over "
             f"{summary['runs']} runs ({per_seed}; from {100 * summary['min']:.0f}% to {100 * summary['max']:.0f}%), {summary['reached']} "
             f"of them at {goal:.0%} or more; its pretrainings' means lie within {100 * (max(means) - min(means)):.0f} points of each "
-            f"other, the runs on one pretraining spread over up to {100 * widest:.0f} points.")
+            f"other, the runs on one pretraining spread over up to {100 * widest:.0f} points"
+            + ("." if summary["against_dppt"] is None else
+               "; against `dppt` run for run (the same seeds) {:+d} points [{:+d}, {:+d}] over {} pairs.".format(
+                   *(round(100 * value) for value in summary["against_dppt"][:3]), summary["against_dppt"][3])))
     return ["", " ".join(sentences)]
 
 
@@ -485,7 +499,7 @@ def run_variants(bandit: str, seeds: list[int], variants: list[str], trials: int
         work = [(variant, seed, trials, bandit, search) for variant in variants for seed in seeds for search in search_seeds]
         with multiprocessing.get_context("spawn").Pool(jobs) as pool:
             list(tqdm(pool.imap_unordered(run_variant, pretrainings), total=len(pretrainings), desc="DPPT pretrainings"))
-    else:  # `rwr`, `ppo` and `reps-dual` last: they reuse the pretraining `dppt` saves
+    else:  # `rwr`, `ppo`, `reps-dual` and `progress` last: they reuse the pretraining `dppt` saves
         work = sorted(((variant, seed, trials, bandit) for seed in seeds for variant in variants),
                       key=lambda item: PRETRAINING[item[0]] == "image-vae" and item[0] != "dppt")
     results = []

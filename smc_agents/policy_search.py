@@ -38,6 +38,7 @@ updates are full-batch, so a run is deterministic on CPU given the seed and the 
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -50,6 +51,7 @@ from smc_agents.nets.heads import PolynomialGaussianHead
 
 BASELINES = ("batch", "running")
 REPS_BASELINES = ("loo", "dual")
+SPREAD_SCHEDULES = ("trials", "progress")
 
 # What each key of `update`'s stats means.
 STATS = {
@@ -273,18 +275,28 @@ class RewardWeightedRegression(LatentSearch):
     `batch_trials` new trials have arrived). An update solves
     W = argmin sum_i w_i |z_i - phi(f_i) W|^2 + ridge |W - W_old|^2, with w_i = exp(beta (r_i - max r))
     over all trials, in float64; then sets the spread to
-    std_start (std_end / std_start)^(min(trials, decay_trials) / decay_trials). With rewards 0-3 and
+    std_start (std_end / std_start)^(min(n, decay_trials) / decay_trials). With rewards 0-3 and
     beta 4, a trial of the top category outweighs one of the next by e^4 (about 55).
+
+    `schedule` says what n counts: "trials" (default), every trial so far; "progress", only the
+    batches whose mean reward was at least the best batch mean before them, so the spread stays
+    wide while the trials stop improving (a batch that ties the best also advances it).
     """
 
     def __init__(self, policy: PolynomialGaussianHead, batch_trials: int = 10, beta: float = 4.0, ridge: float = 0.1,
-                 std_start: float = 1.0, std_end: float = 0.1, decay_trials: int = 180, seed: int = 0) -> None:
+                 std_start: float = 1.0, std_end: float = 0.1, decay_trials: int = 180, schedule: str = "trials",
+                 seed: int = 0) -> None:
         if not isinstance(policy, PolynomialGaussianHead):
             raise ValueError(f"RewardWeightedRegression needs a PolynomialGaussianHead policy, got {type(policy).__name__}")
         if not (batch_trials >= 1 and beta >= 0 and ridge > 0 and std_start > 0 and std_end > 0 and decay_trials >= 1):
             raise ValueError(f"need batch_trials >= 1, beta >= 0, ridge > 0, std_start > 0, std_end > 0, decay_trials >= 1; got "
                              f"{batch_trials!r}, {beta!r}, {ridge!r}, {std_start!r}, {std_end!r}, {decay_trials!r}")
+        if schedule not in SPREAD_SCHEDULES:
+            raise ValueError(f"schedule must be one of {SPREAD_SCHEDULES}, got {schedule!r}")
         super().__init__(policy, seed)
+        self.schedule = schedule
+        self.schedule_trials = 0  # the n of the spread's schedule
+        self.best_batch_reward = -math.inf
         self.batch_trials, self.beta, self.ridge = int(batch_trials), float(beta), float(ridge)
         self.std_start, self.std_end, self.decay_trials = float(std_start), float(std_end), int(decay_trials)
         with torch.no_grad():
@@ -332,11 +344,17 @@ class RewardWeightedRegression(LatentSearch):
         gram = design.T @ (weights[:, None] * design) + self.ridge * eye
         new = torch.linalg.solve(gram, design.T @ (weights[:, None] * latents) + self.ridge * old)
         self.policy.weight.copy_(new.to(self.policy.weight.dtype))
-        std = self.std_at(count)
+        batch = rewards[-self.batch_trials:]
+        if self.schedule == "trials":
+            self.schedule_trials = count
+        else:
+            if float(batch.mean()) >= self.best_batch_reward:
+                self.schedule_trials += len(batch)
+            self.best_batch_reward = max(self.best_batch_reward, float(batch.mean()))
+        std = self.std_at(self.schedule_trials)
         self.policy.log_std.fill_(float(torch.log(torch.tensor(std))))
         self.updates += 1
         self.trials = count
-        batch = rewards[-self.batch_trials:]
         return {"reward_mean": float(batch.mean()), "reward_std": float(batch.std(unbiased=False)), "best_reward": float(rewards.max()),
                 "effective_trials": float(weights.sum() ** 2 / (weights ** 2).sum()), "std_mean": std,
                 "updates": float(self.updates), "trials": float(self.trials), **weight_stats}
@@ -349,7 +367,8 @@ class RewardWeightedRegression(LatentSearch):
         """Everything to resume exactly: the policy, the generator, every kept trial, the counters."""
         kept = [torch.stack(column) for column in (self._features, self._latents, self._rewards)] if self._rewards else []
         return {"policy": self.policy.state_dict(), "generator": self.generator.get_state(), "kept": kept,
-                "new": self._new, "updates": self.updates, "trials": self.trials}
+                "new": self._new, "updates": self.updates, "trials": self.trials, "schedule_trials": self.schedule_trials,
+                "best_batch_reward": self.best_batch_reward}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore what `state_dict` returned (loadable with `torch.load(weights_only=True)`)."""
@@ -358,6 +377,8 @@ class RewardWeightedRegression(LatentSearch):
         kept = state.get("kept") or []
         self._features, self._latents, self._rewards = ([list(column) for column in kept] if kept else ([], [], []))
         self._new, self.updates, self.trials = int(state["new"]), int(state["updates"]), int(state["trials"])
+        self.schedule_trials = int(state.get("schedule_trials", self.trials))  # files before 2026-12-24 counted trials
+        self.best_batch_reward = float(state.get("best_batch_reward", -math.inf))
 
 
 class ContextualREPS(RewardWeightedRegression):
@@ -400,17 +421,21 @@ class ContextualREPS(RewardWeightedRegression):
     batch_trials 5 (50%), ridge 0.01 (54%; 0.001 45%, 1 22%), std_end 0.2 (54%), decay over 240 trials
     (52%), a linear head (44%), exploration shaped per latent dimension by the weighted trials' spread
     (46%), each weight times a kernel around the current mean (37-50%). The head is not the limit: fitted
-    to the expert throws' latents it puts 93% of throws in the bin.
+    to the expert throws' latents it puts 93% of throws in the bin. What helped was keeping the spread wide
+    while the trials stall: `schedule="progress"` (57%, +8 points run for run [+3, +13]); held out, over 24
+    runs, +7 points on ThrowBandit and +5 on HandEyeReachBandit (docs/benchmarks.md, variant `progress`).
+    The default stays "trials" until the benchmarks that rest on it are rerun.
     """
 
     def __init__(self, policy: PolynomialGaussianHead, batch_trials: int = 10, epsilon: float = 2.0, ridge: float = 0.1,
-                 std_start: float = 1.0, std_end: float = 0.1, decay_trials: int = 180, baseline: str = "loo", seed: int = 0) -> None:
+                 std_start: float = 1.0, std_end: float = 0.1, decay_trials: int = 180, baseline: str = "loo",
+                 schedule: str = "trials", seed: int = 0) -> None:
         if not epsilon > 0:
             raise ValueError(f"need epsilon > 0, got {epsilon!r}")
         if baseline not in REPS_BASELINES:
             raise ValueError(f"baseline must be one of {REPS_BASELINES}, got {baseline!r}")
         super().__init__(policy, batch_trials=batch_trials, beta=1.0, ridge=ridge, std_start=std_start, std_end=std_end,
-                         decay_trials=decay_trials, seed=seed)
+                         decay_trials=decay_trials, schedule=schedule, seed=seed)
         self.epsilon, self.baseline = float(epsilon), baseline
 
     def _weights(self, design: torch.Tensor, rewards: torch.Tensor) -> tuple[torch.Tensor, dict[str, float]]:

@@ -46,8 +46,10 @@ def test_spread_summaries_count_every_run_once():
     assert summary["per_seed"] == pytest.approx({0: 0.5, 1: 0.75})
     assert summary["search_seeds"] == [100, 101] and (summary["min"], summary["max"]) == (0.2, 0.9)
     assert summaries[1]["runs"] == 2 and summaries[1]["mean"] == pytest.approx(0.2)
+    assert summary["against_dppt"] is None  # rwr against dppt, run for run: 0.3 - 0.2 and 0.1 - 0.8
+    assert summaries[1]["against_dppt"][0] == pytest.approx(-0.3) and summaries[1]["against_dppt"][3] == 2
     text = " ".join(bench.spread_paragraph(summaries, "benchmarks/dppt_throw.py", "excellent", 0.8))
     assert "`dppt` **60%**" in text and "2 of them at 80% or more" in text and "within 25 points" in text
-    assert "up to 60 points" in text and "`rwr` **20%**" in text
+    assert "up to 60 points" in text and "`rwr` **20%**" in text and "-30 points" in text
     assert bench.spread_summaries({"runs": stored["runs"]}, "excellent", 0.8) == []
     assert bench.spread_paragraph([], "x", "excellent", 0.8) == []

@@ -225,13 +225,31 @@ def test_rwr_schedule_weights_and_validation():
         PolynomialGaussianHead(1, 2, degree=3)
 
 
+def test_the_progress_schedule_narrows_the_spread_only_after_batches_that_match_the_best():
+    search = RewardWeightedRegression(PolynomialGaussianHead(1, 2, degree=1), batch_trials=2, std_start=1.0, std_end=0.25,
+                                      decay_trials=4, schedule="progress")
+    features, latents = torch.zeros(2, 1), torch.zeros(2, 2)
+    spreads = []
+    for batch_rewards in ([1.0, 1.0], [0.0, 1.0], [2.0, 1.0], [1.5, 1.5]):  # means 1, 0.5 (worse), 1.5 (best), 1.5 (a tie)
+        search.observe(features, latents, None, torch.tensor(batch_rewards))
+        spreads.append(float(search.policy.log_std.exp()[0]))
+    assert spreads == pytest.approx([0.5, 0.5, 0.25, 0.25])
+    assert (search.schedule_trials, search.trials) == (6, 8)
+    by_trials = RewardWeightedRegression(PolynomialGaussianHead(1, 2, degree=1), batch_trials=2, std_end=0.25, decay_trials=4)
+    by_trials.observe(torch.zeros(4, 1), torch.zeros(4, 2), None, torch.tensor([1.0, 1.0, 0.0, 1.0]))
+    assert float(by_trials.policy.log_std.exp()[0]) == pytest.approx(0.25)  # "trials": the worse batch counts as well
+    with pytest.raises(ValueError, match="schedule must be one of"):
+        ContextualREPS(PolynomialGaussianHead(1, 2), schedule="reward")
+
+
+@pytest.mark.parametrize("schedule", ["trials", "progress"])
 @pytest.mark.parametrize("search_class", [RewardWeightedRegression, ContextualREPS])
-def test_rwr_and_reps_resume_exactly_from_their_state_dict(search_class):
-    _, first, _ = run_rwr(60, 5, search_class=search_class)
+def test_rwr_and_reps_resume_exactly_from_their_state_dict(search_class, schedule):
+    _, first, _ = run_rwr(60, 5, search_class=search_class, schedule=schedule)
     buffer = io.BytesIO()
     torch.save(first.state_dict(), buffer)
     buffer.seek(0)
-    copy = search_class(PolynomialGaussianHead(2, 5, degree=1), decay_trials=60, seed=99)
+    copy = search_class(PolynomialGaussianHead(2, 5, degree=1), decay_trials=60, schedule=schedule, seed=99)
     copy.load_state_dict(torch.load(buffer, weights_only=True))
     features = torch.tensor([[1.0, -1.0]] * 10)
     a, b = first.sample(features), copy.sample(features)
@@ -239,6 +257,7 @@ def test_rwr_and_reps_resume_exactly_from_their_state_dict(search_class):
     rewards = qualitative_reward(a[0], OPTIMA[0])
     assert first.observe(features, a[0], a[1], rewards) == copy.observe(features, b[0], b[1], rewards)
     assert torch.equal(first.policy.weight, copy.policy.weight) and torch.equal(first.policy.log_std, copy.policy.log_std)
+    assert (first.schedule_trials, first.best_batch_reward) == (copy.schedule_trials, copy.best_batch_reward)
 
 
 # ---- ContextualREPS: the weights from REPS's dual, with a baseline per context ----------------------
