@@ -128,6 +128,24 @@ def plot(results: dict[str, list[dict]], rng: np.random.Generator, path: str = P
     plt.close(figure)
 
 
+def measured_on() -> str:
+    """The days the kept runs finished, per algorithm ("2026-12-22" if one day for all, else "ppo, sac 2026-12-22; dppt ...")."""
+    import glob
+    import json
+
+    days: dict[str, set[str]] = {}
+    for path in glob.glob(os.path.join(RESULTS, "*", "*", "run.json")):
+        with open(path) as handle:
+            days.setdefault(os.path.basename(os.path.dirname(os.path.dirname(path))), set()).add(json.load(handle)["finished_at"][:10])
+    groups: dict[str, list[str]] = {}
+    for algo in ALGOS:
+        if algo in days:
+            groups.setdefault(", ".join(sorted(days[algo])), []).append(algo)
+    if len(groups) <= 1:
+        return next(iter(groups), datetime.date.today().isoformat())
+    return "; ".join(f"{', '.join(algos)} {day}" for day, algos in groups.items())
+
+
 def section(results: dict[str, list[dict]], rng: np.random.Generator) -> str:
     level = float(np.mean([success_at(r, DPPT_TRIALS) for r in results["dppt"]]))
     rows, ratios = [], []
@@ -157,7 +175,7 @@ def section(results: dict[str, list[dict]], rng: np.random.Generator) -> str:
         START,
         "## DPPT against PPO and SAC on ThrowBandit",
         "",
-        f"Measured {datetime.date.today().isoformat()} by `python benchmarks/dppt_compare.py` (the runs of `smc-zoo compare --algos "
+        f"Measured {measured_on()} by `python benchmarks/dppt_compare.py` (the runs of `smc-zoo compare --algos "
         f"ppo sac --envs {ENV} --seeds 3 --eval-freq {EVAL_FREQ} --eval-episodes {EVAL_EPISODES} -n 18000`, and the same for dppt "
         "with `-n 1800`; every run's `run.json` and "
         "`evaluations.npz` in benchmarks/results/dppt_compare/). PPO and SAC: 18,000 trials (100x DPPT's 180); DPPT: 1,800 (its "

@@ -1,6 +1,6 @@
 """The deep predictive policy on SMC/HandEyeReachBandit-v0 from the head camera's image: issue 13's second task.
 
-    python benchmarks/dppt_hand_eye.py [--seeds 0 1 2] [--trials 180] [--variants dppt rwr ppo reps-dual state raw raw-rwr progress] [--jobs 2]
+    python benchmarks/dppt_hand_eye.py [--seeds 0 1 2] [--trials 180] [--variants dppt rwr ppo reps-dual state raw raw-rwr trials] [--jobs 2]
                                        [--no-write] [--from-results]
     python benchmarks/dppt_hand_eye.py --variants dppt --search-seeds 100 101 102 103 104 105 106
 
@@ -11,7 +11,7 @@ between the hand's marker and the target (3: within 3 px, 2: within 9 px, 1: wit
 Pretraining: 5,000 reaches of `HandEyeReachExpert` and 2,000 labeled images (`smc-envs dataset
 --env SMC/HandEyeReach-v0 -n 5000 --labeled 2000 --seed 0`), made once. Per seed and variant
 (`dppt`, `rwr`, `ppo`, `reps-dual`, `state`: the target's true 3-D position, `raw`: no VAE, `raw-rwr`: no VAE with RWR,
-`progress`: dppt with std_schedule="progress"),
+`trials`: dppt with std_schedule="trials", the default before 2026-12-24),
 every 30 trials, 50 reaches at held-out targets (seeds 710000-710049) with the mean latent.
 `--search-seeds`: the spread over search seeds on the same pretrainings, as in dppt_throw.py
 (docs/images/bench_dppt_hand_eye_spread.png).
@@ -69,8 +69,8 @@ def section(results: list[dict], seeds: list[int], trials: int, conditions: str 
         "200/200 successful) and 2,000 labeled images pretrain the VAE (50 x 4 trajectories, 5-D latent) and the perception; "
         f"then bandit trials with the qualitative terminal reward; every {EVAL_EVERY} trials, 50 reaches at held-out targets "
         f"(seeds {EVAL_SEEDS.start}-{EVAL_SEEDS.stop - 1}) with the mean latent. `state`: the target's true 3-D position instead "
-        f"of the perception; `progress`: `dppt` with the spread's schedule advanced only by batches that matched the best "
-        f"mean reward so far (`std_schedule=\"progress\"`). Goal: at least {GOAL:.0%} of the reaches good or better (the marker within 9 px of the target in "
+        f"of the perception; `trials`: `dppt` with the spread narrowing with every trial (`std_schedule=\"trials\"`, the "
+        f"default before 2026-12-24). Goal: at least {GOAL:.0%} of the reaches good or better (the marker within 9 px of the target in "
         "the 64x64 image) after at most 180 trials on every seed." + (f" {conditions}" if conditions else ""),
         "",
         f"| variant | good or better after {trials} trials, per seed | mean | excellent (3 px), per seed | mean category (0-3) | "

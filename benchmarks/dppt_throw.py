@@ -1,6 +1,6 @@
 """The deep predictive policy on SMC/ThrowBandit-v0 from pixels (thesis paper E), over seeds, with its ablations.
 
-    python benchmarks/dppt_throw.py [--seeds 0 1 2] [--trials 180] [--variants dppt rwr ppo reps-dual state raw raw-rwr progress] [--jobs 2]
+    python benchmarks/dppt_throw.py [--seeds 0 1 2] [--trials 180] [--variants dppt rwr ppo reps-dual state raw raw-rwr trials] [--jobs 2]
                                     [--no-write] [--from-results]
     python benchmarks/dppt_throw.py --variants dppt --search-seeds 100 101 102 103 104 105 106
 
@@ -15,10 +15,11 @@ In one run, on one machine, written into docs/benchmarks.md with plots (docs/ima
    (reps_baseline="dual"); `state`: the target bin's true position (x, y) in place of the
    perception (the upper bound); `raw`: policy search over the whole 20x7 trajectory, no VAE;
    `raw-rwr`: the same with reward-weighted regression (as it was measured before 2026-12-22);
-   `progress`: `dppt` with std_schedule="progress" (the spread narrows only after batches whose
+   `trials`: `dppt` with std_schedule="trials" (the spread narrows with every trial; the default
+   before 2026-12-24, when "progress" became it: the spread narrows only after batches whose
    mean reward matched the best so far). Each pretrains
    (timed, not counted as trials; kept in benchmarks/data per seed, so `rwr`, `ppo`,
-   `reps-dual` and `progress` reuse `dppt`'s),
+   `reps-dual` and `trials` reuse `dppt`'s),
    then runs `--trials` bandit trials with the qualitative reward; every 30 trials, 50
    evaluation throws (seeds 710000-710049: target placements never used in training or while
    developing; 700000-700099 were, in diagnostics on 2026-12-18), the mean latent, no
@@ -79,10 +80,10 @@ VARIANTS = {  # name -> (DeepPredictivePolicy arguments, bandit obs_mode)
     "state": ({"perception": "state", "state_parts": ("target",)}, "state"),
     "raw": ({"behaviour": "raw"}, "pixels"),
     "raw-rwr": ({"behaviour": "raw", "search": "rwr"}, "pixels"),  # the raw ablation as measured before REPS became the default
-    "progress": ({"std_schedule": "progress"}, "pixels"),  # the spread narrowing only after batches that matched the best
+    "trials": ({"std_schedule": "trials"}, "pixels"),  # the spread narrowing with every trial (the default before 2026-12-24)
 }
 PRETRAINING = {"dppt": "image-vae", "ppo": "image-vae", "rwr": "image-vae", "reps-dual": "image-vae", "state": "state-vae", "raw": "image-raw", "raw-rwr": "image-raw",
-               "progress": "image-vae"}  # variants that share a pretraining
+               "trials": "image-vae"}  # variants that share a pretraining
 GOAL = 0.8
 LIMIT_TOLERANCE = 0.05  # rad: a decoded trajectory's commanded angles may pass a joint's range by this much (the servo clips them)
 
@@ -253,7 +254,7 @@ def plot_curves(results: list[dict], path: str = CURVES_PLOT, ylabel: str = "thr
 
     figure, axis = plt.subplots(figsize=(7, 4))
     colours = {"dppt": "tab:blue", "ppo": "tab:purple", "rwr": "tab:orange", "reps-dual": "tab:brown", "state": "tab:green", "raw": "tab:red", "raw-rwr": "tab:pink",
-               "progress": "tab:cyan"}
+               "trials": "tab:cyan"}
     for variant in VARIANTS:
         runs = [r for r in results if r["variant"] == variant]
         if not runs:
@@ -304,8 +305,8 @@ def section(results: list[dict], behaviour: dict, seeds: list[int], trials: int,
         "reward-weighted regression (the default until 2026-12-22); `ppo`: the same with the clipped policy search; `reps-dual`: "
         "REPS's own baseline, fitted by its dual; `state`: the target bin's true position instead of the perception (upper bound); "
         "`raw`: policy search over the whole 20x7 trajectory, no VAE; `raw-rwr`: the same with reward-weighted regression; "
-        "`progress`: `dppt` with the spread's schedule advanced only by batches whose mean reward matched the best so far "
-        "(`std_schedule=\"progress\"`, found on development seeds 2026-12-24). "
+        "`trials`: `dppt` with the spread narrowing with every trial (`std_schedule=\"trials\"`, the default before 2026-12-24; "
+        "every other variant narrows it only after batches whose mean reward matched the best so far). "
         "Pretraining times exclude making the data set (once for all). "
         f"Goal: at least {GOAL:.0%} excellent (in the red bin) after at most 180 trials on every seed.",
         "",
@@ -499,7 +500,7 @@ def run_variants(bandit: str, seeds: list[int], variants: list[str], trials: int
         work = [(variant, seed, trials, bandit, search) for variant in variants for seed in seeds for search in search_seeds]
         with multiprocessing.get_context("spawn").Pool(jobs) as pool:
             list(tqdm(pool.imap_unordered(run_variant, pretrainings), total=len(pretrainings), desc="DPPT pretrainings"))
-    else:  # `rwr`, `ppo`, `reps-dual` and `progress` last: they reuse the pretraining `dppt` saves
+    else:  # `rwr`, `ppo`, `reps-dual` and `trials` last: they reuse the pretraining `dppt` saves
         work = sorted(((variant, seed, trials, bandit) for seed in seeds for variant in variants),
                       key=lambda item: PRETRAINING[item[0]] == "image-vae" and item[0] != "dppt")
     results = []

@@ -137,15 +137,16 @@ class DeepPredictivePolicy(SMCAlgorithm):
             and schedule, each trial weighted against the best reward anywhere; the default before) or "ppo"
             (`BanditPolicySearch`, PPO's clipped update of a `GaussianHead`). On ThrowBandit from pixels after
             180 trials (benchmarks/dppt_throw.py, held-out targets, 24 runs: 8 search seeds on each of 3
-            pretrainings): 58% excellent with "reps", 44% with its dual baseline, 36% with "rwr", 30% with "ppo";
-            on HandEyeReachBandit (benchmarks/dppt_hand_eye.py, the same 24 runs) 63% within 9 px with "reps",
-            51% with its dual baseline, 60% with "rwr", 53% with "ppo". With std_schedule="progress", "reps"
-            gets 64% and 68% there (+7 and +5 points run for run).
+            pretrainings): 64% excellent with "reps", 60% with its dual baseline, 45% with "rwr", 30% with "ppo";
+            on HandEyeReachBandit (benchmarks/dppt_hand_eye.py, the same 24 runs) 68% within 9 px with "reps",
+            64% with its dual baseline, 61% with "rwr", 53% with "ppo".
         policy_degree, rwr_ridge, std_end, std_decay_trials: search="rwr" or "reps": the head's polynomial
             degree (1 or 2), the ridge towards the previous weights, and the spread's schedule from
             exp(log_std_init) to `std_end` over `std_decay_trials` trials.
-        std_schedule: search="rwr" or "reps": what the spread's schedule counts: "trials" (every trial) or
-            "progress" (only batches whose mean reward matched the best so far; see `RewardWeightedRegression`).
+        std_schedule: search="rwr" or "reps": what the spread's schedule counts: "progress" (the default since
+            2026-12-24: only batches whose mean reward matched the best so far, so the spread stays wide while the
+            trials stall; see `RewardWeightedRegression`) or "trials" (every trial; the default before). Over 24
+            held-out runs each: ThrowBandit 64% against 58% excellent, HandEyeReachBandit 68% against 63% good.
         rwr_beta: search="rwr": the reward weights' exp(beta (r - r_max)).
         reps_epsilon: search="reps": the KL bound (nats) between the reweighted and the sampled trials.
         reps_baseline: search="reps": "loo" (a ridge regression of the rewards on the head's design, each
@@ -199,7 +200,7 @@ class DeepPredictivePolicy(SMCAlgorithm):
         reps_baseline: str = "loo",
         std_end: float = 0.1,
         std_decay_trials: int = 180,
-        std_schedule: str = "trials",
+        std_schedule: str = "progress",
         policy_hidden: Sequence[int] = (),
         log_std_init: float = 0.0,
         learning_rate: float = 0.05,

@@ -423,8 +423,8 @@ class ContextualREPS(RewardWeightedRegression):
     (46%), each weight times a kernel around the current mean (37-50%). The head is not the limit: fitted
     to the expert throws' latents it puts 93% of throws in the bin. What helped was keeping the spread wide
     while the trials stall: `schedule="progress"` (57%, +8 points run for run [+3, +13]); held out, over 24
-    runs, +7 points on ThrowBandit and +5 on HandEyeReachBandit (docs/benchmarks.md, variant `progress`).
-    The default stays "trials" until the benchmarks that rest on it are rerun.
+    runs, +7 points on ThrowBandit and +5 on HandEyeReachBandit (docs/benchmarks.md: `dppt` against its
+    variant `trials`). DPPT's default since (`std_schedule`); this class keeps "trials" as its own default.
     """
 
     def __init__(self, policy: PolynomialGaussianHead, batch_trials: int = 10, epsilon: float = 2.0, ridge: float = 0.1,

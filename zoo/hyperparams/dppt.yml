@@ -11,9 +11,8 @@ default:
 # Paper E's throwing task from pixels: 180 trials with the qualitative terminal reward (3: in the
 # red bin). The settings are the defaults, not tuned by smc-zoo tune: the policy search
 # (contextual REPS with its leave-one-out baseline, epsilon 2, a quadratic head, the spread from 1
-# to 0.1 over 180 trials) was chosen on development seeds (2026-12-18 to 2026-12-22);
-# docs/benchmarks.md has the measured rates (77% excellent on seeds 0-2, 58% over 24 search seeds on
-# their pretrainings; goal 80%; search: rwr, the default before 2026-12-22, 34%).
+# to 0.1 over 180 trials of progress) was chosen on development seeds (2026-12-18 to 2026-12-24);
+# docs/benchmarks.md has the measured rates over 24 runs (search seeds on three pretrainings).
 SMC/ThrowBandit-v0:
   n_timesteps: 180
   env_kwargs: {reward_mode: qualitative}
@@ -34,6 +33,7 @@ SMC/PourBandit-v0:
   env_kwargs: {reward_mode: qualitative, mugs: train}
   n_trajectories: 2000
   std_decay_trials: 300
+  std_schedule: trials  # as measured (the default before 2026-12-24; "progress" is not measured on Pour)
 
 # Screwing a cap from pixels, for the comparison with EM guided RL (benchmarks/em_compare.py): the
 # same pretraining (5,000 expert screws, 2,000 labeled images) and 300 trials as em_grl's entry, the
@@ -42,3 +42,4 @@ SMC/ScrewBandit-v0:
   n_timesteps: 300
   env_kwargs: {reward_mode: qualitative}
   std_decay_trials: 300
+  std_schedule: trials  # as measured (the default before 2026-12-24; "progress" is not measured on Screw)
