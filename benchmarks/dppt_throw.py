@@ -22,7 +22,7 @@ In one run, on one machine, written into docs/benchmarks.md with plots (docs/ima
    `reps-dual` and `trials` reuse `dppt`'s),
    then runs `--trials` bandit trials with the qualitative reward; every 30 trials, 50
    evaluation throws (seeds 710000-710049: target placements never used in training or while
-   developing; 700000-700099 were, in diagnostics on 2026-12-18), the mean latent, no
+   developing; 700000-700099 were, in diagnostics on 2026-12-18 and 2026-12-24), the mean latent, no
    learning: the fraction "excellent" (in the red bin) and the mean category.
 3. The behaviour super-layer of seed 0: its reconstruction error in radians (action units x
    `max_step` 0.4 rad) on the held-out throws; the fraction of 200 latents drawn from the prior
@@ -32,8 +32,10 @@ In one run, on one machine, written into docs/benchmarks.md with plots (docs/ima
 4. With --search-seeds: the spread behind the seeds' numbers. Each variant again on each seed's
    pretraining, the policy search run with each search seed instead (its exploration and its
    trials' targets; the same held-out evaluation), kept apart under "spread" in the results; the
-   section gains these runs' mean over all runs with a bootstrap interval, how many reach the
-   goal, and a plot of every run (docs/images/bench_dppt_spread.png).
+   section gains each variant's mean over all its runs with a bootstrap interval, how many reach
+   the goal, its difference against `dppt` run for run (the same seeds; paired bootstrap), and a
+   plot of every run (docs/images/bench_dppt_spread.png). Search seeds 10-21 served development
+   (2026-12-24, on 700000-700099); 100-106 did not.
 Goal (issue 13): at least 80% excellent after at most 180 trials on every seed. The numbers are
 kept in benchmarks/results/dppt_throw.json, each run with the date it was measured; a run of some
 `--variants` replaces only their runs. `--from-results` rewrites the section from the file.
