@@ -116,21 +116,28 @@ def evaluate(agent, obs_mode: str, bandit: str = BANDIT) -> tuple[float, float, 
     return float(np.mean(rewards == 3)), float(np.mean(rewards >= 2)), float(np.mean(rewards))
 
 
+def ensure_pretrained(arguments: tuple) -> str:
+    """The kept pretraining of (variant, seed, bandit), made with `seed` first if it is not there; single-threaded."""
+    variant, seed, bandit = arguments
+    torch.set_num_threads(1)
+    pretrained = pretrained_path(bandit, variant, seed)
+    if not os.path.isfile(pretrained):
+        agent, _ = make_agent(variant, seed, bandit)
+        agent.pretrain()
+        agent.save_pretrained(pretrained)
+    return pretrained
+
+
 def run_variant(arguments: tuple) -> dict:
     """One variant on one seed (on BANDIT, or the bandit given fourth): pretrain, then trials with evaluations; single-threaded.
 
     A fifth item is a search seed: the policy search (its exploration and its trials' targets) then runs with that seed
-    on the pretraining of `seed`, which is made first with `seed` if it is not kept yet.
+    on the pretraining of `seed`.
     """
     variant, seed, trials, *rest = arguments
     bandit = rest[0] if rest else BANDIT
     search_seed = rest[1] if len(rest) > 1 else seed
-    torch.set_num_threads(1)
-    pretrained = pretrained_path(bandit, variant, seed)
-    if not os.path.isfile(pretrained):
-        pretraining_agent, _ = make_agent(variant, seed, bandit)
-        pretraining_agent.pretrain()
-        pretraining_agent.save_pretrained(pretrained)
+    pretrained = ensure_pretrained((variant, seed, bandit))
     agent, obs_mode = make_agent(variant, search_seed, bandit)
     agent.load_pretrained(pretrained)  # its recorded times are the pretraining's
     pretraining_s = sum(seconds for name, seconds in agent.pretraining_seconds.items() if name != "data")
@@ -497,14 +504,14 @@ def run_variants(bandit: str, seeds: list[int], variants: list[str], trials: int
     os.makedirs(DATA_DIR, exist_ok=True)
     probe = DeepPredictivePolicy(gym.make(bandit, obs_mode="pixels"), data_dir=DATA_DIR, data_jobs=jobs)
     probe.load_dataset(progress=True)  # made once, before the workers read it
-    if search_seeds:  # the pretrainings first, one process each, so that no two workers make the same one
-        pretrainings = sorted({(PRETRAINING[variant], seed): (variant, seed, 0, bandit) for variant in variants for seed in seeds}.values())
+    # The pretrainings first, one process each, so that no two workers make the same one (variants in a group share it).
+    pretrainings = sorted({(PRETRAINING[variant], seed): (variant, seed, bandit) for variant in variants for seed in seeds}.values())
+    with multiprocessing.get_context("spawn").Pool(jobs) as pool:
+        list(tqdm(pool.imap_unordered(ensure_pretrained, pretrainings), total=len(pretrainings), desc="DPPT pretrainings"))
+    if search_seeds:
         work = [(variant, seed, trials, bandit, search) for variant in variants for seed in seeds for search in search_seeds]
-        with multiprocessing.get_context("spawn").Pool(jobs) as pool:
-            list(tqdm(pool.imap_unordered(run_variant, pretrainings), total=len(pretrainings), desc="DPPT pretrainings"))
-    else:  # `rwr`, `ppo`, `reps-dual` and `trials` last: they reuse the pretraining `dppt` saves
-        work = sorted(((variant, seed, trials, bandit) for seed in seeds for variant in variants),
-                      key=lambda item: PRETRAINING[item[0]] == "image-vae" and item[0] != "dppt")
+    else:
+        work = [(variant, seed, trials, bandit) for seed in seeds for variant in variants]
     results = []
     with multiprocessing.get_context("spawn").Pool(jobs) as pool:
         for result in tqdm(pool.imap_unordered(run_variant, work), total=len(work), desc="DPPT runs"):
