@@ -60,10 +60,10 @@ class SevenJointArm:
         data.ctrl[self.finger_actuators] = min(max(float(opening), 0.0), MAX_OPENING)
 
     def angles(self, data: mujoco.MjData) -> np.ndarray:
-        return data.qpos[self.qpos].copy()
+        return data.qpos[self.qpos]  # an index array: a copy already
 
     def velocities(self, data: mujoco.MjData) -> np.ndarray:
-        return data.qvel[self.dof].copy()
+        return data.qvel[self.dof]
 
     def grip_position(self, data: mujoco.MjData) -> np.ndarray:
         """The point between the fingertips (world, m)."""

@@ -399,7 +399,7 @@ class GazeForwardModelEnv(SMCMujocoEnv):
     def _simulate(self, action: np.ndarray) -> None:
         self._head.shift(self.data, np.radians(self.max_shift) * self._motor_gain * action)
         self._place_mover(self._step_count + 1)
-        self.do_simulation(self.data.ctrl.copy(), self.frame_skip)
+        mujoco.mj_step(self.model, self.data, nstep=self.frame_skip)  # the controls are set above
         mujoco.mj_forward(self.model, self.data)  # poses of the settled head, for the images and the flow
 
     def _state_obs(self) -> np.ndarray:

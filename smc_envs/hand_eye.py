@@ -317,7 +317,7 @@ class HandEyeReachEnv(SMCMujocoEnv):
         self.data.ctrl[self._arm_actuators] = self._arm_command
         if self.head_control:
             self._head.shift(self.data, self.max_head_step * action[4:6])
-        self.do_simulation(self.data.ctrl.copy(), self.frame_skip)
+        mujoco.mj_step(self.model, self.data, nstep=self.frame_skip)  # the controls are set above
         mujoco.mj_forward(self.model, self.data)  # poses at the step's end, for the images and the projections
         self._points = None
 

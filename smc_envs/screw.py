@@ -286,9 +286,9 @@ class ScrewEnv(SMCMujocoEnv):
 
     def _aligned(self) -> bool:
         """Whether the gripper points along the cap's axis (within ALIGN_ANGLE) with its grip point on it (within ALIGN_OFFSET)."""
-        pointing = self._arm.hand_axes(self.data)[:, 0]
-        offset = self._arm.grip_position(self.data)[:2] - self.data.xpos[self._cap][:2]
-        return bool(-pointing[2] >= math.cos(ALIGN_ANGLE) and offset @ offset <= ALIGN_OFFSET**2)
+        pointing_down = -self.data.xmat[self._arm.hand_body][6]  # minus the z component of the hand's x axis
+        offset = self.data.site_xpos[self._arm.grip_site][:2] - self.data.xpos[self._cap][:2]
+        return bool(pointing_down >= math.cos(ALIGN_ANGLE) and offset @ offset <= ALIGN_OFFSET**2)
 
     def _simulate(self, action: np.ndarray) -> None:
         data = self.data
@@ -306,7 +306,8 @@ class ScrewEnv(SMCMujocoEnv):
         self._arm.shift(data, action, self._motor_gain)
         mujoco.mj_step(self.model, data, nstep=self.frame_skip)
         mujoco.mj_forward(self.model, data)
-        self._closest = min(self._closest, float(np.linalg.norm(self._grip_offset())))
+        offset = self._grip_offset()
+        self._closest = min(self._closest, math.sqrt(offset @ offset))  # np.linalg.norm's arithmetic, without its checks
 
     def _state_obs(self) -> np.ndarray:
         data = self.data

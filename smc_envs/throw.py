@@ -247,7 +247,7 @@ class ThrowEnv(SMCMujocoEnv):
         self._hold = model.equality("hold").id
         self._bins = np.array([model.body(f"bin{index}").id for index in range(N_BINS)])
         self._ground = model.geom("ground").id
-        self._landing_geoms = np.array([self._ground] + [g for g in range(model.ngeom) if model.geom_bodyid[g] in self._bins])
+        self._is_landing_geom = [g == self._ground or int(model.geom_bodyid[g]) in self._bins for g in range(model.ngeom)]
         self._camera = model.camera(self.observation_camera).id
         model.geom_size[model.geom("floor").id, 0:2] = 5.0  # the shared scene's floor is 6 m square: bins stand up to 3.2 m out
         self._motor_gain = 1.0
@@ -346,11 +346,22 @@ class ThrowEnv(SMCMujocoEnv):
         return max(int(time / self.model.opt.timestep) - 2, 0)
 
     def _ball_touches_down(self) -> int | None:
-        """The floor or bin geom the ball touches now (None: none)."""
-        contacts = self.data.contact.geom[: self.data.ncon]
-        touching = contacts[(contacts[:, 0] == self._ball_geom) | (contacts[:, 1] == self._ball_geom)].ravel()
-        landed = touching[np.isin(touching, self._landing_geoms)]
-        return int(landed[0]) if len(landed) else None
+        """The floor or bin geom the ball touches now (None: none): the first in MuJoCo's contact list.
+
+        Called at every substep of the ball's last descent, so a plain loop over the few contacts
+        (faster there than array operations).
+        """
+        ncon = self.data.ncon
+        if ncon == 0:
+            return None
+        ball, landing = self._ball_geom, self._is_landing_geom
+        for first, second in self.data.contact.geom[:ncon].tolist():
+            if first == ball or second == ball:
+                if landing[first]:
+                    return first
+                if landing[second]:
+                    return second
+        return None
 
     def _settle(self) -> None:
         """After the ball touched down: mark it landed, after letting it come to rest if it touched a bin.

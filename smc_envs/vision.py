@@ -136,9 +136,13 @@ class PinholeCamera:
     def project(self, points: np.ndarray, pose: CameraPose) -> tuple[np.ndarray, np.ndarray]:
         """Pixel coordinates (..., 2) of world points (..., 3), and their depth along the optical axis (m; <= 0: behind)."""
         local = self.to_camera(points, pose)
+        f = self.focal
+        if local.ndim == 1:  # one point (every step's features): scalar arithmetic, the same bits as the array path
+            depth = -local[2]
+            safe = depth if depth > 1e-9 else np.nan
+            return np.array((self.cx + f * local[0] / safe, self.cy - f * local[1] / safe)), depth
         depth = -local[..., 2]
         safe = np.where(depth > 1e-9, depth, np.nan)
-        f = self.focal
         uv = np.stack((self.cx + f * local[..., 0] / safe, self.cy - f * local[..., 1] / safe), axis=-1)
         return uv, depth
 
@@ -151,6 +155,9 @@ class PinholeCamera:
 
     def in_view(self, uv: np.ndarray, depth: np.ndarray) -> np.ndarray:
         """Whether projected points lie in front of the camera and inside the image (pixel centres -0.5 .. W-0.5)."""
+        if np.ndim(depth) == 0:  # one point: plain comparisons (False for NaN coordinates, as in the array path)
+            u, v = float(uv[0]), float(uv[1])
+            return bool(depth > 0 and -0.5 <= u <= self.width - 0.5 and -0.5 <= v <= self.height - 0.5)
         with np.errstate(invalid="ignore"):
             return (depth > 0) & (uv[..., 0] >= -0.5) & (uv[..., 0] <= self.width - 0.5) & (uv[..., 1] >= -0.5) & (uv[..., 1] <= self.height - 0.5)
 
@@ -163,7 +170,7 @@ class PinholeCamera:
 def occluded(model: mujoco.MjModel, data: mujoco.MjData, origin: np.ndarray, point: np.ndarray, own_geom: int) -> bool:
     """Whether the straight line from `origin` to `point` first hits a geom other than `own_geom` (the point's own)."""
     offset = np.asarray(point, dtype=np.float64) - origin
-    distance = float(np.linalg.norm(offset))
+    distance = math.sqrt(offset @ offset)  # what np.linalg.norm computes for a vector, without its checks
     if distance == 0.0:
         return False
     hit = np.array([-1], dtype=np.int32)
