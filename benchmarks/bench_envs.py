@@ -223,18 +223,24 @@ def camera_rows(name: str, reacher: float, duration: float) -> tuple[list[str], 
     plain = step_ms(gym.make(env_id, obs_mode="pixels"), duration)
     extras = [f"{option} +{step_ms(gym.make(env_id, obs_mode='pixels', **{option: True}), duration) - plain:.2f} ms"
               for option in ("info_flow", "retina") if option in parameters]
-    rows, met = [], features / reacher >= CAMERA_TARGET_RATIO
+    features_met = features / reacher >= CAMERA_TARGET_RATIO
+    rows, pixels_met = [], True
     for size in CAMERA_SIZES:
         pixels, bare = pixel_rates(env_id, size, duration)
         ratio = pixels / bare
-        met &= ratio >= RENDER_TARGET_RATIO
+        pixels_met &= ratio >= RENDER_TARGET_RATIO
         print(f"{env_id} {size}x{size}: pixels {pixels:,.0f} steps/s, MuJoCo alone {bare:,.0f} ({ratio:.2f}x); "
               f"features {features:,.0f} ({features / reacher:.2f}x Reacher-v5); {', '.join(extras)}", flush=True)
         first = size == CAMERA_SIZES[0]
-        rows.append(f"| {env_id} | {size}x{size} | {pixels:,.0f} | {bare:,.0f} | {ratio:.2f} | "
+        rows.append(f"| {env_id} | {size}x{size} | {pixels:,.0f} | {bare:,.0f} | {ratio:.3f} | "
                     f"{f'{features:,.0f} ({features / reacher:.2f}x)' if first else '-'} | {', '.join(extras) if first and extras else '-'} |")
-    rows = [row + (f" {'yes' if met else '**no**'} |" if i == 0 else " |") for i, row in enumerate(rows)]  # targets: per task
-    return rows, met
+    verdict = f"pixels {met_word(pixels_met)}, features {met_word(features_met)}"
+    rows = [row + (f" {verdict} |" if i == 0 else " |") for i, row in enumerate(rows)]  # targets: per task
+    return rows, pixels_met and features_met
+
+
+def met_word(met: bool) -> str:
+    return "met" if met else "**missed**"
 
 
 def memory_probe(env_id: str, steps: int, resets: int, queue: multiprocessing.Queue, obs_mode: str | None = None) -> None:
@@ -304,10 +310,14 @@ def run(duration: float, memory_steps: int, memory_resets: int, tasks: list[str]
         before, after = measure_memory(env_id, memory_steps, memory_resets, "pixels" if is_camera_task(name) else None)
         reference, target = speed_goal(name)
         ratio, growth = sps / references[reference], after / before - 1.0
+        verdicts = [f"steps/s {met_word(ratio >= target)}" + ("" if raw >= target * references[reference] else
+                                                                " (the raw physics alone is below it)")]
+        verdicts.append(f"memory {met_word(growth <= MAX_GROWTH)}")
         met = ratio >= target and growth <= MAX_GROWTH
         if name in SPEED_REFERENCES:  # the manipulation tasks' goal: their layer adds at most MAX_PYTHON_SHARE to their physics
             python_share = python_layer_share(env_id, duration)
             met &= python_share <= MAX_PYTHON_SHARE
+            verdicts.insert(1, f"Python layer {met_word(python_share <= MAX_PYTHON_SHARE)}")
         if is_camera_task(name):
             rows_of_task, camera_met = camera_rows(name, reacher, duration)
             camera += rows_of_task
@@ -318,7 +328,7 @@ def run(duration: float, memory_steps: int, memory_resets: int, tasks: list[str]
         rows.append(
             f"| {env_id} | {sps:,.0f} | {ratio:.2f}{'' if reference == 'Reacher-v5' else f' (x {reference})'} | {raw:,.0f}"
             f"{f' (Python +{python_share:.0%})' if name in SPEED_REFERENCES else ''} | {pixels:,.0f} | {decisions:,.1f} ({bandit_steps:,.0f} steps/s) "
-            f"| {before:.1f} -> {after:.1f} ({growth:+.1%}) | {'yes' if met else '**no**'} |"
+            f"| {before:.1f} -> {after:.1f} ({growth:+.1%}) | {'all met' if met else ', '.join(verdicts)} |"
         )
     section = "\n".join([
         START,

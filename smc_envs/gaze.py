@@ -52,6 +52,14 @@ def _not_target_red(colours: np.ndarray) -> np.ndarray:
     return colours
 
 
+def _not_target_red_one(colour: np.ndarray) -> np.ndarray:
+    """`_not_target_red` of one colour (3,), with plain comparisons (an object's colour at every reset)."""
+    red, green, blue = colour
+    if red > 0.5 and red > 1.5 * green and red > 1.5 * blue:
+        return np.array((green, red, blue))
+    return colour
+
+
 # The walls patches go on (front, left, right): their inward normals, how often each is drawn, and the
 # quaternion turning a patch's local z axis onto the normal.
 WALL_NORMALS = np.array([[-1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 1.0, 0.0]])
@@ -346,7 +354,7 @@ class GazeForwardModelEnv(SMCMujocoEnv):
                 size, half_height = np.array([0.18 * scale, 0.0, 0.0]), 0.18 * scale
             self._resize(geom, size)
             model.geom_pos[geom] = (rng.uniform(1.2, 2.7), rng.uniform(-2.0, 2.0), half_height)
-            model.geom_rgba[geom, :3] = _not_target_red(rng.uniform(0.1, 0.9, size=(1, 3)))[0]
+            model.geom_rgba[geom, :3] = _not_target_red_one(rng.uniform(0.1, 0.9, size=3))
 
     def _resize(self, geom: int, size: Any) -> None:
         """Set a geom's size and the bounds MuJoCo's ray casting reads (rbound, aabb)."""
@@ -360,7 +368,7 @@ class GazeForwardModelEnv(SMCMujocoEnv):
             half = np.array([size[0], size[0], size[1]])
         else:
             half = np.full(3, size[0])
-        model.geom_rbound[geom] = float(np.linalg.norm(half))
+        model.geom_rbound[geom] = math.sqrt(half @ half)  # np.linalg.norm's arithmetic, without its checks
         model.geom_aabb[geom] = np.concatenate((np.zeros(3), half))
 
     def _set_head(self, angles: np.ndarray) -> None:
