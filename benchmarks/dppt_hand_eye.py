@@ -70,7 +70,8 @@ def section(results: list[dict], seeds: list[int], trials: int, conditions: str 
         f"then bandit trials with the qualitative terminal reward; every {EVAL_EVERY} trials, 50 reaches at held-out targets "
         f"(seeds {EVAL_SEEDS.start}-{EVAL_SEEDS.stop - 1}) with the mean latent. `state`: the target's true 3-D position instead "
         f"of the perception; `trials`: `dppt` with the spread narrowing with every trial (`std_schedule=\"trials\"`, the "
-        f"default before 2026-12-24). Goal: at least {GOAL:.0%} of the reaches good or better (the marker within 9 px of the target in "
+        f"default before 2026-12-24); `model`: the search with a GP reward model (`search=\"model\"`, `RewardModelSearch`, "
+        f"as on ThrowBandit above). Goal: at least {GOAL:.0%} of the reaches good or better (the marker within 9 px of the target in "
         "the 64x64 image) after at most 180 trials on every seed." + (f" {conditions}" if conditions else ""),
         "",
         f"| variant | good or better after {trials} trials, per seed | mean | excellent (3 px), per seed | mean category (0-3) | "

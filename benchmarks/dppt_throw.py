@@ -1,6 +1,6 @@
 """The deep predictive policy on SMC/ThrowBandit-v0 from pixels (thesis paper E), over seeds, with its ablations.
 
-    python benchmarks/dppt_throw.py [--seeds 0 1 2] [--trials 180] [--variants dppt rwr ppo reps-dual state raw raw-rwr trials] [--jobs 2]
+    python benchmarks/dppt_throw.py [--seeds 0 1 2] [--trials 180] [--variants dppt rwr ppo reps-dual state raw raw-rwr trials model] [--jobs 2]
                                     [--no-write] [--from-results]
     python benchmarks/dppt_throw.py --variants dppt --search-seeds 100 101 102 103 104 105 106
 
@@ -17,9 +17,11 @@ In one run, on one machine, written into docs/benchmarks.md with plots (docs/ima
    `raw-rwr`: the same with reward-weighted regression (as it was measured before 2026-12-22);
    `trials`: `dppt` with std_schedule="trials" (the spread narrows with every trial; the default
    before 2026-12-24, when "progress" became it: the spread narrows only after batches whose
-   mean reward matched the best so far). Each pretrains
+   mean reward matched the best so far); `model`: the search with a GP reward model over
+   features x latent and exploration by its upper confidence bound (search="model",
+   `RewardModelSearch`, 2026-12-24). Each pretrains
    (timed, not counted as trials; kept in benchmarks/data per seed, so `rwr`, `ppo`,
-   `reps-dual` and `trials` reuse `dppt`'s),
+   `reps-dual`, `trials` and `model` reuse `dppt`'s),
    then runs `--trials` bandit trials with the qualitative reward; every 30 trials, 50
    evaluation throws (seeds 710000-710049: target placements never used in training or while
    developing; 700000-700099 were, in diagnostics on 2026-12-18 and 2026-12-24), the mean latent, no
@@ -83,9 +85,10 @@ VARIANTS = {  # name -> (DeepPredictivePolicy arguments, bandit obs_mode)
     "raw": ({"behaviour": "raw"}, "pixels"),
     "raw-rwr": ({"behaviour": "raw", "search": "rwr"}, "pixels"),  # the raw ablation as measured before REPS became the default
     "trials": ({"std_schedule": "trials"}, "pixels"),  # the spread narrowing with every trial (the default before 2026-12-24)
+    "model": ({"search": "model"}, "pixels"),  # a GP reward model over features x latent (RewardModelSearch)
 }
 PRETRAINING = {"dppt": "image-vae", "ppo": "image-vae", "rwr": "image-vae", "reps-dual": "image-vae", "state": "state-vae", "raw": "image-raw", "raw-rwr": "image-raw",
-               "trials": "image-vae"}  # variants that share a pretraining
+               "trials": "image-vae", "model": "image-vae"}  # variants that share a pretraining
 GOAL = 0.8
 LIMIT_TOLERANCE = 0.05  # rad: a decoded trajectory's commanded angles may pass a joint's range by this much (the servo clips them)
 
@@ -263,7 +266,7 @@ def plot_curves(results: list[dict], path: str = CURVES_PLOT, ylabel: str = "thr
 
     figure, axis = plt.subplots(figsize=(7, 4))
     colours = {"dppt": "tab:blue", "ppo": "tab:purple", "rwr": "tab:orange", "reps-dual": "tab:brown", "state": "tab:green", "raw": "tab:red", "raw-rwr": "tab:pink",
-               "trials": "tab:cyan"}
+               "trials": "tab:cyan", "model": "tab:olive"}
     for variant in VARIANTS:
         runs = [r for r in results if r["variant"] == variant]
         if not runs:
@@ -315,7 +318,10 @@ def section(results: list[dict], behaviour: dict, seeds: list[int], trials: int,
         "REPS's own baseline, fitted by its dual; `state`: the target bin's true position instead of the perception (upper bound); "
         "`raw`: policy search over the whole 20x7 trajectory, no VAE; `raw-rwr`: the same with reward-weighted regression; "
         "`trials`: `dppt` with the spread narrowing with every trial (`std_schedule=\"trials\"`, the default before 2026-12-24; "
-        "every other variant narrows it only after batches whose mean reward matched the best so far). "
+        "every other variant narrows it only after batches whose mean reward matched the best so far); `model`: the search with a "
+        "GP reward model over the feature point and the latent, fitted to every trial so far, the mean regressed onto the "
+        "latents it rates best near the policy, each trial the best of 64 policy draws by its upper confidence bound "
+        "(`search=\"model\"`, `RewardModelSearch`, 2026-12-24). "
         "Pretraining times exclude making the data set (once for all). "
         f"Goal: at least {GOAL:.0%} excellent (in the red bin) after at most 180 trials on every seed.",
         "",

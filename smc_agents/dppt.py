@@ -41,13 +41,14 @@ from smc_agents.base import SMCAlgorithm
 from smc_agents.nets.heads import GaussianHead, PolynomialGaussianHead, count_parameters
 from smc_agents.nets.perception import ConvEncoder, LabeledImageSet, SpatialDecoder
 from smc_agents.nets.vae import TrajectoryVAE, beta_staircase, fit_trajectory_vae
-from smc_agents.policy_search import REPS_BASELINES, SPREAD_SCHEDULES, BanditPolicySearch, ContextualREPS, RewardWeightedRegression
+from smc_agents.policy_search import (REPS_BASELINES, SPREAD_SCHEDULES, BanditPolicySearch, ContextualREPS, RewardModelSearch,
+                                      RewardWeightedRegression)
 
 SAVE_FORMAT = "smc_agents.DeepPredictivePolicy/1"
 PRETRAINED_FORMAT = "smc_agents.DeepPredictivePolicy.pretrained/1"
 PERCEPTIONS = ("image", "state")
 BEHAVIOURS = ("vae", "raw")
-SEARCHES = ("rwr", "reps", "ppo")
+SEARCHES = ("rwr", "reps", "model", "ppo")
 DEVICES = ("auto", "cpu", "cuda")
 STATE_SCALE_FLOOR = 0.05  # perception="state": the smallest spread a state part is divided by (its units: rad, m, ...)
 DEFAULT_DATA_DIR = os.path.join(os.path.expanduser("~"), ".cache", "smc_gym", "datasets")
@@ -61,9 +62,10 @@ LOG_KEYS = {
     "time/time_elapsed": "seconds since this learn() call started",
     "search/reward_mean": "mean reward of the last policy-search batch",
     "search/approx_kl": "approximate KL between the policy before and after the last update (search='ppo')",
-    "search/best_reward": "the best trial reward so far (search='rwr' or 'reps')",
-    "search/effective_trials": "effective number of trials the last reward-weighted fit rested on (search='rwr' or 'reps')",
+    "search/best_reward": "the best trial reward so far (search='rwr', 'reps' or 'model')",
+    "search/effective_trials": "effective number of trials the last reward-weighted fit rested on (search='rwr' or 'reps'; 'model': the trials the model rests on)",
     "search/temperature": "REPS's temperature of the last update: the weights are exp((r - V(features)) / temperature) (search='reps')",
+    "search/model_noise_std": "the reward model's fitted noise standard deviation at the last update (search='model')",
     "search/std_mean": "mean standard deviation of the latent-action Gaussian after the last update",
     "search/updates": "policy updates so far",
 }
@@ -72,6 +74,7 @@ HYPERPARAMETERS = (
     "latent_dim", "vae_hidden", "vae_epochs", "vae_batch_size", "vae_lr", "vae_beta",
     "num_points", "policy_points", "state_parts", "perception_channels", "perception_epochs", "perception_batch_size", "perception_lr",
     "search", "policy_degree", "rwr_beta", "rwr_ridge", "reps_epsilon", "reps_baseline", "std_end", "std_decay_trials", "std_schedule",
+    "model_samples", "model_epsilon", "model_select", "model_kappa",
     "policy_hidden", "log_std_init", "learning_rate", "clip", "n_epochs", "batch_trials", "target_kl", "entropy_coef",
 )
 
@@ -133,17 +136,28 @@ class DeepPredictivePolicy(SMCAlgorithm):
         perception_epochs, perception_batch_size, perception_lr: perception training.
         search: "reps" (the default since 2026-12-22; `ContextualREPS`: every trial so far refits a
             `PolynomialGaussianHead`, each weighted by contextual REPS against a baseline for its context within
-            a KL bound, the exploration spread on a schedule), "rwr" (`RewardWeightedRegression`: the same fit
-            and schedule, each trial weighted against the best reward anywhere; the default before) or "ppo"
-            (`BanditPolicySearch`, PPO's clipped update of a `GaussianHead`). On ThrowBandit from pixels after
+            a KL bound, the exploration spread on a schedule), "model" (`RewardModelSearch`: the same head and
+            schedule, refitted through a GP model of the reward, which also picks each trial's latent), "rwr"
+            (`RewardWeightedRegression`: the same fit and schedule, each trial weighted against the best reward
+            anywhere; the default before) or "ppo" (`BanditPolicySearch`, PPO's clipped update of a
+            `GaussianHead`). On ThrowBandit from pixels after
             180 trials (benchmarks/dppt_throw.py, held-out targets, 24 runs: 8 search seeds on each of 3
-            pretrainings): 64% excellent with "reps", 60% with its dual baseline, 45% with "rwr", 30% with "ppo";
+            pretrainings): 73% excellent with "model", 64% with "reps", 60% with its dual baseline, 45% with "rwr",
+            30% with "ppo";
             on HandEyeReachBandit (benchmarks/dppt_hand_eye.py, the same 24 runs) 68% within 9 px with "reps",
-            64% with its dual baseline, 61% with "rwr", 53% with "ppo".
-        policy_degree, rwr_ridge, std_end, std_decay_trials: search="rwr" or "reps": the head's polynomial
+            67% with "model", 64% with its dual baseline, 61% with "rwr", 53% with "ppo".
+        model_samples, model_epsilon, model_select, model_kappa: search="model" (`RewardModelSearch`: a GP of the
+            reward over features x latent, fitted to every trial so far; per context `model_samples` candidate latents
+            scored by it, weighted within a KL bound `model_epsilon` from uniform, the head regressed onto their
+            weighted means; each trial the best of `model_select` policy draws by the model's mean + `model_kappa`
+            standard deviations). Over the same 24 held-out ThrowBandit runs as below: 73% [67, 78] excellent, 9 runs at
+            80% or more, +8 points [+1, +15] against "reps" run for run (benchmarks/dppt_throw.py, variant `model`);
+            on HandEyeReachBandit level with it (67% [63, 71], -1 point [-8, +7]). Not the default: it gains on one
+            of the two bandits, and the zoo's comparisons were measured with "reps".
+        policy_degree, rwr_ridge, std_end, std_decay_trials: search="rwr", "reps" or "model": the head's polynomial
             degree (1 or 2), the ridge towards the previous weights, and the spread's schedule from
             exp(log_std_init) to `std_end` over `std_decay_trials` trials.
-        std_schedule: search="rwr" or "reps": what the spread's schedule counts: "progress" (the default since
+        std_schedule: search="rwr", "reps" or "model": what the spread's schedule counts: "progress" (the default since
             2026-12-24: only batches whose mean reward matched the best so far, so the spread stays wide while the
             trials stall; see `RewardWeightedRegression`) or "trials" (every trial; the default before). Over 24
             held-out runs each: ThrowBandit 64% against 58% excellent, HandEyeReachBandit 68% against 63% good.
@@ -198,6 +212,10 @@ class DeepPredictivePolicy(SMCAlgorithm):
         rwr_ridge: float = 0.1,
         reps_epsilon: float = 2.0,
         reps_baseline: str = "loo",
+        model_samples: int = 32,
+        model_epsilon: float = 1.0,
+        model_select: int = 64,
+        model_kappa: float = 1.0,
         std_end: float = 0.1,
         std_decay_trials: int = 180,
         std_schedule: str = "progress",
@@ -221,6 +239,9 @@ class DeepPredictivePolicy(SMCAlgorithm):
             raise ValueError(f"behaviour={behaviour!r} is not accepted; accepted values: {BEHAVIOURS}")
         if search not in SEARCHES:
             raise ValueError(f"search={search!r} is not accepted; accepted values: {SEARCHES}")
+        if not (model_samples >= 2 and model_epsilon > 0 and model_select >= 1 and model_kappa >= 0):
+            raise ValueError("model_samples must be >= 2, model_epsilon > 0, model_select >= 1 and model_kappa >= 0; got "
+                             f"{model_samples!r}, {model_epsilon!r}, {model_select!r}, {model_kappa!r}")
         if not reps_epsilon > 0:
             raise ValueError(f"reps_epsilon must be > 0 (a KL bound in nats), got {reps_epsilon!r}")
         if std_schedule not in SPREAD_SCHEDULES:
@@ -246,6 +267,8 @@ class DeepPredictivePolicy(SMCAlgorithm):
             state_parts=None if state_parts is None else tuple(state_parts), search=search, policy_degree=int(policy_degree),
             rwr_beta=float(rwr_beta), rwr_ridge=float(rwr_ridge), reps_epsilon=float(reps_epsilon), reps_baseline=reps_baseline,
             std_end=float(std_end), std_decay_trials=int(std_decay_trials), std_schedule=std_schedule,
+            model_samples=int(model_samples), model_epsilon=float(model_epsilon), model_select=int(model_select),
+            model_kappa=float(model_kappa),
             perception_channels=tuple(perception_channels),
             perception_epochs=int(perception_epochs), perception_batch_size=int(perception_batch_size),
             perception_lr=float(perception_lr), policy_hidden=tuple(policy_hidden), log_std_init=float(log_std_init),
@@ -290,15 +313,20 @@ class DeepPredictivePolicy(SMCAlgorithm):
 
     def _setup_policy(self, feature_dim: int, search_dim: int) -> None:
         """The policy super-layer and what trains it (`self.searcher`: sample / act / state_dict)."""
-        if self.search in ("rwr", "reps"):
+        if self.search in ("rwr", "reps", "model"):
             self.policy_head: torch.nn.Module = PolynomialGaussianHead(feature_dim, search_dim, degree=self.policy_degree,
                                                                        log_std_init=self.log_std_init).to(self.device)
             schedule = dict(batch_trials=self.batch_trials, ridge=self.rwr_ridge, std_start=float(np.exp(self.log_std_init)),
                             std_end=self.std_end, decay_trials=self.std_decay_trials, schedule=self.std_schedule,
                             seed=self._base_seed)
-            self.searcher: BanditPolicySearch | RewardWeightedRegression = (
-                RewardWeightedRegression(self.policy_head, beta=self.rwr_beta, **schedule) if self.search == "rwr"
-                else ContextualREPS(self.policy_head, epsilon=self.reps_epsilon, baseline=self.reps_baseline, **schedule))
+            self.searcher: BanditPolicySearch | RewardWeightedRegression
+            if self.search == "rwr":
+                self.searcher = RewardWeightedRegression(self.policy_head, beta=self.rwr_beta, **schedule)
+            elif self.search == "reps":
+                self.searcher = ContextualREPS(self.policy_head, epsilon=self.reps_epsilon, baseline=self.reps_baseline, **schedule)
+            else:
+                self.searcher = RewardModelSearch(self.policy_head, samples=self.model_samples, epsilon=self.model_epsilon,
+                                                  select=self.model_select, kappa=self.model_kappa, **schedule)
         else:
             self.policy_head = GaussianHead(feature_dim, search_dim, hidden=self.policy_hidden, log_std_init=self.log_std_init).to(self.device)
             self.searcher = BanditPolicySearch(self.policy_head, lr=self.learning_rate, clip=self.clip, epochs=self.n_epochs,
@@ -568,7 +596,7 @@ class DeepPredictivePolicy(SMCAlgorithm):
     def _trial(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
         """One bandit trial from the observation `obs`, and the search's update when it is due; the env step's results."""
         features = self.features(obs)
-        latents, log_probs = self.searcher.sample(features)
+        latents, log_probs = self.searcher.explore(features)
         new_obs, rewards, dones, infos = self.env.step(self.trajectories(latents))
         stats = self.searcher.observe(features, latents, log_probs, torch.as_tensor(rewards, dtype=torch.float32))
         if stats is not None:
@@ -584,7 +612,7 @@ class DeepPredictivePolicy(SMCAlgorithm):
 
     def _log_search_stats(self) -> None:
         """The last policy-search update's records (search/...)."""
-        for key in ("reward_mean", "approx_kl", "best_reward", "effective_trials", "temperature", "std_mean", "updates"):
+        for key in ("reward_mean", "approx_kl", "best_reward", "effective_trials", "temperature", "model_noise_std", "std_mean", "updates"):
             if key in self._last_search_stats:
                 self.logger.record(f"search/{key}", self._last_search_stats[key])
 

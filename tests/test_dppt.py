@@ -46,7 +46,7 @@ def test_pretraining_freezes_the_super_layers_and_the_policy_is_tiny(data_dir):
     assert full.parameter_counts["policy"] < 0.01 * sum(full.parameter_counts.values())
 
 
-@pytest.mark.parametrize("search", ["rwr", "reps"])
+@pytest.mark.parametrize("search", ["rwr", "reps", "model"])
 def test_learn_predict_save_load_and_evaluation_leaves_training_alone(data_dir, tmp_path, search):
     torch.set_num_threads(1)
     straight = make_agent(data_dir, search=search)
@@ -99,12 +99,14 @@ def test_bad_arguments_are_refused():
         DeepPredictivePolicy(env, device="tpu")
     with pytest.raises(ValueError, match="policy_points must be None or from 1 to num_points"):
         DeepPredictivePolicy(env, policy_points=17)
-    with pytest.raises(ValueError, match="search='cma' is not accepted; accepted values: \\('rwr', 'reps', 'ppo'\\)"):
+    with pytest.raises(ValueError, match="search='cma' is not accepted; accepted values: \\('rwr', 'reps', 'model', 'ppo'\\)"):
         DeepPredictivePolicy(env, search="cma")
     with pytest.raises(ValueError, match="reps_epsilon must be > 0"):
         DeepPredictivePolicy(env, search="reps", reps_epsilon=0.0)
     with pytest.raises(ValueError, match="reps_baseline='mean' is not accepted; accepted values: \\('loo', 'dual'\\)"):
         DeepPredictivePolicy(env, search="reps", reps_baseline="mean")
+    with pytest.raises(ValueError, match="model_samples must be >= 2, model_epsilon > 0, model_select >= 1 and model_kappa >= 0"):
+        DeepPredictivePolicy(env, search="model", model_kappa=-1.0)
 
 
 def test_policy_search_over_the_latent_improves_the_throws(data_dir):

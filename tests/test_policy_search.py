@@ -9,7 +9,8 @@ import pytest
 import torch
 
 from smc_agents.nets import GaussianHead, PolynomialGaussianHead, UnconditionalGaussian
-from smc_agents.policy_search import REPS_BASELINES, REPS_STATS, RWR_STATS, STATS, BanditPolicySearch, ContextualREPS, RewardWeightedRegression
+from smc_agents.policy_search import (MODEL_STATS, REPS_BASELINES, REPS_STATS, RWR_STATS, STATS, BanditPolicySearch, ContextualREPS,
+                                      RewardModelSearch, RewardWeightedRegression)
 
 OPTIMA = torch.tensor([[0.8, -0.5, 0.3, 0.6, -0.4], [-0.6, 0.4, -0.7, -0.2, 0.5]])  # latent dim 5, inside the VAE prior
 
@@ -320,3 +321,59 @@ def test_reps_validation():
         ContextualREPS(PolynomialGaussianHead(1, 2), epsilon=0.0)
     with pytest.raises(ValueError, match="baseline must be one of"):
         ContextualREPS(PolynomialGaussianHead(1, 2), baseline="mean")
+
+
+# ---- RewardModelSearch: a GP of the reward over features x latent, UCB exploration -----------------
+
+def quadratic_optimum(context: torch.Tensor) -> torch.Tensor:
+    return OPTIMA[0] * context[:, None] + OPTIMA[1] * context[:, None] ** 2
+
+
+def run_continuous(search: RewardWeightedRegression, batches: int, seed: int = 1) -> RewardWeightedRegression:
+    """Trials on a 1-D continuous context in [-1, 1] with an optimum quadratic in it; each trial's latent from `explore`."""
+    contexts = torch.Generator().manual_seed(seed)
+    for _ in range(batches):
+        context = 2.0 * torch.rand(search.batch_trials, generator=contexts) - 1.0
+        latents, log_probs = search.explore(context[:, None])
+        search.observe(context[:, None], latents, log_probs, qualitative_reward(latents, quadratic_optimum(context)))
+    return search
+
+
+def grid_reward(search: RewardWeightedRegression) -> float:
+    grid = torch.linspace(-1.0, 1.0, 9)
+    return float(qualitative_reward(search.act(grid[:, None]), quadratic_optimum(grid)).mean())
+
+
+def test_reward_model_search_beats_rwr_on_a_continuous_context_in_fewer_trials():
+    model = run_continuous(RewardModelSearch(PolynomialGaussianHead(1, 5, degree=2), decay_trials=150, seed=0), 15)
+    rwr = run_continuous(RewardWeightedRegression(PolynomialGaussianHead(1, 5, degree=2), decay_trials=150, schedule="progress", seed=0), 15)
+    assert grid_reward(model) >= 2.5 and grid_reward(model) > grid_reward(rwr), (grid_reward(model), grid_reward(rwr))
+    assert model.model is not None and model.model.n_points == 150
+
+
+def test_reward_model_search_explores_by_the_model_and_resumes_exactly():
+    search = RewardModelSearch(PolynomialGaussianHead(1, 5, degree=2), decay_trials=60, seed=3)
+    features = torch.zeros(4, 1)
+    assert torch.equal(search.explore(features)[0], RewardModelSearch(PolynomialGaussianHead(1, 5, degree=2), seed=3).sample(features)[0])
+    run_continuous(search, 6)
+    buffer = io.BytesIO()
+    torch.save(search.state_dict(), buffer)
+    buffer.seek(0)
+    copy = RewardModelSearch(PolynomialGaussianHead(1, 5, degree=2), decay_trials=60, seed=99)
+    copy.load_state_dict(torch.load(buffer, weights_only=True))
+    run_continuous(search, 2, seed=7), run_continuous(copy, 2, seed=7)
+    assert torch.equal(search.policy.weight, copy.policy.weight) and torch.equal(search.policy.log_std, copy.policy.log_std)
+    assert torch.equal(search.explore(features)[0], copy.explore(features)[0])
+    stats = search.update()
+    assert set(stats) == set(MODEL_STATS) and stats["model_noise_std"] > 0
+
+
+def test_reward_model_search_validation_and_ties():
+    with pytest.raises(ValueError, match="samples >= 2"):
+        RewardModelSearch(PolynomialGaussianHead(1, 2), samples=1)
+    with pytest.raises(ValueError, match="kappa >= 0"):
+        RewardModelSearch(PolynomialGaussianHead(1, 2), kappa=-1.0)
+    search = RewardModelSearch(PolynomialGaussianHead(1, 2, degree=1), batch_trials=2)
+    search.observe(torch.zeros(2, 1), torch.ones(2, 2), None, torch.tensor([1.0, 1.0]))
+    assert search.model is None  # equal rewards: nothing to model, so the mean stays (up to the ridge) and explore is a plain draw
+    assert torch.equal(search.act(torch.zeros(1, 1)), torch.zeros(1, 2))
