@@ -44,20 +44,23 @@ def _quat_mul_many(a: np.ndarray, b: np.ndarray) -> np.ndarray:
                             w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2))
 
 
+def _reddish(red: Any, green: Any, blue: Any) -> Any:
+    """Whether colours (arrays or single values of their channels) are red-dominant, as the target is."""
+    return (red > 0.5) & (red > 1.5 * green) & (red > 1.5 * blue)
+
+
 def _not_target_red(colours: np.ndarray) -> np.ndarray:
     """Colours (N, 3) with every red-dominant one made green-dominant (red and green swapped): the target stays the only red thing."""
     colours = colours.copy()
-    reddish = (colours[:, 0] > 0.5) & (colours[:, 0] > 1.5 * colours[:, 1]) & (colours[:, 0] > 1.5 * colours[:, 2])
+    reddish = _reddish(colours[:, 0], colours[:, 1], colours[:, 2])
     colours[reddish] = colours[reddish][:, [1, 0, 2]]
     return colours
 
 
 def _not_target_red_one(colour: np.ndarray) -> np.ndarray:
-    """`_not_target_red` of one colour (3,), with plain comparisons (an object's colour at every reset)."""
+    """`_not_target_red` of one colour (3,), without the array indexing (an object's colour at every reset)."""
     red, green, blue = colour
-    if red > 0.5 and red > 1.5 * green and red > 1.5 * blue:
-        return np.array((green, red, blue))
-    return colour
+    return np.array((green, red, blue)) if _reddish(red, green, blue) else colour
 
 
 # The walls patches go on (front, left, right): their inward normals, how often each is drawn, and the
