@@ -479,6 +479,15 @@ class DeepPredictivePolicy(SMCAlgorithm):
                 module.requires_grad_(False)
         self.is_pretrained = True
 
+    def _pretrained_modules(self) -> dict[str, torch.nn.Module]:
+        """The modules `pretrain` trains and `save_pretrained` keeps: the VAE, and the encoder when it learnt from labeled images."""
+        modules: dict[str, torch.nn.Module] = {}
+        if self.vae is not None:
+            modules["vae"] = self.vae
+        if self.encoder is not None and self.uses_labeled_images:
+            modules["encoder"] = self.encoder
+        return modules
+
     def save_pretrained(self, path: str) -> None:
         """Save the pretrained super-layers (torch.save of tensors and plain values; loads with weights_only=True)."""
         if not self.is_pretrained:
@@ -486,10 +495,7 @@ class DeepPredictivePolicy(SMCAlgorithm):
         artefact = {"format": PRETRAINED_FORMAT, "config": json.dumps(self._pretraining_config()),
                     "state_mean": self.state_mean.cpu(), "state_std": self.state_std.cpu(),
                     "seconds": json.dumps(self.pretraining_seconds), "report": json.dumps(self.pretraining_report)}
-        if self.vae is not None:
-            artefact["vae"] = self.vae.state_dict()
-        if self.encoder is not None and self.uses_labeled_images:
-            artefact["encoder"] = self.encoder.state_dict()
+        artefact.update({name: module.state_dict() for name, module in self._pretrained_modules().items()})
         os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
         torch.save(artefact, path)
 
@@ -502,10 +508,11 @@ class DeepPredictivePolicy(SMCAlgorithm):
         saved = json.loads(artefact["config"])
         if saved != json.loads(json.dumps(self._pretraining_config())):
             raise ValueError(f"{path} was pretrained with {saved}, this agent has {self._pretraining_config()}")
-        if self.vae is not None:
-            self.vae.load_state_dict(artefact["vae"])
-        if self.encoder is not None and self.uses_labeled_images:
-            self.encoder.load_state_dict(artefact["encoder"])
+        for name, module in self._pretrained_modules().items():
+            if name in artefact:
+                module.load_state_dict(artefact[name])
+            elif name in ("vae", "encoder"):
+                raise ValueError(f"{path} has no pretrained {name!r}")
         self.register_state_scaling(artefact["state_mean"].numpy(), artefact["state_std"].numpy())
         self.pretraining_seconds = json.loads(artefact["seconds"])
         self.pretraining_report = json.loads(artefact["report"])

@@ -309,7 +309,9 @@ class EMGuidedRL(DeepPredictivePolicy):
         log_std_init: both policies' initial log standard deviation (0: the VAE prior's spread).
         min_log_std: the floor of both policies' log standard deviation (keeps some exploration).
         pretrained: a `save_pretrained` file (DPPT's or this agent's, made with the same pretraining settings)
-            to start from; without the auxiliary losses only its VAE is used.
+            to start from; without the auxiliary losses only its VAE is used. This agent's file also keeps the
+            detection decoder the perception was pretrained with, so a run from it is the run that pretrained in
+            process; from DPPT's file (which has none) the decoder starts fresh.
         seed, verbose, device: as in Stable-Baselines3 ("auto": CUDA when present; CPU is the tested default).
         _init_setup_model: SB3 convention: build the model in the constructor.
         **pretraining: DeepPredictivePolicy's pretraining arguments (PRETRAINING_NAMES: the expert and labeled data
@@ -445,6 +447,14 @@ class EMGuidedRL(DeepPredictivePolicy):
     def _detection_decoder(self, labeled: LabeledImageSet) -> SpatialDecoder:
         """The perception is pretrained with the decoder the M-steps go on training."""
         return self.detection_decoder
+
+    def _pretrained_modules(self) -> dict[str, torch.nn.Module]:
+        """DPPT's, and with the auxiliary losses the detection decoder the perception was pretrained with (the M-steps go on
+        training it: a run from a saved pretraining must start where a run that pretrained in process does)."""
+        modules = super()._pretrained_modules()
+        if self.uses_labeled_images:
+            modules["detection_decoder"] = self.detection_decoder
+        return modules
 
     def _labeled_images(self, data: dict[str, np.ndarray], num_classes: int | None = None) -> LabeledImageSet:
         """The labeled images with one mask per class the task declares (kept: every M-step uses them)."""

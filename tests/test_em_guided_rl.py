@@ -160,6 +160,18 @@ def test_learn_predict_save_load_and_evaluation_leaves_training_alone(data_dir, 
         assert torch.equal(a, b)
 
 
+def test_a_run_from_a_saved_pretraining_is_the_run_that_pretrained_in_process(data_dir, tmp_path):
+    """The M-steps go on training the detection decoder of the pretraining, so the file must keep it."""
+    torch.set_num_threads(1)
+    in_process = make_agent(data_dir).pretrain()
+    in_process.save_pretrained(str(tmp_path / "pretrained.pt"))
+    from_file = make_agent(data_dir, pretrained=str(tmp_path / "pretrained.pt"))
+    for agent in (in_process, from_file):
+        agent.learn(10)
+    for a, b in zip(parameters(in_process), parameters(from_file)):
+        assert torch.equal(a, b)
+
+
 def test_without_auxiliary_losses_no_labeled_image_is_used(data_dir, tmp_path):
     pretrained = make_agent(data_dir).pretrain()
     pretrained.save_pretrained(str(tmp_path / "pretrained.pt"))
