@@ -29,7 +29,6 @@ at the budget, a lower bound) and its ratio to 180. Goal (issue 13): at least 10
 from __future__ import annotations
 
 import argparse
-import datetime
 import os
 import sys
 
@@ -40,7 +39,7 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_envs import write_section  # noqa: E402
 from dppt_throw import pretrained_path  # noqa: E402
-from fair_headline import bootstrap_mean, copy_results, load_run  # noqa: E402
+from fair_headline import bootstrap_mean, copy_results, load_run, measured_days  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
@@ -128,24 +127,6 @@ def plot(results: dict[str, list[dict]], rng: np.random.Generator, path: str = P
     plt.close(figure)
 
 
-def measured_on() -> str:
-    """The days the kept runs finished, per algorithm ("2026-12-22" if one day for all, else "ppo, sac 2026-12-22; dppt ...")."""
-    import glob
-    import json
-
-    days: dict[str, set[str]] = {}
-    for path in glob.glob(os.path.join(RESULTS, "*", "*", "run.json")):
-        with open(path) as handle:
-            days.setdefault(os.path.basename(os.path.dirname(os.path.dirname(path))), set()).add(json.load(handle)["finished_at"][:10])
-    groups: dict[str, list[str]] = {}
-    for algo in ALGOS:
-        if algo in days:
-            groups.setdefault(", ".join(sorted(days[algo])), []).append(algo)
-    if len(groups) <= 1:
-        return next(iter(groups), datetime.date.today().isoformat())
-    return "; ".join(f"{', '.join(algos)} {day}" for day, algos in groups.items())
-
-
 def section(results: dict[str, list[dict]], rng: np.random.Generator) -> str:
     level = float(np.mean([success_at(r, DPPT_TRIALS) for r in results["dppt"]]))
     rows, ratios = [], []
@@ -175,7 +156,7 @@ def section(results: dict[str, list[dict]], rng: np.random.Generator) -> str:
         START,
         "## DPPT against PPO and SAC on ThrowBandit",
         "",
-        f"Measured {measured_on()} by `python benchmarks/dppt_compare.py` (the runs of `smc-zoo compare --algos "
+        f"Measured {measured_days(results, ALGOS)} by `python benchmarks/dppt_compare.py` (the runs of `smc-zoo compare --algos "
         f"ppo sac --envs {ENV} --seeds 3 --eval-freq {EVAL_FREQ} --eval-episodes {EVAL_EPISODES} -n 18000`, and the same for dppt "
         "with `-n 1800`; every run's `run.json` and "
         "`evaluations.npz` in benchmarks/results/dppt_compare/). PPO and SAC: 18,000 trials (100x DPPT's 180); DPPT: 1,800 (its "

@@ -29,7 +29,6 @@ Reported per task: the success rate (Pour: good or better; Screw: the cap seated
 from __future__ import annotations
 
 import argparse
-import datetime
 import os
 import sys
 from dataclasses import dataclass
@@ -42,7 +41,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_envs import write_section  # noqa: E402
 from dppt_compare import plot, success_at  # noqa: E402
 from em_guided_rl import pretrained_path  # noqa: E402
-from fair_headline import bootstrap_mean, copy_results, load_run  # noqa: E402
+from fair_headline import bootstrap_mean, copy_results, load_run, measured_days  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
@@ -51,6 +50,7 @@ PPO_FROM_PIXELS = {"policy": "CnnPolicy", "normalize": False, "n_steps": 50, "ba
 BUDGET, SEEDS = 300, [0, 1, 2]
 EVAL_FREQ, EVAL_EPISODES = 30, 20
 CHECKPOINTS = (30, 150, 300)
+DECODER_KEPT = "2026-12-25"  # since then a saved pretraining keeps EM's detection decoder (before: a run from it began with a fresh one)
 RESULTS = os.path.join(ROOT, "benchmarks", "results", "em_compare")
 
 
@@ -158,7 +158,7 @@ def section(task: str, results: dict[str, list[dict]], rng: np.random.Generator)
         f"<!-- {settings.marker}:start -->",
         f"## EM guided RL against DPPT and PPO on {name}",
         "",
-        f"Measured {datetime.date.today().isoformat()} by `python benchmarks/em_compare.py --tasks {task}` (the runs of `smc-zoo "
+        f"Measured {measured_days(results, ALGOS)} by `python benchmarks/em_compare.py --tasks {task}` (the runs of `smc-zoo "
         f"compare --algos {' '.join(ALGOS)} --envs {settings.env} --seeds 3 --eval-freq {EVAL_FREQ} --eval-episodes {EVAL_EPISODES} "
         f"-n {BUDGET} --env-kwargs {kwargs}`, PPO with `--hyperparams {' '.join(f'{k}:{v}' for k, v in PPO_FROM_PIXELS.items())}`; "
         f"every run's `run.json` and `evaluations.npz` in benchmarks/results/em_compare/). All three: {BUDGET} trials"
@@ -168,7 +168,10 @@ def section(task: str, results: dict[str, list[dict]], rng: np.random.Generator)
         f"({settings.pretraining_words}; not counted as trials). PPO: SB3's CnnPolicy, a 50-trial rollout and "
         "minibatches of 25 (six updates in the budget), otherwise its zoo entry (tuned on ArmDynamicsBandit); untuned for pixels. "
         f"Cells: {settings.success_words}, mean over seeds [95% bootstrap interval]."
-        + (f" {settings.note}" if settings.note else ""),
+        + (f" {settings.note}" if settings.note else "")
+        + (f" The em_grl runs finished before {DECODER_KEPT} began their M-steps with a fresh detection decoder: the pretraining file "
+           "they loaded did not keep the one the perception was pretrained with (it does since)."
+           if any(run["finished"] < DECODER_KEPT for run in results["em_grl"]) else ""),
         "",
         "| algorithm | after 30 trials | after 150 | after 300 | wall time per run (min, 1 core) |",
         "|---|---:|---:|---:|---:|",

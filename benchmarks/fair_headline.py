@@ -42,7 +42,7 @@ import os
 import sys
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Sequence
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -173,7 +173,19 @@ def load_run(log_folder: str, run: Any) -> dict[str, Any]:
         success = np.nanmean(data["successes"], axis=1)
         returns = data["results"].mean(axis=1)
     return {"seed": run.seed, "steps": steps, "success": success, "returns": returns, "budget": run.n_timesteps,
-            "wall_s": record.get("wall_time_s")}
+            "wall_s": record.get("wall_time_s"), "finished": (record.get("finished_at") or "")[:10]}
+
+
+def measured_days(results: dict[str, list[dict[str, Any]]], algos: Sequence[str]) -> str:
+    """The days the loaded runs of `algos` finished: "2026-12-22" if one day for all, else "dppt 2026-12-24; ppo, sac 2026-12-22"."""
+    groups: dict[str, list[str]] = {}
+    for algo in algos:
+        days = sorted({run["finished"] for run in results.get(algo, []) if run["finished"]})
+        if days:
+            groups.setdefault(", ".join(days), []).append(algo)
+    if len(groups) <= 1:
+        return next(iter(groups), datetime.date.today().isoformat())
+    return "; ".join(f"{', '.join(names)} {day}" for day, names in groups.items())
 
 
 def steps_to_threshold(run: dict[str, Any]) -> int | None:

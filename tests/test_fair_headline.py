@@ -106,3 +106,12 @@ def test_finished_runs_are_copied_to_the_results_and_restored_from_them(tmp_path
     headline.copy_results(results, logs, runs, only_missing=True)  # a run the log folder has is left alone
     with open(os.path.join(run_dir_of(logs, runs[0]), "run.json")) as handle:
         assert json.load(handle)["status"] == "running"
+
+
+def test_measured_days_names_each_algorithms_own_days():
+    headline = load_headline()
+    runs = {"dppt": [{"finished": "2026-12-24"}, {"finished": "2026-12-24"}], "ppo": [{"finished": "2026-12-22"}],
+            "sac": [{"finished": "2026-12-22"}, {"finished": ""}]}
+    assert headline.measured_days(runs, ["dppt", "ppo", "sac"]) == "dppt 2026-12-24; ppo, sac 2026-12-22"
+    assert headline.measured_days(runs, ["ppo", "sac"]) == "2026-12-22"
+    assert headline.measured_days({"ppo": [{"finished": "2026-12-20"}, {"finished": "2026-12-22"}]}, ["ppo"]) == "2026-12-20, 2026-12-22"
