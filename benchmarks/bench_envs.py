@@ -9,7 +9,8 @@ In one run on one machine:
 
 and for each registered episodic task:
 - `env.step` throughput through `gymnasium.make` (Gymnasium's `benchmark_step`: random
-  actions, reset on episode end), against Gymnasium's `Reacher-v5` measured the same way;
+  actions, reset on episode end), against Gymnasium's `Reacher-v5` measured the same way
+  and in turn with it, in short bursts (`alternating_rates`: the machine's speed may drift);
 - the raw physics ceiling: `mj_step(model, data, nstep=frame_skip)` calls per second with
   random controls (what `env.step` would reach with zero Python overhead);
 - for the manipulation tasks, the time their Python layer adds to the physics they run
@@ -67,6 +68,7 @@ MAX_GROWTH = 0.05
 MAX_PYTHON_SHARE = 0.25  # manipulation tasks: the Python layer may add at most this to the raw physics time
 IMPORT_GOAL_S = 0.3
 IMPORT_RUNS = 7
+ALTERNATIONS = 5  # a task's steps/s against its reference env: this many short bursts of each, in turn
 
 
 def import_time(runs: int = IMPORT_RUNS) -> tuple[float, float]:
@@ -81,13 +83,26 @@ def import_time(runs: int = IMPORT_RUNS) -> tuple[float, float]:
     return statistics.median(imports), statistics.median(processes)
 
 
-def throughput(duration: float) -> dict[str, float]:
-    """Steps/s through gymnasium.make of the reference envs and of every episodic task (state mode), in this order, in one run."""
-    rates = {reference: benchmark_step(gym.make(reference), target_duration=duration, seed=0)
-             for reference in ["Reacher-v5", *sorted({env for env, _ in SPEED_REFERENCES.values()})]}
-    for name in smc_envs.TASKS:
-        rates[f"SMC/{name}-v0"] = benchmark_step(gym.make(f"SMC/{name}-v0", obs_mode="state"), target_duration=duration, seed=0)
-    return rates
+def alternating_rates(env: gym.Env, reference: gym.Env, duration: float, rounds: int = ALTERNATIONS) -> tuple[float, float]:
+    """Steps/s of `env` and its ratio to `reference`'s, the two measured in turn in `rounds` bursts of `duration / rounds` s each.
+
+    Each is Gymnasium's `benchmark_step`; the ratio is the median of the bursts' ratios. A machine whose speed drifts
+    (a shared or throttled CPU: on 2026-12-25 the same env's steps/s differed by 1.6x between runs minutes apart) then
+    slows both alike, where two measurements made minutes apart would not.
+    """
+    rates, ratios = [], []
+    for burst in range(rounds):
+        reference_rate = benchmark_step(reference, target_duration=duration / rounds, seed=burst)
+        rates.append(benchmark_step(env, target_duration=duration / rounds, seed=burst))
+        ratios.append(rates[-1] / reference_rate)
+    return float(np.median(rates)), float(np.median(ratios))
+
+
+def throughput(duration: float) -> dict[str, tuple[float, float]]:
+    """Every episodic task's state-mode steps/s through gymnasium.make and its ratio to its reference env (`alternating_rates`)."""
+    references = {reference: gym.make(reference) for reference in ["Reacher-v5", *sorted({env for env, _ in SPEED_REFERENCES.values()})]}
+    return {f"SMC/{name}-v0": alternating_rates(gym.make(f"SMC/{name}-v0", obs_mode="state"), references[speed_goal(name)[0]], duration)
+            for name in smc_envs.TASKS}
 
 
 def speed_goal(name: str) -> tuple[str, float]:
@@ -211,7 +226,7 @@ def step_ms(env: gym.Env, duration: float) -> float:
     return 1e3 / benchmark_step(env, target_duration=duration, seed=0)
 
 
-def camera_rows(name: str, reacher: float, duration: float) -> tuple[list[str], bool]:
+def camera_rows(name: str, reacher: gym.Env, duration: float) -> tuple[list[str], bool]:
     """The camera-task table's rows for one task (one per image size), and whether its targets are met."""
     from inspect import signature
 
@@ -219,21 +234,21 @@ def camera_rows(name: str, reacher: float, duration: float) -> tuple[list[str], 
 
     env_id = f"SMC/{name}-v0"
     parameters = signature(load_task_class(smc_envs.TASKS[name][0]).__init__).parameters
-    features = benchmark_step(gym.make(env_id, obs_mode="features"), target_duration=duration, seed=0)
+    features, features_ratio = alternating_rates(gym.make(env_id, obs_mode="features"), reacher, duration)
     plain = step_ms(gym.make(env_id, obs_mode="pixels"), duration)
     extras = [f"{option} +{step_ms(gym.make(env_id, obs_mode='pixels', **{option: True}), duration) - plain:.2f} ms"
               for option in ("info_flow", "retina") if option in parameters]
-    features_met = features / reacher >= CAMERA_TARGET_RATIO
+    features_met = features_ratio >= CAMERA_TARGET_RATIO
     rows, pixels_met = [], True
     for size in CAMERA_SIZES:
         pixels, bare = pixel_rates(env_id, size, duration)
         ratio = pixels / bare
         pixels_met &= ratio >= RENDER_TARGET_RATIO
         print(f"{env_id} {size}x{size}: pixels {pixels:,.0f} steps/s, MuJoCo alone {bare:,.0f} ({ratio:.2f}x); "
-              f"features {features:,.0f} ({features / reacher:.2f}x Reacher-v5); {', '.join(extras)}", flush=True)
+              f"features {features:,.0f} ({features_ratio:.2f}x Reacher-v5); {', '.join(extras)}", flush=True)
         first = size == CAMERA_SIZES[0]
         rows.append(f"| {env_id} | {size}x{size} | {pixels:,.0f} | {bare:,.0f} | {ratio:.3f} | "
-                    f"{f'{features:,.0f} ({features / reacher:.2f}x)' if first else '-'} | {', '.join(extras) if first and extras else '-'} |")
+                    f"{f'{features:,.0f} ({features_ratio:.2f}x)' if first else '-'} | {', '.join(extras) if first and extras else '-'} |")
     verdict = f"pixels {met_word(pixels_met)}, features {met_word(features_met)}"
     rows = [row + (f" {verdict} |" if i == 0 else " |") for i, row in enumerate(rows)]  # targets: per task
     return rows, pixels_met and features_met
@@ -293,24 +308,25 @@ def run(duration: float, memory_steps: int, memory_resets: int, tasks: list[str]
     reacher_raw = raw_physics_rate("Reacher-v5", duration)
     print(f"Reacher-v5: {reacher:,.0f} steps/s (raw {reacher_raw:,.0f})", flush=True)
     rows = [f"| Reacher-v5 (Gymnasium) | {reacher:,.0f} | 1.00 | {reacher_raw:,.0f} | - | - | - | - |"]
-    references = {"Reacher-v5": reacher}
+    references = {"Reacher-v5": gym.make("Reacher-v5")}
     for reference in sorted({env for env, _ in SPEED_REFERENCES.values()}):
-        references[reference] = benchmark_step(gym.make(reference), target_duration=duration, seed=0)
+        references[reference] = gym.make(reference)
+        rate = benchmark_step(references[reference], target_duration=duration, seed=0)
         reference_raw = raw_physics_rate(reference, duration)
-        print(f"{reference}: {references[reference]:,.0f} steps/s (raw {reference_raw:,.0f})", flush=True)
-        rows.append(f"| {reference} (Gymnasium) | {references[reference]:,.0f} | 1.00 (x {reference}) | {reference_raw:,.0f} | - | - | - | - |")
+        print(f"{reference}: {rate:,.0f} steps/s (raw {reference_raw:,.0f})", flush=True)
+        rows.append(f"| {reference} (Gymnasium) | {rate:,.0f} | 1.00 (x {reference}) | {reference_raw:,.0f} | - | - | - | - |")
     all_met = import_met
     camera = []
     for name in tasks or smc_envs.TASKS:
         env_id = f"SMC/{name}-v0"
-        sps = benchmark_step(gym.make(env_id, obs_mode="state"), target_duration=duration, seed=0)
+        reference, target = speed_goal(name)
+        sps, ratio = alternating_rates(gym.make(env_id, obs_mode="state"), references[reference], duration)
         raw = raw_physics_rate(env_id, duration)
         pixels = benchmark_step(gym.make(env_id, obs_mode="pixels"), target_duration=duration, seed=0)
         decisions, bandit_steps = bandit_rate(f"SMC/{name}Bandit-v0", duration)
         before, after = measure_memory(env_id, memory_steps, memory_resets, "pixels" if is_camera_task(name) else None)
-        reference, target = speed_goal(name)
-        ratio, growth = sps / references[reference], after / before - 1.0
-        verdicts = [f"steps/s {met_word(ratio >= target)}" + ("" if raw >= target * references[reference] else
+        growth = after / before - 1.0
+        verdicts = [f"steps/s {met_word(ratio >= target)}" + ("" if raw >= target * sps / ratio else
                                                                 " (the raw physics alone is below it)")]
         verdicts.append(f"memory {met_word(growth <= MAX_GROWTH)}")
         met = ratio >= target and growth <= MAX_GROWTH
@@ -319,7 +335,7 @@ def run(duration: float, memory_steps: int, memory_resets: int, tasks: list[str]
             met &= python_share <= MAX_PYTHON_SHARE
             verdicts.insert(1, f"Python layer {met_word(python_share <= MAX_PYTHON_SHARE)}")
         if is_camera_task(name):
-            rows_of_task, camera_met = camera_rows(name, reacher, duration)
+            rows_of_task, camera_met = camera_rows(name, references["Reacher-v5"], duration)
             camera += rows_of_task
             all_met &= camera_met
         all_met &= met
@@ -336,7 +352,9 @@ def run(duration: float, memory_steps: int, memory_resets: int, tasks: list[str]
         "",
         f"Measured {datetime.date.today().isoformat()} by `python benchmarks/bench_envs.py` on {machine_line()}.",
         f"Steps/s through `gymnasium.make` with random actions (Gymnasium's `benchmark_step`, {duration:g} s each), "
-        "with `obs_mode=\"state\"`; raw = `mj_step(nstep=frame_skip)` calls/s with random controls, the ceiling without Python "
+        f"with `obs_mode=\"state\"`; a task's steps/s and its ratio to its reference env (Reacher-v5, or Pusher-v5 where the "
+        f"column says so) come from {ALTERNATIONS} bursts of {duration / ALTERNATIONS:g} s of each, the two in turn, the medians "
+        "over the bursts (a drift in the machine's speed moves both alike); raw = `mj_step(nstep=frame_skip)` calls/s with random controls, the ceiling without Python "
         "(for the manipulation tasks, in brackets: the time their layer adds to the physics they run, measured in their own "
         "run by timing their `mj_step` calls, the ball's flight and the particles' settling included); pixels = "
         "`obs_mode=\"pixels\"` at 64x64 (software EGL); memory = resident set size after 1,000 steps -> after "
@@ -398,13 +416,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.tasks and not args.no_write:
         parser.error("--tasks measures a subset of the tasks; the docs' table needs them all: add --no-write")
     if args.only_throughput:
-        rates = throughput(args.duration)
         all_met = True
-        for name in smc_envs.TASKS:
-            reference, target = speed_goal(name)
-            ratio = rates[f"SMC/{name}-v0"] / rates[reference]
+        for env_id, (rate, ratio) in throughput(args.duration).items():
+            reference, target = speed_goal(env_id.split("/")[1].split("-")[0])
             all_met &= ratio >= target
-            print(f"SMC/{name}-v0: {rates[f'SMC/{name}-v0']:,.0f} steps/s ({ratio:.2f}x {reference}; goal {target}x)")
+            print(f"{env_id}: {rate:,.0f} steps/s ({ratio:.2f}x {reference}; goal {target}x)")
         return 0 if all_met else 1
     section, all_met = run(args.duration, args.memory_steps, args.memory_resets, args.tasks)
     if not args.no_write:

@@ -44,3 +44,12 @@ def test_run_steps_repeats_the_same_seeded_run(bench):
     bench.run_steps(env, actions, float("inf"))
     assert (env.unwrapped.data.qpos == first).all()
     env.close()
+
+
+def test_alternating_rates_measure_an_env_against_itself_near_one(bench):
+    import gymnasium as gym
+
+    import smc_envs  # noqa: F401
+
+    rate, ratio = bench.alternating_rates(gym.make("SMC/ArmDynamics-v0"), gym.make("SMC/ArmDynamics-v0"), 0.25, rounds=5)
+    assert rate > 100 and 0.3 < ratio < 3.0  # the same work in turn: the bursts' ratios straddle 1
