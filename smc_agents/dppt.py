@@ -153,7 +153,9 @@ class DeepPredictivePolicy(SMCAlgorithm):
             standard deviations). Over the same 24 held-out ThrowBandit runs as below: 73% [67, 78] excellent, 9 runs at
             80% or more, +8 points [+1, +15] against "reps" run for run (benchmarks/dppt_throw.py, variant `model`);
             on HandEyeReachBandit level with it (67% [63, 71], -1 point [-8, +7]). Not the default: it gains on one
-            of the two bandits, and the zoo's comparisons were measured with "reps".
+            of the two bandits, and on ScrewBandit from the true state (two development runs of 300 trials, 2026-12-25,
+            evaluation seeds 700000-) it seated 2% and 12% of the caps against 40% and 10% with "reps", its GP over
+            4 state + 5 latent inputs taking minutes where "reps" takes seconds.
         policy_degree, rwr_ridge, std_end, std_decay_trials: search="rwr", "reps" or "model": the head's polynomial
             degree (1 or 2), the ridge towards the previous weights, and the spread's schedule from
             exp(log_std_init) to `std_end` over `std_decay_trials` trials.
