@@ -183,6 +183,7 @@ class DeepPredictivePolicy(SMCAlgorithm):
     save_format = SAVE_FORMAT
     hyperparameter_names = HYPERPARAMETERS
     policy_aliases: dict[str, Any] = {}
+    optional_pretrained: tuple[str, ...] = ()  # `_pretrained_modules` a pretraining file may lack (they then keep their start)
 
     def __init__(
         self,
@@ -513,7 +514,7 @@ class DeepPredictivePolicy(SMCAlgorithm):
         for name, module in self._pretrained_modules().items():
             if name in artefact:
                 module.load_state_dict(artefact[name])
-            elif name in ("vae", "encoder"):
+            elif name not in self.optional_pretrained:
                 raise ValueError(f"{path} has no pretrained {name!r}")
         self.register_state_scaling(artefact["state_mean"].numpy(), artefact["state_std"].numpy())
         self.pretraining_seconds = json.loads(artefact["seconds"])

@@ -320,6 +320,7 @@ class EMGuidedRL(DeepPredictivePolicy):
 
     save_format = SAVE_FORMAT
     hyperparameter_names = PRETRAINING_NAMES + EM_NAMES
+    optional_pretrained = ("detection_decoder",)  # DPPT's pretraining files have none
 
     def __init__(
         self,
