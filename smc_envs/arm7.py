@@ -20,6 +20,12 @@ FINGERS = ("finger_left", "finger_right")
 MAX_OPENING = 0.05  # m per finger
 
 
+def as_slice(indices: np.ndarray) -> slice | np.ndarray:
+    """`indices` as a slice when they are consecutive (the same elements, faster to index), else unchanged."""
+    first = int(indices[0])
+    return slice(first, first + len(indices)) if np.array_equal(indices, np.arange(first, first + len(indices))) else indices
+
+
 class SevenJointArm:
     """The 7-joint arm and its gripper in a task's model: joint addresses, servos, commands.
 
@@ -40,6 +46,8 @@ class SevenJointArm:
         self.grip_site = model.site("grip").id
         self.max_step = float(max_step)
         self._scratch: _Scratch | None = None
+        # The same addresses as slices where they are contiguous (the tasks' models: all three), which numpy indexes faster.
+        self._qpos_index, self._dof_index, self._actuator_index = (as_slice(indices) for indices in (self.qpos, self.dof, self.actuators))
 
     def place(self, data: mujoco.MjData, angles: np.ndarray, opening: float = MAX_OPENING) -> None:
         """Put the arm at rest at `angles` (clipped to the ranges) with its servos holding there, the gripper at `opening`."""
@@ -52,18 +60,21 @@ class SevenJointArm:
 
     def shift(self, data: mujoco.MjData, action: np.ndarray, gain: float = 1.0) -> None:
         """Move the servo targets by `gain * max_step * action` (action in [-1, 1]^7), within the joint ranges."""
-        targets = data.ctrl[self.actuators] + gain * self.max_step * np.asarray(action, dtype=np.float64)
-        data.ctrl[self.actuators] = np.minimum(np.maximum(targets, self.low), self.high)
+        index = self._actuator_index
+        targets = data.ctrl[index] + gain * self.max_step * np.asarray(action, dtype=np.float64)
+        data.ctrl[index] = np.minimum(np.maximum(targets, self.low), self.high)
 
     def set_opening(self, data: mujoco.MjData, opening: float) -> None:
         """Command both fingers to `opening` (m, 0 closed .. MAX_OPENING open)."""
         data.ctrl[self.finger_actuators] = min(max(float(opening), 0.0), MAX_OPENING)
 
     def angles(self, data: mujoco.MjData) -> np.ndarray:
-        return data.qpos[self.qpos]  # an index array: a copy already
+        """The joint angles (rad): a copy."""
+        return data.qpos[self._qpos_index].copy()
 
     def velocities(self, data: mujoco.MjData) -> np.ndarray:
-        return data.qvel[self.dof]
+        """The joint velocities (rad/s): a copy."""
+        return data.qvel[self._dof_index].copy()
 
     def grip_position(self, data: mujoco.MjData) -> np.ndarray:
         """The point between the fingertips (world, m)."""

@@ -22,6 +22,7 @@ TURNS_NEEDED = (0.5, 1.0)  # turns from the start to the seat, drawn at every re
 SEATED = 0.02  # turns: the cap counts as seated this close to the seat (7 degrees)
 BOTTLE_AREA = ((0.45, 0.65), (-0.25, 0.25))  # m: where the bottle may stand (x, y)
 CAP_HALF_HEIGHT = 0.013  # m: the grip point at the centre of the cap's top face holds the cap between the fingers' middles
+GRASP_LIFT = np.array([0.0, 0.0, CAP_HALF_HEIGHT])  # the grasp point from the cap's centre (m)
 GRASP_DISTANCE = 0.015  # m: the fingers close when the grip point comes this near the grasp point
 ALIGN_ANGLE, ALIGN_OFFSET = 0.2, 0.015  # rad, m: the thread engages within these of the cap's axis
 NEAR, CLOSE = 0.08, 0.03  # m: the qualitative reward's "fair" and "good": the grip point came this near the grasp point
@@ -278,7 +279,7 @@ class ScrewEnv(SMCMujocoEnv):
 
     def _grasp_point(self) -> np.ndarray:
         """The centre of the cap's top face (world, m): where the grip point holds the cap."""
-        return self.data.xpos[self._cap] + (0.0, 0.0, CAP_HALF_HEIGHT)
+        return self.data.xpos[self._cap] + GRASP_LIFT
 
     def _grip_offset(self) -> np.ndarray:
         """The grip point minus the grasp point (world, m): the grasp reflex and the closest approach both read it."""
@@ -305,7 +306,7 @@ class ScrewEnv(SMCMujocoEnv):
                 self._arm.set_opening(data, CLOSED)
         self._arm.shift(data, action, self._motor_gain)
         mujoco.mj_step(self.model, data, nstep=self.frame_skip)
-        mujoco.mj_forward(self.model, data)
+        mujoco.mj_kinematics(self.model, data)  # the poses at the step's end (all the task and its images read of the step)
         offset = self._grip_offset()
         self._closest = min(self._closest, math.sqrt(offset @ offset))  # np.linalg.norm's arithmetic, without its checks
 

@@ -310,7 +310,7 @@ class ThrowEnv(SMCMujocoEnv):
             self._advance(int(round(FLIGHT_LIMIT / self.model.opt.timestep)))
         if self._touched_down and not self._landed:
             self._settle()
-        mujoco.mj_forward(self.model, self.data)
+        mujoco.mj_kinematics(self.model, self.data)  # the poses at the step's end (all the task and its images read of the step)
 
     def _advance(self, substeps: int) -> None:
         """Step the physics `substeps` times; once the ball is released, stop at the substep it first touches down.
