@@ -68,13 +68,9 @@ class SevenJointArm:
         """Command both fingers to `opening` (m, 0 closed .. MAX_OPENING open)."""
         data.ctrl[self.finger_actuators] = min(max(float(opening), 0.0), MAX_OPENING)
 
-    def angles(self, data: mujoco.MjData) -> np.ndarray:
-        """The joint angles (rad): a copy."""
-        return data.qpos[self._qpos_index].copy()
-
-    def velocities(self, data: mujoco.MjData) -> np.ndarray:
-        """The joint velocities (rad/s): a copy."""
-        return data.qvel[self._dof_index].copy()
+    def joint_views(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
+        """The joint angles and velocities as views of `data` (for an observation that copies them: no copy made twice)."""
+        return data.qpos[self._qpos_index], data.qvel[self._dof_index]
 
     def grip_position(self, data: mujoco.MjData) -> np.ndarray:
         """The point between the fingertips (world, m)."""

@@ -463,7 +463,7 @@ class PourEnv(SMCMujocoEnv):
     def _state_obs(self) -> np.ndarray:
         data = self.data
         bottle = data.qpos[self._bottle_qpos:self._bottle_qpos + 7]
-        return np.concatenate((self._arm.angles(data), self._arm.velocities(data), bottle, self._mug_position,
+        return np.concatenate((*self._arm.joint_views(data), bottle, self._mug_position,
                                mug_parameters(self._mug_index), self._counts / self.n_particles))
 
     def dense_reward_terms(self, obs: Any, action: Any, next_obs: Any) -> dict[str, Any]:

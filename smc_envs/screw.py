@@ -315,8 +315,8 @@ class ScrewEnv(SMCMujocoEnv):
         angle = data.qpos[self._turn_qpos]
         turns_done = (angle - self._turn_start) / (2 * math.pi)
         turns_left = max(SEAT_TURN - angle / (2 * math.pi), 0.0)
-        return np.concatenate((self._arm.angles(data), self._arm.velocities(data), self._grasp_point(), self._arm.grip_position(data),
-                               [turns_done, turns_left, float(self._engaged), float(self._grasped)]))
+        return np.concatenate((*self._arm.joint_views(data), self._grasp_point(), data.site_xpos[self._arm.grip_site],
+                               (turns_done, turns_left, float(self._engaged), float(self._grasped))))
 
     def dense_reward_terms(self, obs: Any, action: Any, next_obs: Any) -> dict[str, Any]:
         return {

@@ -382,8 +382,8 @@ class ThrowEnv(SMCMujocoEnv):
         data = self.data
         ball = data.qpos[self._ball_qpos:self._ball_qpos + 3]
         velocity = data.qvel[self._ball_dof:self._ball_dof + 3]
-        return np.concatenate((self._arm.angles(data), self._arm.velocities(data), ball, velocity, self._bin_centres[0],
-                               self._touchdown, [float(self._released), float(self._landed)]))
+        return np.concatenate((*self._arm.joint_views(data), ball, velocity, self._bin_centres[0],
+                               self._touchdown, (float(self._released), float(self._landed))))
 
     def dense_reward_terms(self, obs: Any, action: Any, next_obs: Any) -> dict[str, Any]:
         landing = next_obs[..., 25] - obs[..., 25]  # 1 on the step the ball lands
