@@ -150,7 +150,7 @@ def measure(arguments: tuple[str, int, int]) -> dict:
 def section(results: list[dict]) -> str:
     days = sorted({r["measured"] for r in results})
     lines = [START, "## What the behaviour super-layer allows on PourBandit and ScrewBandit", "",
-             f"Measured {', '.join(days)} by `python benchmarks/behaviour_ceiling.py` (single-threaded processes, 2 at a time). "
+             f"Measured {', '.join(days)} by `python benchmarks/behaviour_ceiling.py` (single-threaded processes). "
              "On held-out placements (env seeds 9,100,000-: in no data set and no evaluation), the scripted expert plans a "
              "trajectory from the true state, replayed on the bandit: as planned (`expert`); encoded by the pretraining's VAE "
              "(the one every EM and DPPT run above acts through, per seed) to its mean latent and decoded (`through the VAE`: "
